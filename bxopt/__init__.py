@@ -1,0 +1,22 @@
+"""bxopt: dynamics and design optimization of live-broiler shackling and inversion.
+
+Walk the package from parameters to model to simulation to results:
+``params`` / ``presets`` / ``laws`` -> ``kinematics`` -> ``dynamics`` -> ``simulate``
+-> ``results`` -> ``plotting``; ``config`` and ``cli`` are the edges.
+"""
+
+__version__ = "0.1.0"
+
+from .config import load_scenario, scenario_from_dict  # noqa: E402
+from .dynamics import ModelSpec, build_model  # noqa: E402
+from .errors import InputError, SolverError  # noqa: E402
+from .params import Bird, Finger, Initial, Joints, Phase, Scenario, Shackle, Solver  # noqa: E402
+from .presets import PRESETS, preset  # noqa: E402
+from .results import Trajectory  # noqa: E402
+from .simulate import simulate  # noqa: E402
+
+__all__ = [
+    "Bird", "Finger", "Initial", "InputError", "Joints", "ModelSpec", "PRESETS", "Phase",
+    "Scenario", "Shackle", "Solver", "SolverError", "Trajectory", "build_model", "load_scenario",
+    "preset", "scenario_from_dict", "simulate", "__version__",
+]

@@ -1,0 +1,222 @@
+"""Scenario files (TOML) -> Scenario, and back. Degrees live only here (``*_deg`` keys).
+
+Every unknown key, missing field or bad value raises InputError naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+from .params import Bird, Finger, Initial, Joints, Phase, Scenario, Shackle, Solver, check_vec
+from .presets import preset
+
+_BIRD_KEYS = {"preset", "m", "L", "a", "b", "c", "phi5_deg", "I"}
+_JOINT_KEYS = {"law", "k", "damping", "rest_deg", "blend_deg"}
+_SHACKLE_KEYS = {"D", "theta_deg", "R"}
+_PHASE_KEYS = {"kind", "duration", "omega", "initial", "finger", "name"}
+_INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
+_FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "lever", "times", "values"}
+_SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps"}
+_TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver"}
+
+
+def _table(d: Any, where: str) -> dict:
+    if not isinstance(d, dict):
+        raise InputError(where, f"must be a table, got {type(d).__name__}")
+    return d
+
+
+def _check_keys(d: dict, allowed: set[str], where: str) -> None:
+    for k in d:
+        if k not in allowed:
+            raise InputError(f"{where}.{k}" if where else k,
+                             f"unknown key; allowed: {', '.join(sorted(allowed))}")
+
+
+def _require(d: dict, key: str, where: str):
+    if key not in d:
+        raise InputError(f"{where}.{key}" if where else key, "missing (required)")
+    return d[key]
+
+
+def _deg(xs, name: str, n: int | None = None):
+    if n is None:
+        return math.radians(_num(xs, name))
+    return tuple(math.radians(x) for x in check_vec(name, xs, n))
+
+
+def _num(x, name: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise InputError(name, f"must be a number, got {x!r}")
+    return float(x)
+
+
+def _bird(d: dict) -> Bird:
+    d = _table(d, "bird")
+    _check_keys(d, _BIRD_KEYS, "bird")
+    if "preset" in d:
+        base = preset(d["preset"])
+        kw = asdict(base)
+        kw["source"] = base.source
+    else:
+        for k in ("m", "L", "a", "b", "c", "phi5_deg"):
+            _require(d, k, "bird")
+        kw = {"name": "custom", "source": "user", "I": ()}
+    overridden = []
+    for k in ("m", "L", "I"):
+        if k in d:
+            kw[k] = tuple(d[k]) if isinstance(d[k], list) else d[k]
+            overridden.append(k)
+    for k in ("a", "b", "c"):
+        if k in d:
+            kw[k] = _num(d[k], f"bird.{k}")
+            overridden.append(k)
+    if "phi5_deg" in d:
+        kw["phi5"] = _deg(d["phi5_deg"], "bird.phi5_deg")
+        overridden.append("phi5")
+    if overridden and "preset" in d:
+        kw["source"] += f"; user overrides: {', '.join(overridden)}"
+        if "I" not in d and any(k in overridden for k in ("m", "L", "a", "b")):
+            kw["I"] = ()  # recompute default inertias from the new dimensions
+    return Bird(**kw)
+
+
+def _joints(d: dict) -> Joints:
+    d = _table(d, "joints")
+    _check_keys(d, _JOINT_KEYS, "joints")
+    kw: dict[str, Any] = {}
+    if "law" in d:
+        kw["law"] = d["law"]
+    for k in ("k", "damping"):
+        if k in d:
+            kw[k] = check_vec(f"joints.{k}", d[k], 4)
+    if "rest_deg" in d:
+        kw["rest"] = _deg(d["rest_deg"], "joints.rest_deg", 4)
+    if "blend_deg" in d:
+        kw["blend"] = _deg(d["blend_deg"], "joints.blend_deg")
+    return Joints(**kw)
+
+
+def _shackle(d: dict) -> Shackle:
+    d = _table(d, "shackle")
+    _check_keys(d, _SHACKLE_KEYS, "shackle")
+    kw: dict[str, Any] = {}
+    if "D" in d:
+        kw["D"] = _num(d["D"], "shackle.D")
+    if "theta_deg" in d:
+        kw["theta"] = _deg(d["theta_deg"], "shackle.theta_deg")
+    if "R" in d:
+        kw["R"] = _num(d["R"], "shackle.R")
+    return Shackle(**kw)
+
+
+def _finger(d: dict, where: str) -> Finger:
+    d = _table(d, where)
+    _check_keys(d, _FINGER_KEYS, where)
+    kw: dict[str, Any] = {"profile": d.get("profile", "half-sine")}
+    for k in ("peak", "start", "duration"):
+        if k in d:
+            kw[k] = _num(d[k], f"{where}.{k}")
+    if "direction_deg" in d:
+        kw["direction"] = _deg(d["direction_deg"], f"{where}.direction_deg")
+    if "lever" in d:
+        kw["lever"] = check_vec(f"{where}.lever", d["lever"], 2)
+    for k in ("times", "values"):
+        if k in d:
+            if not isinstance(d[k], list):
+                raise InputError(f"{where}.{k}", "must be a list of numbers")
+            kw[k] = tuple(_num(x, f"{where}.{k}") for x in d[k])
+    if kw["profile"] == "table" and len(kw.get("times", ())) != len(kw.get("values", ())):
+        raise InputError(f"{where}.values", "must have as many entries as times")
+    try:
+        return Finger(**kw)
+    except InputError as e:
+        raise InputError(e.field.replace("finger", where, 1), e.message) from None
+
+
+def _initial(d: dict, where: str) -> Initial:
+    d = _table(d, where)
+    _check_keys(d, _INITIAL_KEYS, where)
+    kw: dict[str, Any] = {"phi": _deg(_require(d, "phi_deg", where), f"{where}.phi_deg", 4)}
+    if "dphi" in d:
+        kw["dphi"] = check_vec(f"{where}.dphi", d["dphi"], 4)
+    if "phi_e_deg" in d:
+        kw["phi_e"] = _deg(d["phi_e_deg"], f"{where}.phi_e_deg")
+    if "J5" in d:
+        kw["J5"] = check_vec(f"{where}.J5", d["J5"], 2)
+    return Initial(**kw)
+
+
+def _phase(d: dict, i: int) -> Phase:
+    where = f"phase[{i}]"
+    d = _table(d, where)
+    _check_keys(d, _PHASE_KEYS, where)
+    kw: dict[str, Any] = {"kind": _require(d, "kind", where),
+                          "duration": _num(_require(d, "duration", where), f"{where}.duration")}
+    if "omega" in d:
+        kw["omega"] = _num(d["omega"], f"{where}.omega")
+    if "name" in d:
+        kw["name"] = str(d["name"])
+    if "initial" in d:
+        kw["initial"] = _initial(d["initial"], f"{where}.initial")
+    if "finger" in d:
+        kw["finger"] = _finger(d["finger"], f"{where}.finger")
+    try:
+        return Phase(**kw)
+    except InputError as e:
+        raise InputError(e.field.replace("phase", where, 1), e.message) from None
+
+
+def _solver(d: dict) -> Solver:
+    d = _table(d, "solver")
+    _check_keys(d, _SOLVER_KEYS, "solver")
+    return Solver(**{k: _num(v, f"solver.{k}") for k, v in d.items()})
+
+
+def scenario_from_dict(d: dict) -> Scenario:
+    """Build a Scenario from the parsed TOML tables."""
+    _check_keys(d, _TOP_KEYS, "")
+    phases = d.get("phase", [])
+    if not isinstance(phases, list) or not phases:
+        raise InputError("phase", "missing: give at least one [[phase]] table")
+    ph = tuple(_phase(p, i) for i, p in enumerate(phases))
+    names = [p.name for p in ph]
+    if len(set(names)) != len(names):
+        # keep names unique so phase columns are unambiguous
+        ph = tuple(replace(p, name=f"{p.name}#{i}") if names.count(p.name) > 1 else p
+                   for i, p in enumerate(ph))
+    kw: dict[str, Any] = {
+        "bird": _bird(_require(d, "bird", "")),
+        "joints": _joints(d.get("joints", {})),
+        "shackle": _shackle(d.get("shackle", {})),
+        "phases": ph,
+        "solver": _solver(d.get("solver", {})),
+        "title": str(d.get("title", "")),
+    }
+    if "g" in d:
+        kw["g"] = _num(d["g"], "g")
+    return Scenario(**kw)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a TOML scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise InputError(str(path), f"cannot read: {e.strerror}") from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(str(path), f"not valid TOML: {e}") from None
+    return scenario_from_dict(d)
+
+
+def scenario_to_dict(s: Scenario) -> dict:
+    """The resolved scenario in SI units (angles in rad), for summary.json."""
+    return asdict(s)

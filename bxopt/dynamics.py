@@ -1,0 +1,309 @@
+"""Energies -> constrained Lagrange DAE by automatic differentiation (CasADi SX).
+
+Equations (3-1): d/dt dT/dqd - dT/dq + dV/dq + dDr/dqd = Q + G^T lam, with the
+constraints C(q, t) = 0 of the active mode and G = dC/dq. Nothing of Tables 3-1 to
+3-4 is typed in: M, the velocity-product terms, dV/dq, G and the constraint
+derivatives all come from CasADi's AD of T, V, Dr and C.
+
+Index reduction (stated): index 1 with Baumgarte stabilization. The algebraic
+unknowns are z = [qdd, lam]; the algebraic equations are
+
+    M qdd - G^T lam - rhs(q, qd, t) = 0
+    Cdd + 2 alpha Cd + alpha^2 C = 0          (Cd, Cdd by AD, rheonomic terms included)
+
+which is index 1 because [[M, -G^T], [G, 0]] is regular (M is singular in phi4 alone,
+and phi4 moves phi_e through the constraints, where I4 > 0).
+
+Constraint form (stated): the toe constraint is Cartesian, J1 - D u(theta(t)) = 0,
+not the thesis's |J1|^2 = D^2, arg J1 = theta (2-13), so that lam[0:2] is the shackle's
+force on the toe in N directly. The hip cut J5 - J5(J1, phi, theta) = 0 gives lam[2:4],
+the force on the body through the hip (thesis F_c5 up to sign), and (2-16b) gives
+lam[4], the moment on the body through the hip.
+
+Time is normalized: the integrator runs s in [0, 1], physical t = T s with the phase
+duration T a parameter, so a phase's duration can be a decision variable later.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+
+from . import kinematics as kin
+from .laws import JOINT_LAWS, SHACKLE_LAWS, half_sine, table
+
+NQ = 9
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Build-time (structural) choices; everything numeric is a parameter p.
+
+    joint_law: name in ``bxopt.laws.JOINT_LAWS``.
+    finger: "half-sine" or "table" ("none" is a half-sine of zero peak).
+    n_table: number of table points when finger == "table".
+    mode: constraint set, a key of ``MODES``.
+    shackle_law: name in ``bxopt.laws.SHACKLE_LAWS``.
+    """
+
+    joint_law: str = "linear"
+    finger: str = "half-sine"
+    n_table: int = 0
+    mode: str = "free"
+    shackle_law: str = "constant-rate"
+
+
+def param_names(spec: ModelSpec) -> tuple[str, ...]:
+    """Names of the entries of the parameter vector p, in order."""
+    names = ["T", "D", "theta0", "omega", "g", "alpha"]
+    names += [f"m{i}" for i in range(1, 5)] + [f"L{i}" for i in range(1, 5)]
+    names += ["phi5"] + [f"I{i}" for i in range(1, 5)]
+    names += [f"k{i}" for i in range(1, 5)] + [f"c{i}" for i in range(1, 5)]
+    names += [f"rest{i}" for i in range(1, 5)] + ["blend"]
+    names += ["F_dir", "F_dX", "F_dY"]
+    if spec.finger == "table":
+        names += [f"F_t{j}" for j in range(spec.n_table)] + [f"F_v{j}" for j in range(spec.n_table)]
+    else:
+        names += ["F_peak", "F_start", "F_dur"]
+    return tuple(names)
+
+
+#: Output channels: name -> unit. Forces are those ON the bird.
+CHANNELS: dict[str, str] = {
+    "theta": "rad",
+    **{f"J{i}{c}": "m" for i in range(1, 6) for c in "xy"},
+    **{n: "rad" for n in ("phi1", "phi2", "phi3", "phi4", "phi_e")},
+    **{f"d{n}": "rad/s" for n in ("phi1", "phi2", "phi3", "phi4", "phi_e")},
+    "V5x": "m/s", "V5y": "m/s",
+    "F_toe_x": "N", "F_toe_y": "N", "F_toe_t": "N", "F_toe_n": "N",
+    "F_body_x": "N", "F_body_y": "N", "M_body": "N m",
+    "tau1": "N m", "tau2": "N m", "tau3": "N m", "tau4": "N m",
+    "F_finger_x": "N", "F_finger_y": "N", "M_finger": "N m",
+    "T": "J", "V": "J", "W_diss": "J", "W_in": "J", "P_in": "W", "P_diss": "W",
+    "px": "kg m/s", "py": "kg m/s", "mom_res_x": "N", "mom_res_y": "N",
+    "C_res": "m", "Cd_res": "m/s",
+}
+
+
+class _Sym:
+    """Named symbols of p, accessed as attributes."""
+
+    def __init__(self, names):
+        self._names = names
+        self.vec = ca.SX.sym("p", len(names))
+        for j, n in enumerate(names):
+            setattr(self, n, self.vec[j])
+
+    def __getitem__(self, n):
+        return getattr(self, n)
+
+
+def _constraints_free(q, th, P):
+    """Free chain (no body contact): toe pinned, hip cut, orientation (2-13, 2-16a,b)."""
+    J1 = q[0:2]
+    phi = kin.q_phi(q)
+    L = [P.L1, P.L2, P.L3, P.L4]
+    J5k = kin.joints(J1, th, phi, L)[4]
+    return ca.vertcat(J1 - kin.toe_position(P.D, th), q[2:4] - J5k,
+                      q[kin.PHIE_IDX] - kin.body_orientation(th, phi, P.phi5))
+
+
+#: Constraint sets per mode: name -> (builder, number of constraints).
+MODES = {"free": (_constraints_free, 5)}
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A built model: CasADi Functions only, so it pickles and ships to workers.
+
+    dae: (t=s, x, z, p, u) -> (ode, alg, quad) in normalized time s (x = [q, qd], z = [qdd, lam]).
+    init: (phi, dphi, p) -> x at s = 0 on the constraint manifold (position and velocity).
+    z_init: (x, p, s) -> z solving the (linear in z) algebraic equations.
+    out: (x, z, p, s, W) -> channel values (CHANNELS order), W = quadratures [W_diss, W_in].
+    resid: (x, p, s) -> (C, Cd), constraint residuals.
+    """
+
+    spec: ModelSpec
+    names: tuple[str, ...]
+    nz: int
+    dae: ca.Function
+    init: ca.Function
+    z_init: ca.Function
+    out: ca.Function
+    resid: ca.Function
+
+    def index(self, name: str) -> int:
+        """Position of parameter ``name`` in p."""
+        return self.names.index(name)
+
+    @property
+    def nx(self) -> int:
+        return 2 * NQ
+
+    def integrator(self, grid: tuple[float, ...], reltol: float, abstol: float,
+                   max_steps: int = 20000) -> ca.Function:
+        """An IDAS integrator over the normalized grid (cached per grid and tolerances)."""
+        return _integrator(self, tuple(grid), float(reltol), float(abstol), int(max_steps))
+
+
+@lru_cache(maxsize=64)
+def _integrator(model: Model, grid, reltol, abstol, max_steps):
+    opts = dict(reltol=reltol, abstol=abstol, max_num_steps=max_steps, calc_ic=True,
+                suppress_algebraic=True, linear_solver="csparse", ad_weight=0)
+    return ca.integrator("idas_" + model.spec.mode, "idas", model.dae, grid[0], list(grid[1:]), opts)
+
+
+@lru_cache(maxsize=16)
+def build_model(spec: ModelSpec = ModelSpec()) -> Model:
+    """Derive the DAE of ``spec`` by AD and wrap it in Functions (cached per spec)."""
+    names = param_names(spec)
+    P = _Sym(names)
+    q = ca.SX.sym("q", NQ)
+    v = ca.SX.sym("v", NQ)
+    s = ca.SX.sym("s")
+    t = P.T * s                                   # physical time of the phase, s
+    th = SHACKLE_LAWS[spec.shackle_law](t, P.theta0, P.omega)
+    L = [P.L1, P.L2, P.L3, P.L4]
+    m = [P.m1, P.m2, P.m3, P.m4]
+    I = [P.I1, P.I2, P.I3, P.I4]
+
+    def ddt(e):
+        """Total time derivative along (q, v), rheonomic part included."""
+        return ca.jtimes(e, q, v) + ca.jacobian(e, s) / P.T
+
+    # ---- positions of the mass points (2-5)-(2-8) and link angles
+    J1 = q[0:2]
+    phi = kin.q_phi(q)
+    Jl = kin.joints(J1, th, phi, L)               # leg joints from (J1, phi, theta)
+    psi = kin.link_angles(th, phi)
+    Pm = [(Jl[0] + Jl[1]) / 2, (Jl[1] + Jl[2]) / 2, (Jl[2] + Jl[3]) / 2]
+    J5 = q[2:4]
+    phie = q[kin.PHIE_IDX]
+
+    # ---- energies (3-2a-c); the shackle's own energy is prescribed and left out
+    Vm = [ddt(p) for p in Pm]
+    Tk = sum(0.5 * m[i] * ca.dot(Vm[i], Vm[i]) + 0.5 * I[i] * ddt(psi[i]) ** 2 for i in range(3))
+    Tk += 0.5 * m[3] * ca.dot(v[2:4], v[2:4]) + 0.5 * I[3] * v[kin.PHIE_IDX] ** 2
+    law = JOINT_LAWS[spec.joint_law]
+    k = [P.k1, P.k2, P.k3, P.k4]
+    c = [P.c1, P.c2, P.c3, P.c4]
+    rest = [P.rest1, P.rest2, P.rest3, P.rest4]
+    Vs = sum(law(i, phi[i], k[i], rest[i], P.blend) for i in range(4))
+    Vg = P.g * (sum(m[i] * Pm[i][1] for i in range(3)) + m[3] * J5[1])
+    V = Vg + Vs
+    dphi = [v[i] for i in kin.PHI_IDX]
+    Dr = sum(0.5 * c[i] * dphi[i] ** 2 for i in range(4))
+
+    # ---- finger load on the body centre (4-1)
+    if spec.finger == "table":
+        nt = spec.n_table
+        Fmag = table(t, [P[f"F_t{j}"] for j in range(nt)], [P[f"F_v{j}"] for j in range(nt)])
+    else:
+        Fmag = half_sine(t, P.F_peak, P.F_start, P.F_dur)
+    Fx = Fmag * ca.cos(P.F_dir)
+    Fy = Fmag * ca.sin(P.F_dir)
+    Mf = Fx * P.F_dY - Fy * P.F_dX
+    Q = ca.SX.zeros(NQ)
+    Q[2], Q[3], Q[kin.PHIE_IDX] = Fx, Fy, Mf
+
+    # ---- constraints of the mode
+    cfun, nc = MODES[spec.mode]
+    C = cfun(q, th, P)
+    G = ca.jacobian(C, q)
+    Cd = ddt(C)
+
+    # ---- Lagrange equations, index 1 with Baumgarte stabilization
+    a = ca.SX.sym("a", NQ)
+    lam = ca.SX.sym("lam", nc)
+    pm = ca.gradient(Tk, v)
+    M = ca.jacobian(pm, v)
+    rhs = Q - ca.gradient(V, q) - ca.gradient(Dr, v) + ca.gradient(Tk, q) \
+        - ca.mtimes(ca.jacobian(pm, q), v) - ca.jacobian(pm, s) / P.T
+    Cdd = ca.mtimes(ca.jacobian(Cd, q), v) + ca.mtimes(ca.jacobian(Cd, v), a) + ca.jacobian(Cd, s) / P.T
+    alg = ca.vertcat(ca.mtimes(M, a) - ca.mtimes(G.T, lam) - rhs,
+                     Cdd + 2 * P.alpha * Cd + P.alpha ** 2 * C)
+    x = ca.vertcat(q, v)
+    z = ca.vertcat(a, lam)
+
+    # ---- power: input = finger + shackle force at the moving toe + toe spring-damper
+    #      torque times the shackle rate (that joint is fixed to the shackle)
+    Ftoe = lam[0:2]
+    dth = ca.jacobian(th, s) / P.T
+    tau_toe = -ca.gradient(law(0, phi[0], k[0], rest[0], P.blend), q)[kin.PHI_IDX[0]] - c[0] * dphi[0]
+    P_in = ca.dot(Q, v) + ca.dot(Ftoe, ddt(J1)) + tau_toe * dth
+    P_diss = 2 * Dr
+    dae = ca.Function("dae", [s, x, z, P.vec, ca.SX(0, 1)],
+                      [P.T * ca.vertcat(v, a), alg, P.T * ca.vertcat(P_diss, P_in), ca.SX(0, 1)],
+                      ca.dyn_in(), ca.dyn_out())
+
+    # ---- consistent initial state from joint angles and rates at s = 0
+    phi0 = ca.SX.sym("phi0", 4)
+    dphi0 = ca.SX.sym("dphi0", 4)
+    q0 = ca.SX.zeros(NQ)
+    th0 = ca.substitute(th, s, 0)
+    J10 = kin.toe_position(P.D, th0)
+    J50 = kin.joints(J10, th0, [phi0[i] for i in range(4)], L)[4]
+    q0[0:2] = J10
+    q0[2:4] = J50
+    for j, i in enumerate(kin.PHI_IDX):
+        q0[i] = phi0[j]
+    q0[kin.PHIE_IDX] = kin.body_orientation(th0, [phi0[i] for i in range(4)], P.phi5)
+    # velocities: independent rates dphi given; the dependent ones from Cd = 0 (linear)
+    vq = ca.SX.sym("vq", NQ)
+    Cd0 = ca.substitute(ca.substitute(ca.substitute(Cd, v, vq), q, q0), s, 0)
+    dep = [0, 1, 2, 3, kin.PHIE_IDX]
+    vsub = ca.SX.zeros(NQ)
+    for j, i in enumerate(kin.PHI_IDX):
+        vsub[i] = dphi0[j]
+    vdep = ca.SX.sym("vdep", 5)
+    for j, i in enumerate(dep):
+        vsub[i] = vdep[j]
+    r = ca.substitute(Cd0, vq, vsub)
+    A = ca.jacobian(r, vdep)
+    b = ca.substitute(r, vdep, ca.SX.zeros(5))
+    vd = ca.solve(A, -b)                          # 5x5, symbolic solve is small
+    v0 = ca.substitute(vsub, vdep, vd)
+    init = ca.Function("init", [phi0, dphi0, P.vec], [ca.vertcat(q0, v0)], ["phi", "dphi", "p"], ["x0"])
+
+    # ---- z from x (the algebraic equations are linear in z)
+    Az = ca.jacobian(alg, z)
+    bz = ca.substitute(alg, z, ca.DM.zeros(z.shape[0]))
+    zfun_parts = ca.Function("zparts", [x, P.vec, s], [Az, bz])
+    xm, pmx, sm = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", P.vec.shape[0]), ca.MX.sym("s")
+    Azm, bzm = zfun_parts(xm, pmx, sm)
+    z_init = ca.Function("z_init", [xm, pmx, sm], [ca.solve(Azm, -bzm)], ["x", "p", "s"], ["z"])
+
+    # ---- output channels
+    W = ca.SX.sym("W", 2)
+    et = kin.u(th)
+    en = ca.vertcat(-ca.sin(th), ca.cos(th))
+    Qc = ca.mtimes(G.T, lam)                      # generalized constraint forces
+    mom = sum(m[i] * Vm[i] for i in range(3)) + m[3] * v[2:4]
+    dmom = ca.jtimes(mom, q, v) + ca.jtimes(mom, v, a) + ca.jacobian(mom, s) / P.T
+    mtot = m[0] + m[1] + m[2] + m[3]
+    mom_res = dmom - ca.vertcat(0, -mtot * P.g) - ca.vertcat(Fx, Fy) - Ftoe
+    Jall = kin.joints(J1, th, phi, L)
+    vals = {
+        "theta": th,
+        **{f"J{i + 1}{cc}": Jall[i][j] for i in range(5) for j, cc in enumerate("xy")},
+        "phi1": phi[0], "phi2": phi[1], "phi3": phi[2], "phi4": phi[3], "phi_e": phie,
+        "dphi1": dphi[0], "dphi2": dphi[1], "dphi3": dphi[2], "dphi4": dphi[3],
+        "dphi_e": v[kin.PHIE_IDX],
+        "V5x": v[2], "V5y": v[3],
+        "F_toe_x": Ftoe[0], "F_toe_y": Ftoe[1],
+        "F_toe_t": ca.dot(Ftoe, et), "F_toe_n": ca.dot(Ftoe, en),
+        "F_body_x": Qc[2], "F_body_y": Qc[3], "M_body": Qc[kin.PHIE_IDX],
+        "tau1": Qc[4], "tau2": Qc[5], "tau3": Qc[6], "tau4": Qc[8],
+        "F_finger_x": Fx, "F_finger_y": Fy, "M_finger": Mf,
+        "T": Tk, "V": V, "W_diss": W[0], "W_in": W[1], "P_in": P_in, "P_diss": P_diss,
+        "px": mom[0], "py": mom[1], "mom_res_x": mom_res[0], "mom_res_y": mom_res[1],
+        "C_res": ca.norm_inf(C), "Cd_res": ca.norm_inf(Cd),
+    }
+    assert list(vals) == list(CHANNELS)
+    out = ca.Function("out", [x, z, P.vec, s, W], [ca.vertcat(*vals.values())],
+                      ["x", "z", "p", "s", "W"], ["y"])
+    resid = ca.Function("resid", [x, P.vec, s], [C, Cd], ["x", "p", "s"], ["C", "Cd"])
+    return Model(spec=spec, names=names, nz=NQ + nc, dae=dae, init=init, z_init=z_init,
+                 out=out, resid=resid)

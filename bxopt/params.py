@@ -1,0 +1,303 @@
+"""Parameters: frozen, validated dataclasses in SI units (angles in rad).
+
+Every value has a provenance: a thesis table (see ``bxopt.presets``), a stated
+interpretation (docstrings here and ``docs/model.md``), or the user's scenario.
+Invalid values raise :class:`bxopt.errors.InputError` naming the field when built.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+from .errors import InputError
+
+#: Standard gravity, m/s^2 (the thesis uses g without printing its value).
+G_STANDARD = 9.81
+
+
+def _finite(name: str, x: float) -> float:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        raise InputError(name, f"must be a number, got {x!r}") from None
+    if not math.isfinite(x):
+        raise InputError(name, f"must be finite, got {x!r}")
+    return x
+
+
+def check_range(name: str, x: float, lo: float | None = None, hi: float | None = None,
+                lo_open: bool = False, hi_open: bool = False) -> float:
+    """Return ``float(x)`` or raise InputError naming ``name`` and the allowed range."""
+    x = _finite(name, x)
+    bad = (lo is not None and (x <= lo if lo_open else x < lo)) or (
+        hi is not None and (x >= hi if hi_open else x > hi))
+    if bad:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise InputError(name, f"must be in {left}{lo_s}, {hi_s}{right}, got {x:g}")
+    return x
+
+
+def check_vec(name: str, xs: Sequence[float], n: int, lo: float | None = None,
+              hi: float | None = None, lo_open: bool = False) -> tuple[float, ...]:
+    """Validate a length-``n`` vector elementwise."""
+    if isinstance(xs, (str, bytes)) or not hasattr(xs, "__len__"):
+        raise InputError(name, f"must be a list of {n} numbers, got {xs!r}")
+    if len(xs) != n:
+        raise InputError(name, f"must have {n} entries, got {len(xs)}")
+    return tuple(check_range(f"{name}[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
+
+
+@dataclass(frozen=True)
+class Bird:
+    """Lumped bird: foot, leg (shank), thigh as rods; body as a solid ellipsoid.
+
+    m: masses (m1 foot, m2 leg, m3 thigh, m4 body), kg.
+    L: lengths (L1 foot, L2 leg, L3 thigh, L4 hip-to-centre), m.
+    a, b, c: ellipsoid semi-axes, m (a major in the side view, b minor in the side
+        view, c minor in the plan view). Read as semi-axes: Table 4-1's medium bird
+        then has volume 4/3 pi a b c = 1.56e-3 m^3, a density of 1.03 t/m^3 for 1.6 kg.
+    phi5: fixed angle between L4 and the body's major axis, rad (never printed in the
+        thesis; presets derive it from Table 4-2, see ``bxopt.presets``).
+    I: centroidal moments of inertia about the axis normal to the XY plane, kg m^2
+        (I1..I3 of the rods, I4 of the body). Defaults: slender rods m L^2/12 and a
+        solid ellipsoid m4 (a^2 + b^2)/5.
+    """
+
+    m: tuple[float, float, float, float]
+    L: tuple[float, float, float, float]
+    a: float
+    b: float
+    c: float
+    phi5: float
+    I: tuple[float, float, float, float] = ()  # type: ignore[assignment]
+    name: str = "custom"
+    source: str = "user"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "m", check_vec("bird.m", self.m, 4, 0.0, lo_open=True))
+        object.__setattr__(self, "L", check_vec("bird.L", self.L, 4, 0.0, lo_open=True))
+        for k in ("a", "b", "c"):
+            object.__setattr__(self, k, check_range(f"bird.{k}", getattr(self, k), 0.0, lo_open=True))
+        if self.b > self.a:
+            raise InputError("bird.b", f"the side-view minor semi-axis must not exceed a = {self.a:g} m, got {self.b:g}")
+        object.__setattr__(self, "phi5", check_range("bird.phi5", self.phi5, -math.pi, math.pi))
+        if not self.I:
+            object.__setattr__(self, "I", default_inertia(self.m, self.L, self.a, self.b))
+        else:
+            object.__setattr__(self, "I", check_vec("bird.I", self.I, 4, 0.0, lo_open=True))
+
+    @property
+    def mass(self) -> float:
+        """Total bird mass, kg."""
+        return sum(self.m)
+
+
+def default_inertia(m: Sequence[float], L: Sequence[float], a: float, b: float) -> tuple[float, ...]:
+    """Slender rods (m L^2 / 12) and a solid ellipsoid about its c axis (m (a^2+b^2)/5), kg m^2."""
+    return (m[0] * L[0] ** 2 / 12, m[1] * L[1] ** 2 / 12, m[2] * L[2] ** 2 / 12,
+            m[3] * (a ** 2 + b ** 2) / 5)
+
+
+@dataclass(frozen=True)
+class Joints:
+    """Joint springs and dampers at toe (1), hock (2), knee (3), hip (4).
+
+    law: a name in ``bxopt.laws.JOINT_LAWS`` ("linear", "thesis").
+    k: linear stiffness, N m/rad (the "thesis" law uses only k1 and k4).
+    damping: viscous damping, N m s/rad (the thesis prints N-s/m, an erratum).
+    rest: rest angles phi_i0, rad; None means "the first phase's initial angles"
+        (the thesis never gives them), resolved by the scenario.
+    blend: width of the smooth joining of the "thesis" law's branches, rad.
+    """
+
+    law: str = "linear"
+    k: tuple[float, float, float, float] = (1.0, 0.8, 0.8, 0.1)
+    damping: tuple[float, float, float, float] = (0.05, 0.05, 0.05, 0.005)
+    rest: tuple[float, float, float, float] | None = None
+    blend: float = 0.02
+
+    def __post_init__(self) -> None:
+        from .laws import JOINT_LAWS
+
+        if self.law not in JOINT_LAWS:
+            raise InputError("joints.law", f"must be one of {sorted(JOINT_LAWS)}, got {self.law!r}")
+        object.__setattr__(self, "k", check_vec("joints.k", self.k, 4, 0.0))
+        object.__setattr__(self, "damping", check_vec("joints.damping", self.damping, 4, 0.0))
+        if self.rest is not None:
+            object.__setattr__(self, "rest", check_vec("joints.rest", self.rest, 4, -2 * math.pi, 2 * math.pi))
+        object.__setattr__(self, "blend", check_range("joints.blend", self.blend, 0.0, 1.0, lo_open=True))
+
+
+@dataclass(frozen=True)
+class Shackle:
+    """Shackle (pallet) geometry.
+
+    D: pivot-to-toe distance (gripping point), m.
+    theta: initial slope of the shackle plane against the X axis, rad.
+    R: rotation radius of the SF-2a turn (axis to pivot), m (used from SF-2a on).
+    """
+
+    D: float = 0.178
+    theta: float = math.radians(30.0)
+    R: float = 0.305
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "D", check_range("shackle.D", self.D, 0.0, 2.0, lo_open=True))
+        object.__setattr__(self, "theta", check_range("shackle.theta", self.theta, -math.pi / 2, math.pi / 2))
+        object.__setattr__(self, "R", check_range("shackle.R", self.R, 0.0, 5.0))
+
+
+@dataclass(frozen=True)
+class Finger:
+    """Finger load on the body centre (eq 4-1): |F|(t) along direction, moment from levers.
+
+    profile: a name in ``bxopt.laws.FINGER_PROFILES`` ("none", "half-sine", "table").
+    peak, start, duration: half-sine pulse, N, s, s (start relative to the phase start).
+    times, values: table profile, s and N, linear in between, zero outside.
+    direction: theta_c, rad from the X axis (4-1a).
+    lever: (dXc, dYc), m; M = Fx dYc - Fy dXc (4-1b), levers fixed in the global frame
+        as printed.
+    """
+
+    profile: str = "none"
+    peak: float = 0.0
+    start: float = 0.0
+    duration: float = 0.06
+    times: tuple[float, ...] = ()
+    values: tuple[float, ...] = ()
+    direction: float = math.radians(30.0)
+    lever: tuple[float, float] = (0.011, 0.03)
+
+    def __post_init__(self) -> None:
+        from .laws import FINGER_PROFILES
+
+        if self.profile not in FINGER_PROFILES:
+            raise InputError("finger.profile", f"must be one of {sorted(FINGER_PROFILES)}, got {self.profile!r}")
+        object.__setattr__(self, "peak", check_range("finger.peak", self.peak, 0.0, 1e4))
+        object.__setattr__(self, "start", check_range("finger.start", self.start, 0.0))
+        object.__setattr__(self, "duration", check_range("finger.duration", self.duration, 0.0, lo_open=True))
+        object.__setattr__(self, "direction", check_range("finger.direction", self.direction, -2 * math.pi, 2 * math.pi))
+        object.__setattr__(self, "lever", check_vec("finger.lever", self.lever, 2))
+        if self.profile == "table":
+            n = len(self.times)
+            if n < 2:
+                raise InputError("finger.times", "a table profile needs at least 2 points")
+            ts = check_vec("finger.times", self.times, n, 0.0)
+            vs = check_vec("finger.values", self.values, n, -1e4, 1e4)
+            if any(t1 <= t0 for t0, t1 in zip(ts, ts[1:])):
+                raise InputError("finger.times", "must be strictly increasing")
+            object.__setattr__(self, "times", ts)
+            object.__setattr__(self, "values", vs)
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Initial joint state of a phase: angles phi1..phi4 (rad) and rates (rad/s).
+
+    Optional checks: ``phi_e`` (rad) and ``J5`` (m) given by a table are compared
+    with the forward kinematics and refused if they disagree.
+    """
+
+    phi: tuple[float, float, float, float]
+    dphi: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    phi_e: float | None = None
+    J5: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "phi", check_vec("phase.initial.phi", self.phi, 4, -2 * math.pi, 2 * math.pi))
+        object.__setattr__(self, "dphi", check_vec("phase.initial.dphi", self.dphi, 4, -1e3, 1e3))
+        if self.phi_e is not None:
+            object.__setattr__(self, "phi_e", check_range("phase.initial.phi_e", self.phi_e, -2 * math.pi, 2 * math.pi))
+        if self.J5 is not None:
+            object.__setattr__(self, "J5", check_vec("phase.initial.J5", self.J5, 2, -2.0, 2.0))
+
+
+PHASE_KINDS = ("F1", "SF2b")
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One function of the machine.
+
+    kind: "F1" (fixed shackle at its slope, finger load) or "SF2b" (shackle turning
+        at ``omega`` about Z from the slope it has, up to vertical).
+    duration: s; an SF2b phase ends at vertical or after ``duration``, whichever first.
+    omega: shackle rate for SF2b, rad/s (> 0).
+    initial: the phase's initial joint state; None continues from the previous phase.
+    finger: the finger load (F1 only; SF2b has none, as in the thesis).
+    """
+
+    kind: str
+    duration: float
+    omega: float = 0.0
+    initial: Initial | None = None
+    finger: Finger = field(default_factory=Finger)
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in PHASE_KINDS:
+            raise InputError("phase.kind", f"must be one of {list(PHASE_KINDS)}, got {self.kind!r}")
+        object.__setattr__(self, "duration", check_range("phase.duration", self.duration, 0.0, 100.0, lo_open=True))
+        object.__setattr__(self, "omega", check_range("phase.omega", self.omega, -100.0, 100.0))
+        if self.kind == "SF2b" and self.omega <= 0:
+            raise InputError("phase.omega", f"an SF2b phase needs omega > 0 rad/s, got {self.omega:g}")
+        if self.kind == "F1" and self.omega != 0:
+            raise InputError("phase.omega", "an F1 phase has a fixed shackle; omega must be 0")
+        if self.kind == "SF2b" and self.finger.profile != "none":
+            raise InputError("phase.finger", "an SF2b phase has no finger load (the thesis's SF-2b)")
+        if not self.name:
+            object.__setattr__(self, "name", self.kind)
+
+
+@dataclass(frozen=True)
+class Solver:
+    """IDAS settings.
+
+    reltol, abstol: IDAS tolerances (abstol on positions m / angles rad and rates).
+    output_dt: largest spacing of the output grid, s (the grid ends exactly at the
+        phase's end).
+    baumgarte: alpha of the constraint stabilization C'' + 2 alpha C' + alpha^2 C = 0, 1/s.
+    max_steps: IDAS step limit per output interval.
+    """
+
+    reltol: float = 1e-8
+    abstol: float = 1e-10
+    output_dt: float = 1e-3
+    baumgarte: float = 20.0
+    max_steps: int = 20000
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "reltol", check_range("solver.reltol", self.reltol, 1e-14, 1e-2))
+        object.__setattr__(self, "abstol", check_range("solver.abstol", self.abstol, 1e-16, 1e-2))
+        object.__setattr__(self, "output_dt", check_range("solver.output_dt", self.output_dt, 1e-6, 0.1))
+        object.__setattr__(self, "baumgarte", check_range("solver.baumgarte", self.baumgarte, 0.0, 1e4))
+        ms = check_range("solver.max_steps", self.max_steps, 10, 1e8)
+        object.__setattr__(self, "max_steps", int(ms))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole run: bird, joints, shackle, phases in order, solver, gravity (m/s^2)."""
+
+    bird: Bird
+    joints: Joints
+    shackle: Shackle
+    phases: tuple[Phase, ...]
+    solver: Solver = field(default_factory=Solver)
+    g: float = G_STANDARD
+    title: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.phases:
+            raise InputError("phase", "a scenario needs at least one [[phase]]")
+        if self.phases[0].initial is None:
+            raise InputError("phase[0].initial", "the first phase needs an initial state")
+        object.__setattr__(self, "phases", tuple(self.phases))
+        object.__setattr__(self, "g", check_range("g", self.g, 0.0, 100.0))
+        if self.joints.rest is None:
+            object.__setattr__(self, "joints", replace(self.joints, rest=self.phases[0].initial.phi))

@@ -1,0 +1,156 @@
+"""Result types: a Trajectory with named channels and units, written as CSV and JSON."""
+
+from __future__ import annotations
+
+import csv
+import json
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class PhaseInfo:
+    """One simulated phase: name, kind, global start/end time (s) and solver statistics."""
+
+    name: str
+    kind: str
+    t_start: float
+    t_end: float
+    stats: dict = field(default_factory=dict)
+
+
+@dataclass
+class Trajectory:
+    """Samples of a run on the output grid.
+
+    t: global time, s, shape (n,). phase: phase name per sample, shape (n,); at a
+    phase boundary the end of one phase and the start of the next share a time.
+    channels: name -> array (n,), SI units in ``units``. ``status`` is "ok" or
+    "failed", with a human ``message``; a failed run keeps what it computed.
+    """
+
+    t: np.ndarray
+    phase: np.ndarray
+    channels: dict[str, np.ndarray]
+    units: dict[str, str]
+    phases: list[PhaseInfo]
+    status: str = "ok"
+    message: str = "ok"
+    scenario: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name == "t":
+            return self.t
+        try:
+            return self.channels[name]
+        except KeyError:
+            raise KeyError(f"no channel {name!r}; channels: {', '.join(self.channels)}") from None
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def select(self, phase: str) -> "Trajectory":
+        """The samples of one phase (by name)."""
+        k = self.phase == phase
+        return Trajectory(self.t[k], self.phase[k], {n: c[k] for n, c in self.channels.items()},
+                          self.units, [p for p in self.phases if p.name == phase],
+                          self.status, self.message, self.scenario)
+
+    def peak(self, name: str) -> tuple[float, float]:
+        """(max |channel|, time of it), in the channel's unit and s."""
+        y = np.abs(self[name])
+        j = int(np.nanargmax(y))
+        return float(y[j]), float(self.t[j])
+
+    def peaks(self) -> dict:
+        """Peak magnitudes of the force channels with their times."""
+        out = {}
+        mag = np.hypot(self["F_toe_x"], self["F_toe_y"])
+        j = int(np.nanargmax(mag))
+        out["F_toe"] = {"value": float(mag[j]), "t": float(self.t[j]), "unit": "N"}
+        for n in ("F_toe_t", "F_toe_n", "F_body_x", "F_body_y", "M_body",
+                  "tau1", "tau2", "tau3", "tau4"):
+            v, tt = self.peak(n)
+            out[n] = {"value": v, "t": tt, "unit": self.units[n]}
+        return out
+
+    def residuals(self) -> dict:
+        """Largest constraint, energy and momentum residuals over the run."""
+        return {
+            "C_max_m": float(np.nanmax(self["C_res"])),
+            "Cd_max_m_per_s": float(np.nanmax(self["Cd_res"])),
+            "energy_max_J": float(np.nanmax(np.abs(self["E_res"]))),
+            "momentum_max_N": float(np.nanmax(np.hypot(self["mom_res_x"], self["mom_res_y"]))),
+        }
+
+    def summary(self) -> dict:
+        """Peaks, residuals, per-phase solver statistics, versions and the scenario."""
+        import casadi
+
+        from . import __version__
+
+        return {
+            "status": self.status,
+            "message": self.message,
+            "samples": len(self),
+            "t_end": float(self.t[-1]) if len(self) else 0.0,
+            "peaks": self.peaks() if len(self) else {},
+            "residuals": self.residuals() if len(self) else {},
+            "phases": [p.__dict__ for p in self.phases],
+            "versions": {"bxopt": __version__, "casadi": casadi.__version__,
+                         "numpy": np.__version__, "python": platform.python_version()},
+            "scenario": self.scenario,
+        }
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write t, phase and every channel; the header names carry units, e.g. ``F_toe_x [N]``."""
+        path = Path(path)
+        names = list(self.channels)
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["t [s]", "phase"] + [f"{n} [{self.units[n]}]" for n in names])
+            cols = np.column_stack([self.channels[n] for n in names]) if names else np.zeros((len(self), 0))
+            for i in range(len(self)):
+                w.writerow([f"{self.t[i]:.9g}", self.phase[i]] + [f"{x:.9g}" for x in cols[i]])
+        return path
+
+    def write(self, out_dir: str | Path) -> dict[str, Path]:
+        """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        csv_path = self.to_csv(out / "trajectory.csv")
+        js = out / "summary.json"
+        js.write_text(json.dumps(self.summary(), indent=2, default=_jsonable))
+        return {"trajectory": csv_path, "summary": js}
+
+
+def _jsonable(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    return str(o)
+
+
+def concat(parts: list[Trajectory]) -> Trajectory:
+    """Join phase trajectories in order."""
+    if not parts:
+        raise ValueError("nothing to join")
+    first = parts[0]
+    return Trajectory(
+        t=np.concatenate([p.t for p in parts]),
+        phase=np.concatenate([p.phase for p in parts]),
+        channels={n: np.concatenate([p.channels[n] for p in parts]) for n in first.channels},
+        units=first.units,
+        phases=[ph for p in parts for ph in p.phases],
+        status=parts[-1].status, message=parts[-1].message, scenario=first.scenario,
+    )
