@@ -6,7 +6,7 @@ parameter of the built model. The CLI and scenario files use the same names.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import casadi as ca
 

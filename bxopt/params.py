@@ -8,8 +8,8 @@ Invalid values raise :class:`bxopt.errors.InputError` naming the field when buil
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Sequence
 
 from .errors import InputError
 
@@ -84,7 +84,8 @@ class Bird:
         for k in ("a", "b", "c"):
             object.__setattr__(self, k, check_range(f"bird.{k}", getattr(self, k), 0.0, lo_open=True))
         if self.b > self.a:
-            raise InputError("bird.b", f"the side-view minor semi-axis must not exceed a = {self.a:g} m, got {self.b:g}")
+            raise InputError("bird.b",
+                             f"the side-view minor semi-axis must not exceed a = {self.a:g} m, got {self.b:g}")
         object.__setattr__(self, "phi5", check_range("bird.phi5", self.phi5, -math.pi, math.pi))
         if not self.I:
             object.__setattr__(self, "I", default_inertia(self.m, self.L, self.a, self.b))
@@ -181,7 +182,8 @@ class Finger:
         object.__setattr__(self, "peak", check_range("finger.peak", self.peak, 0.0, 1e4))
         object.__setattr__(self, "start", check_range("finger.start", self.start, 0.0))
         object.__setattr__(self, "duration", check_range("finger.duration", self.duration, 0.0, lo_open=True))
-        object.__setattr__(self, "direction", check_range("finger.direction", self.direction, -2 * math.pi, 2 * math.pi))
+        object.__setattr__(self, "direction",
+                           check_range("finger.direction", self.direction, -2 * math.pi, 2 * math.pi))
         object.__setattr__(self, "lever", check_vec("finger.lever", self.lever, 2))
         if self.profile == "table":
             n = len(self.times)

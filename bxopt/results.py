@@ -56,7 +56,7 @@ class Trajectory:
     def ok(self) -> bool:
         return self.status == "ok"
 
-    def select(self, phase: str) -> "Trajectory":
+    def select(self, phase: str) -> Trajectory:
         """The samples of one phase (by name)."""
         k = self.phase == phase
         return Trajectory(self.t[k], self.phase[k], {n: c[k] for n, c in self.channels.items()},

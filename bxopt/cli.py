@@ -1,0 +1,93 @@
+"""Command line: thin layer from TOML to parameters to a job to files.
+
+Exit status: 0 ok, 2 bad input (one line on stderr, no traceback), 3 solver failure
+(the partial trajectory is still written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from .errors import InputError, SolverError
+
+
+def _err(msg: str, code: int) -> int:
+    print(f"bxopt: error: {msg}", file=sys.stderr)
+    return code
+
+
+def _write(traj, scenario, out: Path, plots: bool) -> list[Path]:
+    files = list(traj.write(out).values())
+    if plots and len(traj) > 1:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from .plotting import write_figures
+
+        files += write_figures(traj, scenario.bird, out)
+    return files
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .config import load_scenario
+    from .simulate import simulate
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    log = (lambda s: print(s, file=sys.stderr)) if not args.quiet else None
+    try:
+        traj = simulate(scenario, progress=log)
+    except SolverError as e:
+        if e.partial is not None:
+            _write(e.partial, scenario, out, plots=not args.no_plots)
+            print(f"bxopt: partial trajectory (to t = {e.partial.t[-1]:.6g} s) written to {out}", file=sys.stderr)
+        return _err(str(e), 3)
+    files = _write(traj, scenario, out, plots=not args.no_plots)
+    pk = traj.peaks()
+    res = traj.residuals()
+    print(f"peak shackle force {pk['F_toe']['value']:.3f} N at t = {pk['F_toe']['t']:.4f} s; "
+          f"max |C| {res['C_max_m']:.2e} m, energy residual {res['energy_max_J']:.2e} J")
+    for f in files:
+        print(f"wrote {f}")
+    return 0
+
+
+def cmd_presets(args: argparse.Namespace) -> int:
+    from .presets import PRESETS
+
+    for name, b in PRESETS.items():
+        m = ", ".join(f"{x:g}" for x in b.m)
+        L = ", ".join(f"{x * 1e3:g}" for x in b.L)
+        print(f"{name}: m = ({m}) kg; L = ({L}) mm; a, b, c = {b.a * 1e3:g}, {b.b * 1e3:g}, "
+              f"{b.c * 1e3:g} mm; phi5 = {math.degrees(b.phi5):.2f} deg; mass {b.mass:.3f} kg")
+        print(f"    source: {b.source}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="bxopt", description="Shackle-force simulation of live-broiler transfer.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("simulate", help="simulate a scenario file, write trajectory.csv, summary.json, plots")
+    s.add_argument("scenario", help="scenario TOML file")
+    s.add_argument("--out", default="out", help="output directory (default: out)")
+    s.add_argument("--no-plots", action="store_true", help="skip the figures")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("presets", help="list the bird presets with their sources")
+    p.set_defaults(func=cmd_presets)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as e:
+        return _err(str(e), 2)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

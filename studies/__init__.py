@@ -1,0 +1,1 @@
+"""Studies: one script per thesis section or design question, each writing to results/<study>/."""

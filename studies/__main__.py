@@ -1,0 +1,26 @@
+"""``python -m studies``: the main job, every study writing into results/."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from . import core_cases
+
+STUDIES = {"core_cases": core_cases}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="Run the bxopt studies and write results/.")
+    ap.add_argument("--only", nargs="*", choices=sorted(STUDIES), help="run only these studies")
+    ap.add_argument("--results", default="results", help="results directory (default: results)")
+    a = ap.parse_args()
+    for name in a.only or STUDIES:
+        t0 = time.perf_counter()
+        print(f"== {name}")
+        STUDIES[name].main(f"{a.results}/{name}")
+        print(f"== {name} done in {time.perf_counter() - t0:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
