@@ -67,6 +67,15 @@ def cmd_presets(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_damping(args: argparse.Namespace) -> int:
+    from .damping import damping_ratio, log_decrement
+
+    delta = log_decrement(args.x1, args.xn, args.n)
+    zeta = damping_ratio(delta)
+    print(f"delta = ln(x1/xn)/(n-1) = {delta:.4f}; zeta = delta/sqrt(4 pi^2 + delta^2) = {zeta:.4f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bxopt", description="Shackle-force simulation of live-broiler transfer.")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -78,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_simulate)
     p = sub.add_parser("presets", help="list the bird presets with their sources")
     p.set_defaults(func=cmd_presets)
+    d = sub.add_parser("damping", help="log decrement and damping ratio from two peaks (Appendix A, eq. A-1)")
+    d.add_argument("x1", type=float, help="first peak amplitude (> 0, any unit)")
+    d.add_argument("xn", type=float, help="n-th peak amplitude (0 < xn < x1)")
+    d.add_argument("--n", type=int, default=2, help="peak index of xn, x1 being 1 (integer >= 2; default 2)")
+    d.set_defaults(func=cmd_damping)
     return ap
 
 

@@ -12,13 +12,15 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .params import Bird, Finger, Initial, Joints, Phase, Scenario, Shackle, Solver, check_vec
+from .params import Bird, Contact, Finger, Initial, Joints, Phase, Scenario, Shackle, Solver, check_vec
 from .presets import preset
 
 _BIRD_KEYS = {"preset", "m", "L", "a", "b", "c", "phi5_deg", "I"}
 _JOINT_KEYS = {"law", "k", "damping", "rest_deg", "blend_deg"}
 _SHACKLE_KEYS = {"D", "theta_deg", "R"}
-_PHASE_KEYS = {"kind", "duration", "omega", "initial", "finger", "name"}
+_PHASE_KEYS = {"kind", "duration", "omega", "initial", "finger", "name", "contact", "mu", "contact_params"}
+_CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "impact_duration", "min_dwell",
+                 "max_contacts"}
 _INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
 _FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "lever", "times", "values"}
 _SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps"}
@@ -166,6 +168,26 @@ def _phase(d: dict, i: int) -> Phase:
         kw["initial"] = _initial(d["initial"], f"{where}.initial")
     if "finger" in d:
         kw["finger"] = _finger(d["finger"], f"{where}.finger")
+    ckw: dict[str, Any] = {}
+    if "contact" in d:
+        ckw["model"] = d["contact"]
+    if "mu" in d:
+        ckw["mu"] = _num(d["mu"], f"{where}.mu")
+    if "contact_params" in d:
+        cp = _table(d["contact_params"], f"{where}.contact_params")
+        _check_keys(cp, _CONTACT_KEYS, f"{where}.contact_params")
+        for k, v in cp.items():
+            if k == "cap_moment":
+                if not isinstance(v, bool):
+                    raise InputError(f"{where}.contact_params.cap_moment", f"must be true or false, got {v!r}")
+                ckw[k] = v
+            else:
+                ckw[k] = _num(v, f"{where}.contact_params.{k}")
+    if ckw:
+        try:
+            kw["contact"] = Contact(**ckw)
+        except InputError as e:
+            raise InputError(e.field.replace("phase", where, 1), e.message) from None
     try:
         return Phase(**kw)
     except InputError as e:

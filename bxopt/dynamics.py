@@ -31,6 +31,7 @@ from functools import lru_cache
 
 import casadi as ca
 
+from . import contact as ct
 from . import kinematics as kin
 from .laws import JOINT_LAWS, SHACKLE_LAWS, half_sine, table
 
@@ -44,7 +45,8 @@ class ModelSpec:
     joint_law: name in ``bxopt.laws.JOINT_LAWS``.
     finger: "half-sine" or "table" ("none" is a half-sine of zero peak).
     n_table: number of table points when finger == "table".
-    mode: constraint set, a key of ``MODES``.
+    mode: a key of ``MODES``: "free" (no body contact), "slide" (rigid contact, the body
+        flattened and sliding) or "compliant" (the soft-tissue contact force).
     shackle_law: name in ``bxopt.laws.SHACKLE_LAWS``.
     """
 
@@ -57,11 +59,12 @@ class ModelSpec:
 
 def param_names(spec: ModelSpec) -> tuple[str, ...]:
     """Names of the entries of the parameter vector p, in order."""
-    names = ["T", "D", "theta0", "omega", "g", "alpha"]
+    names = ["T", "t_off", "D", "theta0", "omega", "g", "alpha"]
     names += [f"m{i}" for i in range(1, 5)] + [f"L{i}" for i in range(1, 5)]
-    names += ["phi5"] + [f"I{i}" for i in range(1, 5)]
+    names += ["phi5", "a", "b"] + [f"I{i}" for i in range(1, 5)]
     names += [f"k{i}" for i in range(1, 5)] + [f"c{i}" for i in range(1, 5)]
     names += [f"rest{i}" for i in range(1, 5)] + ["blend"]
+    names += ["mu", "eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c"]
     names += ["F_dir", "F_dX", "F_dY"]
     if spec.finger == "table":
         names += [f"F_t{j}" for j in range(spec.n_table)] + [f"F_v{j}" for j in range(spec.n_table)]
@@ -84,6 +87,7 @@ CHANNELS: dict[str, str] = {
     "T": "J", "V": "J", "W_diss": "J", "W_in": "J", "P_in": "W", "P_diss": "W",
     "px": "kg m/s", "py": "kg m/s", "mom_res_x": "N", "mom_res_y": "N",
     "C_res": "m", "Cd_res": "m/s",
+    "gap": "m", "N": "N", "F_fric": "N", "M_c": "N m", "v_slide": "m/s", "P_fric": "W", "contact": "1",
 }
 
 
@@ -110,8 +114,14 @@ def _constraints_free(q, th, P):
                       q[kin.PHIE_IDX] - kin.body_orientation(th, phi, P.phi5))
 
 
-#: Constraint sets per mode: name -> (builder, number of constraints).
-MODES = {"free": (_constraints_free, 5)}
+def _constraints_slide(q, th, P):
+    """Body flattened on the shackle and sliding: free chain + (2-14), (2-15)."""
+    return ca.vertcat(_constraints_free(q, th, P), ct.slide_constraints(q[2:4], q[kin.PHIE_IDX], th, P.b))
+
+
+#: Modes: name -> (constraint builder, number of constraints). "free" and "compliant"
+#: share the free chain's constraints (the compliant contact is an applied force).
+MODES = {"free": (_constraints_free, 5), "slide": (_constraints_slide, 7), "compliant": (_constraints_free, 5)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,6 +133,7 @@ class Model:
     z_init: (x, p, s) -> z solving the (linear in z) algebraic equations.
     out: (x, z, p, s, W) -> channel values (CHANNELS order), W = quadratures [W_diss, W_in].
     resid: (x, p, s) -> (C, Cd), constraint residuals.
+    mech: (x, p, s) -> (M, G, C, Ct, T, V, gap) for impact maps and projections.
     """
 
     spec: ModelSpec
@@ -133,6 +144,7 @@ class Model:
     z_init: ca.Function
     out: ca.Function
     resid: ca.Function
+    mech: ca.Function
 
     def index(self, name: str) -> int:
         """Position of parameter ``name`` in p."""
@@ -163,7 +175,7 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     q = ca.SX.sym("q", NQ)
     v = ca.SX.sym("v", NQ)
     s = ca.SX.sym("s")
-    t = P.T * s                                   # physical time of the phase, s
+    t = P.t_off + P.T * s                          # phase-local physical time, s
     th = SHACKLE_LAWS[spec.shackle_law](t, P.theta0, P.omega)
     L = [P.L1, P.L2, P.L3, P.L4]
     m = [P.m1, P.m2, P.m3, P.m4]
@@ -181,6 +193,8 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     Pm = [(Jl[0] + Jl[1]) / 2, (Jl[1] + Jl[2]) / 2, (Jl[2] + Jl[3]) / 2]
     J5 = q[2:4]
     phie = q[kin.PHIE_IDX]
+    dth = ca.jacobian(th, s) / P.T
+    et, en = ct.frame(th)
 
     # ---- energies (3-2a-c); the shackle's own energy is prescribed and left out
     Vm = [ddt(p) for p in Pm]
@@ -213,13 +227,49 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     C = cfun(q, th, P)
     G = ca.jacobian(C, q)
     Cd = ddt(C)
-
-    # ---- Lagrange equations, index 1 with Baumgarte stabilization
     a = ca.SX.sym("a", NQ)
     lam = ca.SX.sym("lam", nc)
+
+    # ---- contact (forces on the body; power from the moving surface; dissipation)
+    # Both contact models act through the patch centre Pc = J5 - b n below the body
+    # centre (the flattened body's contact point, assumption 2): a normal force N, a
+    # friction force Ff along e_t against the slip velocity of Pc relative to the
+    # turning surface, and a patch moment Mc. The generalized force of a force F at Pc
+    # is F on the J5 rows (Pc moves with J5 and with the surface's normal only).
+    gap = ct.gap(J5, phie, th, P.a, P.b)
+    Pc = J5 - P.b * en
+    v_slide = ca.dot(et, ddt(Pc) - ct.surface_velocity(Pc, dth))
+    Qc = ca.SX.zeros(NQ)                                         # applied contact forces
+    zero = ca.SX(0)
+    if spec.mode == "slide":
+        Nn, Mc = lam[5], lam[6]
+        Ff = -P.mu * Nn * ca.tanh(v_slide / P.eps_v)
+        Qc[2], Qc[3] = Ff * et[0], Ff * et[1]
+        Gc = ca.jacobian(C[5:7], q)
+        P_c_diss = -Ff * v_slide
+        P_c_in = ca.dot(ca.mtimes(Gc.T, lam[5:7]), v) + ca.dot(Qc, v) + P_c_diss
+        contact_flag = ca.SX(1)
+    elif spec.mode == "compliant":
+        dphie = v[kin.PHIE_IDX]
+        pen = ct.ramp(-gap, P.w_c)                               # penetration, m (C1, 0 when apart)
+        Nn = ct.ramp(P.k_n * pen - P.c_n * ct.ramp(pen, P.w_c) / (pen + P.w_c) * ddt(gap), 1e-3)
+        Ff = -P.mu * Nn * ca.tanh(v_slide / P.eps_v)
+        M0 = -(P.k_rot * (phie - th) + P.c_rot * (dphie - dth))
+        cap = Nn * P.a + 1e-9                                    # the patch's moment capacity
+        Mc = ca.if_else(P.cap_moment > 0.5, cap * ca.tanh(M0 / cap), Nn / (Nn + 1e-3) * M0)
+        F = Nn * en + Ff * et
+        Qc[2], Qc[3], Qc[kin.PHIE_IDX] = F[0], F[1], Mc
+        P_c_diss = -(ca.dot(F, ddt(Pc) - ct.surface_velocity(Pc, dth)) + Mc * (dphie - dth))
+        P_c_in = ca.dot(Qc, v) + P_c_diss
+        contact_flag = ca.if_else(gap < 0, 1, 0)
+    else:
+        Nn = Ff = Mc = P_c_in = P_c_diss = zero
+        contact_flag = ca.SX(0)
+
+    # ---- Lagrange equations, index 1 with Baumgarte stabilization
     pm = ca.gradient(Tk, v)
     M = ca.jacobian(pm, v)
-    rhs = Q - ca.gradient(V, q) - ca.gradient(Dr, v) + ca.gradient(Tk, q) \
+    rhs = Q + Qc - ca.gradient(V, q) - ca.gradient(Dr, v) + ca.gradient(Tk, q) \
         - ca.mtimes(ca.jacobian(pm, q), v) - ca.jacobian(pm, s) / P.T
     Cdd = ca.mtimes(ca.jacobian(Cd, q), v) + ca.mtimes(ca.jacobian(Cd, v), a) + ca.jacobian(Cd, s) / P.T
     alg = ca.vertcat(ca.mtimes(M, a) - ca.mtimes(G.T, lam) - rhs,
@@ -228,17 +278,17 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     z = ca.vertcat(a, lam)
 
     # ---- power: input = finger + shackle force at the moving toe + toe spring-damper
-    #      torque times the shackle rate (that joint is fixed to the shackle)
+    #      torque times the shackle rate (that joint is fixed to the shackle) + the
+    #      contact's work from the moving surface; dissipation = dampers + contact losses
     Ftoe = lam[0:2]
-    dth = ca.jacobian(th, s) / P.T
     tau_toe = -ca.gradient(law(0, phi[0], k[0], rest[0], P.blend), q)[kin.PHI_IDX[0]] - c[0] * dphi[0]
-    P_in = ca.dot(Q, v) + ca.dot(Ftoe, ddt(J1)) + tau_toe * dth
-    P_diss = 2 * Dr
+    P_in = ca.dot(Q, v) + ca.dot(Ftoe, v[0:2]) + tau_toe * dth + P_c_in
+    P_diss = 2 * Dr + P_c_diss
     dae = ca.Function("dae", [s, x, z, P.vec, ca.SX(0, 1)],
                       [P.T * ca.vertcat(v, a), alg, P.T * ca.vertcat(P_diss, P_in), ca.SX(0, 1)],
                       ca.dyn_in(), ca.dyn_out())
 
-    # ---- consistent initial state from joint angles and rates at s = 0
+    # ---- consistent initial state from joint angles and rates at s = 0 (free chain)
     phi0 = ca.SX.sym("phi0", 4)
     dphi0 = ca.SX.sym("dphi0", 4)
     q0 = ca.SX.zeros(NQ)
@@ -250,9 +300,9 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     for j, i in enumerate(kin.PHI_IDX):
         q0[i] = phi0[j]
     q0[kin.PHIE_IDX] = kin.body_orientation(th0, [phi0[i] for i in range(4)], P.phi5)
-    # velocities: independent rates dphi given; the dependent ones from Cd = 0 (linear)
+    Cdf = ddt(_constraints_free(q, th, P))
     vq = ca.SX.sym("vq", NQ)
-    Cd0 = ca.substitute(ca.substitute(ca.substitute(Cd, v, vq), q, q0), s, 0)
+    Cd0 = ca.substitute(ca.substitute(ca.substitute(Cdf, v, vq), q, q0), s, 0)
     dep = [0, 1, 2, 3, kin.PHIE_IDX]
     vsub = ca.SX.zeros(NQ)
     for j, i in enumerate(kin.PHI_IDX):
@@ -275,16 +325,25 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     Azm, bzm = zfun_parts(xm, pmx, sm)
     z_init = ca.Function("z_init", [xm, pmx, sm], [ca.solve(Azm, -bzm)], ["x", "p", "s"], ["z"])
 
+    # ---- mechanics at a state, for impacts and projections: M, G, C, dC/dt (partial)
+    Ct = ca.jacobian(C, s) / P.T
+    mech = ca.Function("mech", [x, P.vec, s], [M, G, C, Ct, Tk, V, gap],
+                       ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"])
+
     # ---- output channels
     W = ca.SX.sym("W", 2)
-    et = kin.u(th)
-    en = ca.vertcat(-ca.sin(th), ca.cos(th))
-    Qc = ca.mtimes(G.T, lam)                      # generalized constraint forces
+    Qcon = ca.mtimes(G.T, lam)                    # generalized constraint forces
     mom = sum(m[i] * Vm[i] for i in range(3)) + m[3] * v[2:4]
     dmom = ca.jtimes(mom, q, v) + ca.jtimes(mom, v, a) + ca.jacobian(mom, s) / P.T
     mtot = m[0] + m[1] + m[2] + m[3]
-    mom_res = dmom - ca.vertcat(0, -mtot * P.g) - ca.vertcat(Fx, Fy) - Ftoe
+    F_contact = Nn * en + Ff * et if spec.mode != "free" else ca.SX.zeros(2)
+    mom_res = dmom - ca.vertcat(0, -mtot * P.g) - ca.vertcat(Fx, Fy) - Ftoe - F_contact
     Jall = kin.joints(J1, th, phi, L)
+    body_load = Qcon[[2, 3, kin.PHIE_IDX]]
+    if spec.mode == "slide":                      # the hip's share only, without the contact's
+        Gf = ca.jacobian(C[0:5], q)
+        body_load = ca.mtimes(Gf.T, lam[0:5])[[2, 3, kin.PHIE_IDX]]
+        Qcon = ca.mtimes(Gf.T, lam[0:5])
     vals = {
         "theta": th,
         **{f"J{i + 1}{cc}": Jall[i][j] for i in range(5) for j, cc in enumerate("xy")},
@@ -294,16 +353,18 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
         "V5x": v[2], "V5y": v[3],
         "F_toe_x": Ftoe[0], "F_toe_y": Ftoe[1],
         "F_toe_t": ca.dot(Ftoe, et), "F_toe_n": ca.dot(Ftoe, en),
-        "F_body_x": Qc[2], "F_body_y": Qc[3], "M_body": Qc[kin.PHIE_IDX],
-        "tau1": Qc[4], "tau2": Qc[5], "tau3": Qc[6], "tau4": Qc[8],
+        "F_body_x": body_load[0], "F_body_y": body_load[1], "M_body": body_load[2],
+        "tau1": Qcon[4], "tau2": Qcon[5], "tau3": Qcon[6], "tau4": Qcon[8],
         "F_finger_x": Fx, "F_finger_y": Fy, "M_finger": Mf,
         "T": Tk, "V": V, "W_diss": W[0], "W_in": W[1], "P_in": P_in, "P_diss": P_diss,
         "px": mom[0], "py": mom[1], "mom_res_x": mom_res[0], "mom_res_y": mom_res[1],
         "C_res": ca.norm_inf(C), "Cd_res": ca.norm_inf(Cd),
+        "gap": gap, "N": Nn, "F_fric": Ff, "M_c": Mc, "v_slide": v_slide, "P_fric": P_c_diss,
+        "contact": contact_flag,
     }
     assert list(vals) == list(CHANNELS)
     out = ca.Function("out", [x, z, P.vec, s, W], [ca.vertcat(*vals.values())],
                       ["x", "z", "p", "s", "W"], ["y"])
     resid = ca.Function("resid", [x, P.vec, s], [C, Cd], ["x", "p", "s"], ["C", "Cd"])
     return Model(spec=spec, names=names, nz=NQ + nc, dae=dae, init=init, z_init=z_init,
-                 out=out, resid=resid)
+                 out=out, resid=resid, mech=mech)

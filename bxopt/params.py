@@ -219,6 +219,69 @@ class Initial:
             object.__setattr__(self, "J5", check_vec("phase.initial.J5", self.J5, 2, -2.0, 2.0))
 
 
+@dataclass(frozen=True)
+class Contact:
+    """Body-shackle contact of a phase.
+
+    model: "none", "rigid" (touch-down event, plastic impact, flattened sliding with
+        Coulomb friction, release when N < 0) or "compliant" (soft-tissue patch force).
+    mu: Coulomb friction coefficient (not given in the thesis; 0.3 assumed).
+    eps_v: regularization velocity of the friction sign, m/s.
+    k_n, c_n: compliant normal stiffness (N/m) and damping (N s/m) of the soft tissue.
+        Defaults (stated assumptions; the thesis gives none): k_n = 2e4 N/m compresses
+        the medium bird ~0.8 mm under its weight; c_n = 360 N s/m is critical damping
+        2 sqrt(k_n m4) of the medium body on it.
+    k_rot, c_rot: flattening stiffness (N m/rad) and damping (N m s/rad) of the patch's
+        restoring moment, which saturates at the patch's capacity N a. Defaults (stated
+        assumptions): k_rot = 20 N m/rad flattens the medium body in ~15 ms
+        (sqrt(k_rot / I4) = 69 rad/s); c_rot = 0.6 N m s/rad is about critical.
+    cap_moment: cap the patch moment at N a (physical: the pressure cannot pull); False
+        leaves the spring-damper moment uncapped (a penalty form of the rigid model's
+        orientation constraint, which then is its limit for stiff contact).
+    w_c: rounding length of the compliant force law, m.
+    impact_duration: duration used to turn the rigid impact's impulse into the thesis's
+        average force (eq 3-18a), s; default the thesis's F-1 value 6.8 ms (§4.4).
+    min_dwell: after a touch-down, release is not checked for this long, s (Zeno guard).
+    max_contacts: after this many touch-downs in a phase the body is held in contact
+        (release disabled) and the summary says so (Zeno guard).
+    """
+
+    model: str = "none"
+    mu: float = 0.3
+    eps_v: float = 1e-3
+    k_n: float = 2e4
+    c_n: float = 360.0
+    k_rot: float = 20.0
+    c_rot: float = 0.6
+    cap_moment: bool = True
+    w_c: float = 1e-5
+    impact_duration: float = 6.8e-3
+    min_dwell: float = 1e-3
+    max_contacts: int = 20
+
+    def __post_init__(self) -> None:
+        from .contact import CONTACT_MODELS
+
+        if self.model not in CONTACT_MODELS:
+            raise InputError("phase.contact", f"must be one of {list(CONTACT_MODELS)}, got {self.model!r}")
+        object.__setattr__(self, "mu", check_range("phase.mu", self.mu, 0.0, 2.0))
+        object.__setattr__(self, "eps_v", check_range("phase.contact_params.eps_v", self.eps_v, 0.0, 1.0,
+                                                      lo_open=True))
+        object.__setattr__(self, "k_n", check_range("phase.contact_params.k_n", self.k_n, 0.0, 1e10,
+                                                    lo_open=True))
+        object.__setattr__(self, "c_n", check_range("phase.contact_params.c_n", self.c_n, 0.0, 1e8))
+        object.__setattr__(self, "k_rot", check_range("phase.contact_params.k_rot", self.k_rot, 0.0, 1e8))
+        object.__setattr__(self, "c_rot", check_range("phase.contact_params.c_rot", self.c_rot, 0.0, 1e6))
+        object.__setattr__(self, "w_c", check_range("phase.contact_params.w_c", self.w_c, 0.0, 1e-2,
+                                                    lo_open=True))
+        object.__setattr__(self, "impact_duration", check_range("phase.contact_params.impact_duration",
+                                                                self.impact_duration, 0.0, 1.0, lo_open=True))
+        object.__setattr__(self, "min_dwell", check_range("phase.contact_params.min_dwell", self.min_dwell,
+                                                          0.0, 1.0))
+        object.__setattr__(self, "max_contacts", int(check_range("phase.contact_params.max_contacts",
+                                                                 self.max_contacts, 1, 1000)))
+
+
 PHASE_KINDS = ("F1", "SF2b")
 
 
@@ -232,6 +295,7 @@ class Phase:
     omega: shackle rate for SF2b, rad/s (> 0).
     initial: the phase's initial joint state; None continues from the previous phase.
     finger: the finger load (F1 only; SF2b has none, as in the thesis).
+    contact: the body-shackle contact model and its parameters.
     """
 
     kind: str
@@ -240,6 +304,7 @@ class Phase:
     initial: Initial | None = None
     finger: Finger = field(default_factory=Finger)
     name: str = ""
+    contact: Contact = field(default_factory=Contact)
 
     def __post_init__(self) -> None:
         if self.kind not in PHASE_KINDS:

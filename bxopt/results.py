@@ -40,6 +40,7 @@ class Trajectory:
     status: str = "ok"
     message: str = "ok"
     scenario: dict = field(default_factory=dict)
+    events: list[dict] = field(default_factory=list)
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "t":
@@ -61,7 +62,8 @@ class Trajectory:
         k = self.phase == phase
         return Trajectory(self.t[k], self.phase[k], {n: c[k] for n, c in self.channels.items()},
                           self.units, [p for p in self.phases if p.name == phase],
-                          self.status, self.message, self.scenario)
+                          self.status, self.message, self.scenario,
+                          [e for e in self.events if e.get("phase") == phase])
 
     def peak(self, name: str) -> tuple[float, float]:
         """(max |channel|, time of it), in the channel's unit and s."""
@@ -87,6 +89,8 @@ class Trajectory:
             "C_max_m": float(np.nanmax(self["C_res"])),
             "Cd_max_m_per_s": float(np.nanmax(self["Cd_res"])),
             "energy_max_J": float(np.nanmax(np.abs(self["E_res"]))),
+            "energy_max_relative": float(np.nanmax(np.abs(self["E_res"])) / max(
+                np.nanmax(np.abs(self["T"])) + np.nanmax(np.abs(self["V"])), 1e-300)),
             "momentum_max_N": float(np.nanmax(np.hypot(self["mom_res_x"], self["mom_res_y"]))),
         }
 
@@ -104,6 +108,7 @@ class Trajectory:
             "peaks": self.peaks() if len(self) else {},
             "residuals": self.residuals() if len(self) else {},
             "phases": [p.__dict__ for p in self.phases],
+            "events": self.events,
             "versions": {"bxopt": __version__, "casadi": casadi.__version__,
                          "numpy": np.__version__, "python": platform.python_version()},
             "scenario": self.scenario,

@@ -1,8 +1,16 @@
-"""IDAS set-up, consistent initialization and the phase loop -> Trajectory.
+"""IDAS set-up, consistent initialization, the hybrid event loop and the phase loop.
 
 ``simulate(scenario)`` is a pure function from parameters to results: it builds (or
-takes from the cache) one model per structural spec, packs every number into the
-integrator's parameter vector p, and runs the phases in order.
+takes from the cache) one model per structural spec and mode, packs every number into
+the integrator's parameter vector p, and runs the phases in order.
+
+Hybrid runs (contact = "rigid") switch between the modes "free" and "slide". Events
+are located by our own root refinement on IDAS re-integrations, not by CasADi's event
+support (see docs/model.md: CasADi's transition maps cannot change the constraint set,
+fire on one crossing direction only, and need indicators free of z, while the release
+indicator N is a multiplier). A sign change of the indicator between two output points
+is bracketed and refined by the Illinois method, each trial integrating from the left
+output point with the same built integrator (time offset and length are parameters).
 """
 
 from __future__ import annotations
@@ -10,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,14 +31,26 @@ from .results import PhaseInfo, Trajectory, concat
 #: tables print J5 to 1 mm and angles to 0.01 deg, so 2 mm and 0.5 deg are generous.
 J5_CHECK_TOL = 2e-3
 PHIE_CHECK_TOL = math.radians(0.5)
+#: Event time tolerance, s (far below any output step), and the refinement's limit.
+EVENT_T_TOL = 1e-10
+EVENT_MAX_ITER = 60
+#: Newton tolerance of the flattening projection, m or rad.
+PROJECTION_TOL = 1e-13
+
+EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 
 
-def model_spec(scenario: Scenario, phase: Phase) -> ModelSpec:
-    """The structural spec a phase needs."""
+def model_spec(scenario: Scenario, phase: Phase, mode: str = "free") -> ModelSpec:
+    """The structural spec a phase needs in a given mode."""
     f = phase.finger
     if f.profile == "table":
-        return ModelSpec(joint_law=scenario.joints.law, finger="table", n_table=len(f.times))
-    return ModelSpec(joint_law=scenario.joints.law)
+        return ModelSpec(joint_law=scenario.joints.law, finger="table", n_table=len(f.times), mode=mode)
+    return ModelSpec(joint_law=scenario.joints.law, mode=mode)
+
+
+def phase_modes(phase: Phase) -> tuple[str, ...]:
+    """The modes a phase can be in, by its contact model."""
+    return {"none": ("free",), "rigid": ("free", "slide"), "compliant": ("compliant",)}[phase.contact.model]
 
 
 def phase_duration(phase: Phase, theta0: float) -> float:
@@ -43,11 +64,14 @@ def phase_duration(phase: Phase, theta0: float) -> float:
 
 
 def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T: float,
-                ) -> np.ndarray:
-    """The parameter vector p of ``model`` for one phase (SI units)."""
-    b, j, f = scenario.bird, scenario.joints, phase.finger
-    vals = {"T": T, "D": scenario.shackle.D, "theta0": theta0, "omega": phase.omega,
-            "g": scenario.g, "alpha": scenario.solver.baumgarte, "phi5": b.phi5, "blend": j.blend,
+                t_off: float = 0.0) -> np.ndarray:
+    """The parameter vector p of ``model`` for one phase (SI units); the integrator covers
+    phase-local times t_off .. t_off + T."""
+    b, j, f, c = scenario.bird, scenario.joints, phase.finger, phase.contact
+    vals = {"T": T, "t_off": t_off, "D": scenario.shackle.D, "theta0": theta0, "omega": phase.omega,
+            "g": scenario.g, "alpha": scenario.solver.baumgarte, "phi5": b.phi5, "a": b.a, "b": b.b,
+            "blend": j.blend, "mu": c.mu, "eps_v": c.eps_v, "k_n": c.k_n, "c_n": c.c_n, "k_rot": c.k_rot,
+            "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
             "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1]}
     for i in range(4):
         vals[f"m{i + 1}"] = b.m[i]
@@ -64,6 +88,14 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
         peak = f.peak if f.profile == "half-sine" else 0.0
         vals.update(F_peak=peak, F_start=f.start, F_dur=f.duration)
     return np.array([vals[n] for n in model.names], dtype=float)
+
+
+def with_interval(model: Model, p: np.ndarray, t_off: float, T: float) -> np.ndarray:
+    """p with the integration interval set to [t_off, t_off + T] (phase-local, s)."""
+    p = p.copy()
+    p[model.index("t_off")] = t_off
+    p[model.index("T")] = T
+    return p
 
 
 def output_grid(T: float, dt: float) -> np.ndarray:
@@ -102,120 +134,344 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
     r = F(x0=x0, z0=z0, p=p)
     wall = time.perf_counter() - t0
     X = np.hstack([x0[:, None], np.asarray(r["xf"])])
-    Z = np.hstack([z0[:, None], np.asarray(r["zf"])])
     W = np.hstack([np.zeros((2, 1)), np.asarray(r["qf"])])
     st = F.stats()
     stats = {"wall_s": wall, "nsteps": int(st.get("nsteps", 0)), "nfevals": int(st.get("nfevals", 0)),
              "nlinsetups": int(st.get("nlinsetups", 0)), "netfails": int(st.get("netfails", 0))}
-    return {"x": X.T, "z": Z.T, "W": W.T, "stats": stats}
+    return {"x": X.T, "W": W.T, "stats": stats}
 
 
 def _integrate_partial(model, p, x0, grid, reltol, abstol, max_steps, n_seg=16):
     """After a failure: integrate segment by segment to keep what succeeds.
 
-    Returns (result up to the last good grid point, time fraction where it failed).
+    Returns (result up to the last good grid point, the failing segment's bounds in s).
     """
     edges = np.unique(np.linspace(0, len(grid) - 1, n_seg + 1).astype(int))
-    xs, zs, ws = [x0[None, :]], [np.asarray(model.z_init(x0, p, grid[0])).ravel()[None, :]], [np.zeros((1, 2))]
+    xs, ws = [x0[None, :]], [np.zeros((1, 2))]
     x = x0
     wacc = np.zeros(2)
     for a, b in zip(edges[:-1], edges[1:]):
         try:
             r = integrate(model, p, x, grid[a:b + 1], reltol, abstol, max_steps)
         except RuntimeError:
-            return {"x": np.vstack(xs), "z": np.vstack(zs), "W": np.vstack(ws)}, grid[a], grid[b]
+            return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[a], grid[b]
         xs.append(r["x"][1:])
-        zs.append(r["z"][1:])
         ws.append(r["W"][1:] + wacc)
         wacc = wacc + r["W"][-1]
         x = r["x"][-1]
-    return {"x": np.vstack(xs), "z": np.vstack(zs), "W": np.vstack(ws)}, grid[-1], grid[-1]
+    return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[-1], grid[-1]
 
 
-def _channels(model: Model, p, grid, res) -> dict[str, np.ndarray]:
-    """Channels at the output points. z (accelerations, multipliers) is recomputed from x
-    by the exact KKT solve rather than taken from IDAS's interpolant, so the reported
-    forces satisfy the equations of motion of the reported state to round-off."""
-    n = res["x"].shape[0]
+def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np.ndarray) -> dict[str, np.ndarray]:
+    """Channels at the states ``x`` (n, nx) on ``grid`` (n,). z (accelerations,
+    multipliers) is recomputed from x by the exact KKT solve rather than taken from
+    IDAS's interpolant, so the reported forces satisfy the equations of motion of the
+    reported state to round-off."""
+    n = x.shape[0]
     P = np.tile(p[:, None], (1, n))
-    S = grid[None, :n]
-    Zx = model.z_init.map(n)(res["x"].T, P, S)
-    Y = np.asarray(model.out.map(n)(res["x"].T, Zx, P, S, res["W"].T))
+    S = np.asarray(grid)[None, :n]
+    Zx = model.z_init.map(n)(x.T, P, S)
+    Y = np.asarray(model.out.map(n)(x.T, Zx, P, S, W.T))
     return {name: Y[j] for j, name in enumerate(CHANNELS)}
 
 
-def _phase_trajectory(model, p, grid, res, phase, t_start, T, w_offset, stats, scenario_dict):
-    ch = _channels(model, p, grid, res)
+# --------------------------------------------------------------------------- events
+
+
+def impact(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x.
+
+    Generalized momentum balance M (v+ - v-) = G^T Lam with G v+ + dC/dt = 0 (moving
+    shackle included). Returns (x with v+, Lam: the impulses of every constraint, N s).
+    """
+    nq = x.size // 2
+    M, G, _, Ct, *_ = (np.asarray(o) for o in model.mech(x, p, s))
+    nc = G.shape[0]
+    K = np.block([[M, -G.T], [G, np.zeros((nc, nc))]])
+    rhs = np.concatenate([M @ x[nq:], -Ct.ravel()])
+    sol = np.linalg.solve(K, rhs)
+    return np.concatenate([x[:nq], sol[:nq]]), sol[nq:]
+
+
+def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
+    """The configuration nearest to x's on ``model``'s constraint set in the kinetic-energy
+    metric M(q-) (Newton iterations of the KKT system); the velocity is left as is."""
+    nq = x.size // 2
+    M0 = np.asarray(model.mech(x, p, s)[0])
+    y = x.copy()
+    for _ in range(50):
+        _, G, C, *_ = (np.asarray(o) for o in model.mech(y, p, s))
+        C = C.ravel()
+        if np.max(np.abs(C)) < PROJECTION_TOL:
+            return y
+        nc = G.shape[0]
+        K = np.block([[M0, G.T], [G, np.zeros((nc, nc))]])
+        dq = np.linalg.solve(K, np.concatenate([M0 @ (x[:nq] - y[:nq]), -C]))[:nq]
+        y[:nq] += dq
+    raise RuntimeError(f"flattening projection did not converge (|C| = {np.max(np.abs(C)):.2e})")
+
+
+@dataclass
+class _Segment:
+    mode: str
+    t: np.ndarray                 # phase-local times
+    ch: dict
+    x_end: np.ndarray
+    stats: dict = field(default_factory=dict)
+    loss_before: float = 0.0      # energy removed by the event that starts this segment, J
+
+
+def _indicator(model: Model, mode: str, x: np.ndarray, p: np.ndarray, s: float) -> float:
+    """Touch-down indicator (the gap, m) in "free"; release indicator (N, in N) in "slide"."""
+    if mode == "free":
+        return float(model.mech(x, p, s)[6])
+    z = np.asarray(model.z_init(x, p, s)).ravel()
+    return float(z[model.nx // 2 + 5])
+
+
+def _refine(model, mode, p, x_left, t_left, t_right, f_left, f_right, sol):
+    """Illinois root refinement of the indicator on (t_left, t_right]; returns (t*, x*)."""
+    a, b, fa, fb = t_left, t_right, f_left, f_right
+    xb = None
+    side = 0
+    for _ in range(EVENT_MAX_ITER):
+        tc = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+        if not a < tc < b:
+            tc = 0.5 * (a + b)
+        pc = with_interval(model, p, t_left, tc - t_left)
+        xc = integrate(model, pc, x_left, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["x"][-1]
+        fc = _indicator(model, mode, xc, pc, 1.0)
+        if fc < 0:
+            b, fb, xb = tc, fc, xc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = tc, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        if b - a < EVENT_T_TOL or fc == 0.0:
+            break
+    if xb is None:  # the right end itself
+        pc = with_interval(model, p, t_left, b - t_left)
+        xb = integrate(model, pc, x_left, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["x"][-1]
+    return b, xb
+
+
+def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
+               events: list, t_global0: float) -> tuple[list[_Segment], str]:
+    """Integrate one phase, switching modes at events. Returns the segments and end mode."""
+    sol = scenario.solver
+    out_t = T_end * output_grid(T_end, sol.output_dt)
+    segs: list[_Segment] = []
+    t_cur, x = 0.0, x0
+    n_touch = 0
+    release_after = 0.0
+    pending_loss = 0.0
+    contact = phase.contact
+    while True:
+        model = build_model(model_spec(scenario, phase, mode))
+        later = out_t[out_t > t_cur + 1e-12]
+        if later.size == 0:
+            break
+        Tseg = T_end - t_cur
+        grid = np.concatenate([[0.0], (later - t_cur) / Tseg])
+        grid[-1] = 1.0
+        p = pack_params(model, scenario, phase, theta0, Tseg, t_off=t_cur)
+        model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps)  # build errors are not IDAS's
+        try:
+            res = integrate(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+        except RuntimeError as e:
+            res, sa, sb = _integrate_partial(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+            n = res["x"].shape[0]
+            ch = channels(model, p, grid[:n], res["x"], res["W"])
+            segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, pending_loss))
+            raise _PhaseFailure(segs, t_global0 + t_cur + Tseg * sa, t_global0 + t_cur + Tseg * sb,
+                                _idas_reason(str(e)), mode) from None
+        tt = t_cur + Tseg * grid
+        ch = channels(model, p, grid, res["x"], res["W"])
+        # ---- look for the first event on the output grid
+        k_ev = None
+        if mode == "free" and "slide" in phase_modes(phase):
+            ind = ch["gap"]
+        elif mode == "slide" and n_touch < contact.max_contacts:
+            ind = np.where(tt >= release_after, ch["N"], 1.0)
+        else:
+            ind = None
+        if ind is not None:
+            neg = np.nonzero(ind[1:] < 0)[0]
+            if neg.size:
+                k_ev = int(neg[0]) + 1
+        if k_ev is None:
+            segs.append(_Segment(mode, tt, ch, res["x"][-1], res["stats"], pending_loss))
+            break
+        # ---- refine, keep the samples before the event and the pre-event state
+        k0 = k_ev - 1
+        t_ev, x_ev = _refine(model, mode, p, res["x"][k0], tt[k0], tt[k_ev], float(ind[k0]), float(ind[k_ev]),
+                             sol)
+        pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
+        W_ev = res["W"][k0] + integrate(model, pe, res["x"][k0], np.array([0.0, 1.0]), sol.reltol, sol.abstol,
+                                        sol.max_steps)["W"][-1]
+        ch_ev = channels(model, pe, np.array([1.0]), x_ev[None, :], W_ev[None, :])
+        seg_ch = {n: np.concatenate([ch[n][:k_ev], ch_ev[n]]) for n in ch}
+        segs.append(_Segment(mode, np.concatenate([tt[:k_ev], [t_ev]]), seg_ch, x_ev, res["stats"], pending_loss))
+        # ---- the transition
+        if mode == "free":
+            new = build_model(model_spec(scenario, phase, "slide"))
+            pn = pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev)
+            mech_pre = [np.asarray(o) for o in new.mech(x_ev, pn, 0.0)]
+            xf = project(new, x_ev, pn, 0.0)
+            xp, Lam = impact(new, xf, pn, 0.0)
+            mech_post = [np.asarray(o) for o in new.mech(xp, pn, 0.0)]
+            Tm, Vm = mech_pre[4].item(), mech_pre[5].item()
+            Tp, Vp = mech_post[4].item(), mech_post[5].item()
+            n_touch += 1
+            events.append({
+                "kind": "touchdown", "phase": phase.name, "t": t_global0 + t_ev,
+                "gap_at_event_m": float(ch_ev["gap"][0]),
+                "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
+                "centre_after_m": [float(xp[2]), float(xp[3])],
+                "flattening_rotation_rad": float(xf[7] - x_ev[7]),
+                "centre_velocity_before_m_per_s": [float(x_ev[11]), float(x_ev[12])],
+                "centre_velocity_after_m_per_s": [float(xp[11]), float(xp[12])],
+                "impulse_normal_Ns": float(Lam[5]), "impulse_moment_Nms": float(Lam[6]),
+                "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
+                "impact_duration_s": contact.impact_duration,
+                "avg_force_normal_N": float(Lam[5]) / contact.impact_duration,
+                "avg_force_toe_N": float(np.hypot(Lam[0], Lam[1])) / contact.impact_duration,
+                "T_before_J": Tm, "T_after_J": Tp, "kinetic_energy_lost_J": Tm - Tp,
+                "flattening_dV_J": Vp - Vm,
+                "energy_removed_J": (Tm + Vm) - (Tp + Vp),
+            })
+            x, mode = xp, "slide"
+            pending_loss = events[-1]["energy_removed_J"]
+            release_after = t_ev + contact.min_dwell
+            if n_touch >= contact.max_contacts:
+                events.append({"kind": "zeno_guard", "phase": phase.name, "t": t_global0 + t_ev,
+                               "note": f"{n_touch} touch-downs: release disabled for the rest of the phase"})
+        else:
+            events.append({"kind": "release", "phase": phase.name, "t": t_global0 + t_ev,
+                           "energy_removed_J": 0.0})
+            x, mode = x_ev, "free"
+            pending_loss = 0.0
+        t_cur = t_ev
+    return segs, mode
+
+
+class _PhaseFailure(Exception):
+    def __init__(self, segs, ta, tb, reason, mode):
+        super().__init__(reason)
+        self.segs, self.ta, self.tb, self.reason, self.mode = segs, ta, tb, reason, mode
+
+
+def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
+                            e_off: float, stats: dict, sdict: dict) -> Trajectory:
+    """Join a phase's segments: cumulative work, event losses and the energy residual."""
+    chs = []
+    w_acc = w_off.copy()
+    W_events = e_off
+    for j, sg in enumerate(segs):
+        ch = dict(sg.ch)
+        ch["W_diss"] = ch["W_diss"] + w_acc[0]
+        ch["W_in"] = ch["W_in"] + w_acc[1]
+        if j > 0:
+            W_events += sg.loss_before
+        ch["W_events"] = np.full(len(sg.t), W_events)
+        w_acc = np.array([ch["W_diss"][-1], ch["W_in"][-1]])
+        chs.append(ch)
+    ch = {n: np.concatenate([c[n] for c in chs]) for n in chs[0]}
     E = ch["T"] + ch["V"]
-    ch["E_res"] = E - E[0] + ch["W_diss"] - ch["W_in"]
-    ch["W_diss"] = ch["W_diss"] + w_offset[0]
-    ch["W_in"] = ch["W_in"] + w_offset[1]
-    n = len(ch["T"])
-    t = t_start + T * grid[:n]
+    ch["E_res"] = E - E[0] + (ch["W_diss"] - ch["W_diss"][0]) - (ch["W_in"] - ch["W_in"][0]) \
+        + (ch["W_events"] - ch["W_events"][0])
+    t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
-    units = dict(CHANNELS, E_res="J")
-    return Trajectory(t, np.array([phase.name] * n), ch, units, [info], scenario=scenario_dict)
+    units = dict(CHANNELS, **EXTRA_UNITS)
+    return Trajectory(t, np.array([phase.name] * len(t)), ch, units, [info], scenario=sdict)
 
 
 def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None) -> Trajectory:
     """Simulate all phases of ``scenario`` in order.
 
-    Each phase starts from its ``initial`` state, or else from the previous phase's end
-    (joint angles and joint rates kept; the shackle slope continues). Raises
-    InputError for inconsistent initial data and SolverError (with ``partial``) when
-    IDAS fails.
+    Each phase starts from its ``initial`` state, or else from the previous phase's end:
+    positions kept, and the velocities mapped by a plastic impact onto the new phase's
+    constraints (the shackle starting to turn jerks the toe; generalized momentum is kept
+    up to the constraint impulses). Raises InputError for inconsistent initial data and
+    SolverError (with ``partial``) when IDAS fails.
     """
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
-    sol = scenario.solver
     parts: list[Trajectory] = []
+    events: list[dict] = []
     theta0 = scenario.shackle.theta
     t_start = 0.0
     w_off = np.zeros(2)
-    prev = None
+    e_off = 0.0
+    x_prev, mode_prev = None, None
     for idx, phase in enumerate(scenario.phases):
-        model = build_model(model_spec(scenario, phase))
         T = phase_duration(phase, theta0)
-        p = pack_params(model, scenario, phase, theta0, T)
+        modes = phase_modes(phase)
         if phase.initial is not None:
-            phi, dphi = phase.initial.phi, phase.initial.dphi
-        else:
-            ch = prev.channels
-            phi = [ch[f"phi{i}"][-1] for i in range(1, 5)]
-            dphi = [ch[f"dphi{i}"][-1] for i in range(1, 5)]
-        x0 = np.asarray(model.init(phi, dphi, p)).ravel()
-        if phase.initial is not None:
+            mode = modes[0]
+            model = build_model(model_spec(scenario, phase, mode))
+            p = pack_params(model, scenario, phase, theta0, T)
+            x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, p)).ravel()
             _check_initial(phase, idx, x0)
-        grid = output_grid(T, sol.output_dt)
-        model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps)  # build errors are not IDAS failures
+            if phase.contact.model != "none":
+                g0 = float(model.mech(x0, p, 0.0)[6])
+                if g0 < 0:
+                    raise InputError(f"phase[{idx}].initial.phi_deg",
+                                     f"the body starts {-g0 * 1e3:.2f} mm inside the shackle surface; "
+                                     "choose angles with the body above it (gap >= 0)")
+        else:
+            mode = mode_prev if mode_prev in modes else modes[0]
+            model = build_model(model_spec(scenario, phase, mode))
+            p = pack_params(model, scenario, phase, theta0, T)
+            if mode == "slide":
+                x0 = project(model, x_prev, p, 0.0)
+            else:
+                x0 = x_prev
+            T_before = float(model.mech(x0, p, 0.0)[4])
+            x0, Lam = impact(model, x0, p, 0.0)
+            T_after = float(model.mech(x0, p, 0.0)[4])
+            events.append({"kind": "phase_start", "phase": phase.name, "t": t_start,
+                           "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
+                           "T_before_J": T_before, "T_after_J": T_after,
+                           "energy_removed_J": T_before - T_after,
+                           "note": "plastic map of the velocities onto the new phase's constraints"})
+        n_ev0 = len(events) - (phase.initial is None)
+        t0 = time.perf_counter()
         try:
-            res = integrate(model, p, x0, grid, sol.reltol, sol.abstol, sol.max_steps)
-        except RuntimeError as e:
-            res, s_fail_a, s_fail_b = _integrate_partial(model, p, x0, grid, sol.reltol, sol.abstol,
-                                                         sol.max_steps)
-            n_ok = res["x"].shape[0]
-            part = _phase_trajectory(model, p, grid[:n_ok], res, phase, t_start, T, w_off,
-                                     {"error": str(e).splitlines()[-1]}, sdict)
+            segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start)
+        except _PhaseFailure as f:
+            part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
             part.status = "failed"
-            reason = _idas_reason(str(e))
-            part.message = (f"IDAS failed in phase {phase.name} between t = {t_start + T * s_fail_a:.6g} s and "
-                            f"{t_start + T * s_fail_b:.6g} s: {reason}")
+            part.message = (f"IDAS failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
+                            f"{f.tb:.6g} s: {f.reason}")
             partial = concat(parts + [part])
-            raise SolverError(phase.name, t_start + T * s_fail_a, reason,
+            partial.events = events
+            raise SolverError(phase.name, f.ta, f.reason,
                               "loosen solver.reltol/abstol, raise solver.max_steps, or check the "
                               "initial state and the joint stiffness", partial) from None
-        part = _phase_trajectory(model, p, grid, res, phase, t_start, T, w_off, res["stats"], sdict)
+        wall = time.perf_counter() - t0
+        stats = {"wall_s": wall, "segments": len(segs),
+                 "nsteps": sum(sg.stats.get("nsteps", 0) for sg in segs),
+                 "nfevals": sum(sg.stats.get("nfevals", 0) for sg in segs),
+                 "events": len(events) - n_ev0}
+        part = _segments_to_trajectory(segs, phase, t_start, w_off, e_off, stats, sdict)
         parts.append(part)
         if progress:
-            st = res["stats"]
-            progress(f"phase {phase.name}: t = {part.t[0]:.4g}..{part.t[-1]:.4g} s, {st['nsteps']} steps, "
-                     f"{st['wall_s'] * 1e3:.1f} ms")
+            progress(f"phase {phase.name}: t = {part.t[0]:.4g}..{part.t[-1]:.4g} s, {stats['nsteps']} steps, "
+                     f"{stats['events']} events, {wall * 1e3:.1f} ms")
         w_off = np.array([part["W_diss"][-1], part["W_in"][-1]])
+        e_off = float(part["W_events"][-1])
         theta0 = float(part["theta"][-1])
         t_start = float(part.t[-1])
-        prev = part
-    return concat(parts)
+        x_prev, mode_prev = segs[-1].x_end, mode_end
+    traj = concat(parts)
+    traj.events = events
+    return traj
 
 
 def _idas_reason(msg: str) -> str:

@@ -44,4 +44,34 @@ def f1_then_sf2b(**solver) -> Scenario:
     return replace(s, phases=(s.phases[0], Phase(kind="SF2b", duration=0.12, omega=8.73)))
 
 
-__all__ = ["F1_TOML", "PHI_F1", "DEG", "f1", "sf2b", "conservative", "f1_then_sf2b", "Joints", "Solver"]
+__all__ = ["F1_TOML", "PHI_F1", "DEG", "f1", "sf2b", "conservative", "f1_then_sf2b", "Joints", "Solver",
+           "with_contact", "f1_rigid", "lift_and_land", "slide_conservative"]
+
+
+def with_contact(s: Scenario, model: str = "rigid", **kw) -> Scenario:
+    """Every phase of ``s`` with the given contact model and parameters."""
+    from bxopt.params import Contact
+
+    c = Contact(model=model, **kw)
+    return replace(s, phases=tuple(replace(p, contact=c) for p in s.phases))
+
+
+def f1_rigid(mu: float = 0.3, **solver) -> Scenario:
+    """Table 4-2 F-1 with the rigid contact: touch-down, impact, sliding."""
+    return with_contact(f1(**solver), "rigid", mu=mu)
+
+
+def lift_and_land(**solver) -> Scenario:
+    """F-1 with rigid contact and a second finger pulse at 0.12 s along the surface normal
+    (120 deg) that lifts the sliding body off; it lands again under gravity."""
+    s = f1(**solver)
+    fing = Finger(profile="half-sine", peak=20.0, start=0.12, duration=0.02, direction=120 * DEG, lever=(0.0, 0.0))
+    s = replace(s, phases=(replace(s.phases[0], duration=0.3, finger=fing),))
+    return with_contact(s, "rigid", mu=0.3)
+
+
+def slide_conservative(**solver) -> Scenario:
+    """No damping, no finger, fixed shackle, frictionless rigid contact."""
+    s = conservative(duration=0.25, **solver)
+    s = replace(s, phases=(replace(s.phases[0], initial=Initial(phi=PHI_F1)),))
+    return with_contact(s, "rigid", mu=0.0)
