@@ -33,7 +33,10 @@ import casadi as ca
 
 from . import contact as ct
 from . import kinematics as kin
+from .lagrange import Model, Sym, Terms, assemble, ddt_factory, init_from_angles
 from .laws import JOINT_LAWS, SHACKLE_LAWS, half_sine, table
+
+__all__ = ["CHANNELS", "Model", "ModelSpec", "build_model", "param_names"]
 
 NQ = 9
 
@@ -48,6 +51,7 @@ class ModelSpec:
     mode: a key of ``MODES``: "free" (no body contact), "slide" (rigid contact, the body
         flattened and sliding) or "compliant" (the soft-tissue contact force).
     shackle_law: name in ``bxopt.laws.SHACKLE_LAWS``.
+    plane: "XY" (F-1, SF-2b: this module) or "XZ" (SF-2a, the plan view: ``bxopt.plan``).
     """
 
     joint_law: str = "linear"
@@ -55,11 +59,16 @@ class ModelSpec:
     n_table: int = 0
     mode: str = "free"
     shackle_law: str = "constant-rate"
+    plane: str = "XY"
 
 
 def param_names(spec: ModelSpec) -> tuple[str, ...]:
     """Names of the entries of the parameter vector p, in order."""
-    names = ["T", "t_off", "D", "theta0", "omega", "g", "alpha"]
+    if spec.plane == "XZ":
+        from .plan import plan_param_names
+
+        return plan_param_names(spec)
+    names = ["T", "t_off", "D", "theta0", "omega", "g", "alpha", "R", "yaw"]
     names += [f"m{i}" for i in range(1, 5)] + [f"L{i}" for i in range(1, 5)]
     names += ["phi5", "a", "b"] + [f"I{i}" for i in range(1, 5)]
     names += [f"k{i}" for i in range(1, 5)] + [f"c{i}" for i in range(1, 5)]
@@ -88,20 +97,10 @@ CHANNELS: dict[str, str] = {
     "px": "kg m/s", "py": "kg m/s", "mom_res_x": "N", "mom_res_y": "N",
     "C_res": "m", "Cd_res": "m/s",
     "gap": "m", "N": "N", "F_fric": "N", "M_c": "N m", "v_slide": "m/s", "P_fric": "W", "contact": "1",
+    **{f"J{i}{c}": "m" for i in range(1, 6) for c in "XYZ"},
 }
-
-
-class _Sym:
-    """Named symbols of p, accessed as attributes."""
-
-    def __init__(self, names):
-        self._names = names
-        self.vec = ca.SX.sym("p", len(names))
-        for j, n in enumerate(names):
-            setattr(self, n, self.vec[j])
-
-    def __getitem__(self, n):
-        return getattr(self, n)
+#: Channels that are in-plane coordinates: (x, y) in the XY phases, (x, z) in SF-2a.
+PLANE_NOTE = "J*x, J*y are in-plane coordinates: (X, Y) in F-1/SF-2b, (X, Z) in SF-2a; J*X, J*Y, J*Z are global"
 
 
 def _constraints_free(q, th, P):
@@ -124,54 +123,21 @@ def _constraints_slide(q, th, P):
 MODES = {"free": (_constraints_free, 5), "slide": (_constraints_slide, 7), "compliant": (_constraints_free, 5)}
 
 
-@dataclass(frozen=True, eq=False)
-class Model:
-    """A built model: CasADi Functions only, so it pickles and ships to workers.
-
-    dae: (t=s, x, z, p, u) -> (ode, alg, quad) in normalized time s (x = [q, qd], z = [qdd, lam]).
-    init: (phi, dphi, p) -> x at s = 0 on the constraint manifold (position and velocity).
-    z_init: (x, p, s) -> z solving the (linear in z) algebraic equations.
-    out: (x, z, p, s, W) -> channel values (CHANNELS order), W = quadratures [W_diss, W_in].
-    resid: (x, p, s) -> (C, Cd), constraint residuals.
-    mech: (x, p, s) -> (M, G, C, Ct, T, V, gap) for impact maps and projections.
-    """
-
-    spec: ModelSpec
-    names: tuple[str, ...]
-    nz: int
-    dae: ca.Function
-    init: ca.Function
-    z_init: ca.Function
-    out: ca.Function
-    resid: ca.Function
-    mech: ca.Function
-
-    def index(self, name: str) -> int:
-        """Position of parameter ``name`` in p."""
-        return self.names.index(name)
-
-    @property
-    def nx(self) -> int:
-        return 2 * NQ
-
-    def integrator(self, grid: tuple[float, ...], reltol: float, abstol: float,
-                   max_steps: int = 20000) -> ca.Function:
-        """An IDAS integrator over the normalized grid (cached per grid and tolerances)."""
-        return _integrator(self, tuple(grid), float(reltol), float(abstol), int(max_steps))
+def to_global(x, y, yaw, R):
+    """Global (X, Y, Z) of a point (x, y) in the pallet's vertical plane after the pallet
+    has turned by ``yaw`` about the vertical axis at distance R behind the pivot."""
+    return (-R + (R + x) * ca.cos(yaw), y, (R + x) * ca.sin(yaw))
 
 
-@lru_cache(maxsize=64)
-def _integrator(model: Model, grid, reltol, abstol, max_steps):
-    opts = dict(reltol=reltol, abstol=abstol, max_num_steps=max_steps, calc_ic=True,
-                suppress_algebraic=True, linear_solver="csparse", ad_weight=0)
-    return ca.integrator("idas_" + model.spec.mode, "idas", model.dae, grid[0], list(grid[1:]), opts)
-
-
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=32)
 def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     """Derive the DAE of ``spec`` by AD and wrap it in Functions (cached per spec)."""
+    if spec.plane == "XZ":
+        from .plan import build_plan_model
+
+        return build_plan_model(spec)
     names = param_names(spec)
-    P = _Sym(names)
+    P = Sym(names)
     q = ca.SX.sym("q", NQ)
     v = ca.SX.sym("v", NQ)
     s = ca.SX.sym("s")
@@ -180,10 +146,7 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     L = [P.L1, P.L2, P.L3, P.L4]
     m = [P.m1, P.m2, P.m3, P.m4]
     I = [P.I1, P.I2, P.I3, P.I4]
-
-    def ddt(e):
-        """Total time derivative along (q, v), rheonomic part included."""
-        return ca.jtimes(e, q, v) + ca.jacobian(e, s) / P.T
+    ddt = ddt_factory(q, v, s, P.T)
 
     # ---- positions of the mass points (2-5)-(2-8) and link angles
     J1 = q[0:2]
@@ -225,8 +188,6 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     # ---- constraints of the mode
     cfun, nc = MODES[spec.mode]
     C = cfun(q, th, P)
-    G = ca.jacobian(C, q)
-    Cd = ddt(C)
     a = ca.SX.sym("a", NQ)
     lam = ca.SX.sym("lam", nc)
 
@@ -266,17 +227,6 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
         Nn = Ff = Mc = P_c_in = P_c_diss = zero
         contact_flag = ca.SX(0)
 
-    # ---- Lagrange equations, index 1 with Baumgarte stabilization
-    pm = ca.gradient(Tk, v)
-    M = ca.jacobian(pm, v)
-    rhs = Q + Qc - ca.gradient(V, q) - ca.gradient(Dr, v) + ca.gradient(Tk, q) \
-        - ca.mtimes(ca.jacobian(pm, q), v) - ca.jacobian(pm, s) / P.T
-    Cdd = ca.mtimes(ca.jacobian(Cd, q), v) + ca.mtimes(ca.jacobian(Cd, v), a) + ca.jacobian(Cd, s) / P.T
-    alg = ca.vertcat(ca.mtimes(M, a) - ca.mtimes(G.T, lam) - rhs,
-                     Cdd + 2 * P.alpha * Cd + P.alpha ** 2 * C)
-    x = ca.vertcat(q, v)
-    z = ca.vertcat(a, lam)
-
     # ---- power: input = finger + shackle force at the moving toe + toe spring-damper
     #      torque times the shackle rate (that joint is fixed to the shackle) + the
     #      contact's work from the moving surface; dissipation = dampers + contact losses
@@ -284,66 +234,33 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     tau_toe = -ca.gradient(law(0, phi[0], k[0], rest[0], P.blend), q)[kin.PHI_IDX[0]] - c[0] * dphi[0]
     P_in = ca.dot(Q, v) + ca.dot(Ftoe, v[0:2]) + tau_toe * dth + P_c_in
     P_diss = 2 * Dr + P_c_diss
-    dae = ca.Function("dae", [s, x, z, P.vec, ca.SX(0, 1)],
-                      [P.T * ca.vertcat(v, a), alg, P.T * ca.vertcat(P_diss, P_in), ca.SX(0, 1)],
-                      ca.dyn_in(), ca.dyn_out())
 
     # ---- consistent initial state from joint angles and rates at s = 0 (free chain)
-    phi0 = ca.SX.sym("phi0", 4)
-    dphi0 = ca.SX.sym("dphi0", 4)
-    q0 = ca.SX.zeros(NQ)
     th0 = ca.substitute(th, s, 0)
-    J10 = kin.toe_position(P.D, th0)
-    J50 = kin.joints(J10, th0, [phi0[i] for i in range(4)], L)[4]
-    q0[0:2] = J10
-    q0[2:4] = J50
-    for j, i in enumerate(kin.PHI_IDX):
-        q0[i] = phi0[j]
-    q0[kin.PHIE_IDX] = kin.body_orientation(th0, [phi0[i] for i in range(4)], P.phi5)
-    Cdf = ddt(_constraints_free(q, th, P))
-    vq = ca.SX.sym("vq", NQ)
-    Cd0 = ca.substitute(ca.substitute(ca.substitute(Cdf, v, vq), q, q0), s, 0)
-    dep = [0, 1, 2, 3, kin.PHIE_IDX]
-    vsub = ca.SX.zeros(NQ)
-    for j, i in enumerate(kin.PHI_IDX):
-        vsub[i] = dphi0[j]
-    vdep = ca.SX.sym("vdep", 5)
-    for j, i in enumerate(dep):
-        vsub[i] = vdep[j]
-    r = ca.substitute(Cd0, vq, vsub)
-    A = ca.jacobian(r, vdep)
-    b = ca.substitute(r, vdep, ca.SX.zeros(5))
-    vd = ca.solve(A, -b)                          # 5x5, symbolic solve is small
-    v0 = ca.substitute(vsub, vdep, vd)
-    init = ca.Function("init", [phi0, dphi0, P.vec], [ca.vertcat(q0, v0)], ["phi", "dphi", "p"], ["x0"])
 
-    # ---- z from x (the algebraic equations are linear in z)
-    Az = ca.jacobian(alg, z)
-    bz = ca.substitute(alg, z, ca.DM.zeros(z.shape[0]))
-    zfun_parts = ca.Function("zparts", [x, P.vec, s], [Az, bz])
-    xm, pmx, sm = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", P.vec.shape[0]), ca.MX.sym("s")
-    Azm, bzm = zfun_parts(xm, pmx, sm)
-    z_init = ca.Function("z_init", [xm, pmx, sm], [ca.solve(Azm, -bzm)], ["x", "p", "s"], ["z"])
+    def q0_of(ang):
+        q0 = ca.SX.zeros(NQ)
+        J10 = kin.toe_position(P.D, th0)
+        q0[0:2] = J10
+        q0[2:4] = kin.joints(J10, th0, [ang[i] for i in range(4)], L)[4]
+        for j, i in enumerate(kin.PHI_IDX):
+            q0[i] = ang[j]
+        q0[kin.PHIE_IDX] = kin.body_orientation(th0, [ang[i] for i in range(4)], P.phi5)
+        return q0
 
-    # ---- mechanics at a state, for impacts and projections: M, G, C, dC/dt (partial)
-    Ct = ca.jacobian(C, s) / P.T
-    mech = ca.Function("mech", [x, P.vec, s], [M, G, C, Ct, Tk, V, gap],
-                       ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"])
+    init = init_from_angles(q, v, s, P, q0_of, ddt(_constraints_free(q, th, P)), list(kin.PHI_IDX),
+                            [0, 1, 2, 3, kin.PHIE_IDX], 4)
 
     # ---- output channels
-    W = ca.SX.sym("W", 2)
-    Qcon = ca.mtimes(G.T, lam)                    # generalized constraint forces
+    G = ca.jacobian(C, q)
+    Gf = ca.jacobian(C[0:5], q)
+    Qcon = ca.mtimes(Gf.T, lam[0:5])              # generalized forces of the chain's constraints
     mom = sum(m[i] * Vm[i] for i in range(3)) + m[3] * v[2:4]
     dmom = ca.jtimes(mom, q, v) + ca.jtimes(mom, v, a) + ca.jacobian(mom, s) / P.T
     mtot = m[0] + m[1] + m[2] + m[3]
     F_contact = Nn * en + Ff * et if spec.mode != "free" else ca.SX.zeros(2)
     mom_res = dmom - ca.vertcat(0, -mtot * P.g) - ca.vertcat(Fx, Fy) - Ftoe - F_contact
     Jall = kin.joints(J1, th, phi, L)
-    body_load = Qcon[[2, 3, kin.PHIE_IDX]]
-    if spec.mode == "slide":                      # the hip's share only, without the contact's
-        Gf = ca.jacobian(C[0:5], q)
-        body_load = ca.mtimes(Gf.T, lam[0:5])[[2, 3, kin.PHIE_IDX]]
-        Qcon = ca.mtimes(Gf.T, lam[0:5])
     vals = {
         "theta": th,
         **{f"J{i + 1}{cc}": Jall[i][j] for i in range(5) for j, cc in enumerate("xy")},
@@ -353,18 +270,25 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
         "V5x": v[2], "V5y": v[3],
         "F_toe_x": Ftoe[0], "F_toe_y": Ftoe[1],
         "F_toe_t": ca.dot(Ftoe, et), "F_toe_n": ca.dot(Ftoe, en),
-        "F_body_x": body_load[0], "F_body_y": body_load[1], "M_body": body_load[2],
+        "F_body_x": Qcon[2], "F_body_y": Qcon[3], "M_body": Qcon[kin.PHIE_IDX],
         "tau1": Qcon[4], "tau2": Qcon[5], "tau3": Qcon[6], "tau4": Qcon[8],
         "F_finger_x": Fx, "F_finger_y": Fy, "M_finger": Mf,
-        "T": Tk, "V": V, "W_diss": W[0], "W_in": W[1], "P_in": P_in, "P_diss": P_diss,
+        "T": Tk, "V": V, "P_in": P_in, "P_diss": P_diss,
         "px": mom[0], "py": mom[1], "mom_res_x": mom_res[0], "mom_res_y": mom_res[1],
-        "C_res": ca.norm_inf(C), "Cd_res": ca.norm_inf(Cd),
         "gap": gap, "N": Nn, "F_fric": Ff, "M_c": Mc, "v_slide": v_slide, "P_fric": P_c_diss,
         "contact": contact_flag,
     }
-    assert list(vals) == list(CHANNELS)
-    out = ca.Function("out", [x, z, P.vec, s, W], [ca.vertcat(*vals.values())],
-                      ["x", "z", "p", "s", "W"], ["y"])
-    resid = ca.Function("resid", [x, P.vec, s], [C, Cd], ["x", "p", "s"], ["C", "Cd"])
-    return Model(spec=spec, names=names, nz=NQ + nc, dae=dae, init=init, z_init=z_init,
-                 out=out, resid=resid, mech=mech)
+    for i in range(5):
+        X, Y, Z = to_global(Jall[i][0], Jall[i][1], P.yaw, P.R)
+        vals[f"J{i + 1}X"], vals[f"J{i + 1}Y"], vals[f"J{i + 1}Z"] = X, Y, Z
+    if spec.mode == "free":
+        indicators, events, ni, mi = [gap], (("touchdown", "slide"),), None, None
+    elif spec.mode == "slide":
+        indicators, events, ni, mi = [lam[5]], (("release", "free"),), 5, 6
+    else:
+        indicators, events, ni, mi = [], (), None, None
+    del G
+    tm = Terms(q=q, v=v, s=s, P=P, T=Tk, V=V, Dr=Dr, Q=Q + Qc, C=C, lam=lam, a=a, P_in=P_in, P_diss=P_diss,
+               init=init, channels=vals, gap=gap, indicators=indicators, events=events,
+               normal_index=ni, moment_index=mi)
+    return assemble(spec, tm)

@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dynamics import CHANNELS, Model, ModelSpec, build_model
+from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import InputError, SolverError
+from .lagrange import Model
 from .params import Phase, Scenario
 from .results import PhaseInfo, Trajectory, concat
 
@@ -64,15 +65,18 @@ def phase_duration(phase: Phase, theta0: float) -> float:
 
 
 def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T: float,
-                t_off: float = 0.0) -> np.ndarray:
+                t_off: float = 0.0, yaw: float = 0.0) -> np.ndarray:
     """The parameter vector p of ``model`` for one phase (SI units); the integrator covers
-    phase-local times t_off .. t_off + T."""
+    phase-local times t_off .. t_off + T. theta0 is the phase's initial shackle slope
+    (XY) or pallet turn (SF-2a), rad; yaw the pallet's turn about the vertical axis
+    during an XY phase (after an SF-2a), rad."""
     b, j, f, c = scenario.bird, scenario.joints, phase.finger, phase.contact
     vals = {"T": T, "t_off": t_off, "D": scenario.shackle.D, "theta0": theta0, "omega": phase.omega,
             "g": scenario.g, "alpha": scenario.solver.baumgarte, "phi5": b.phi5, "a": b.a, "b": b.b,
             "blend": j.blend, "mu": c.mu, "eps_v": c.eps_v, "k_n": c.k_n, "c_n": c.c_n, "k_rot": c.k_rot,
             "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
-            "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1]}
+            "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1],
+            "R": scenario.shackle.R, "yaw": yaw}
     for i in range(4):
         vals[f"m{i + 1}"] = b.m[i]
         vals[f"L{i + 1}"] = b.L[i]
@@ -221,15 +225,12 @@ class _Segment:
     loss_before: float = 0.0      # energy removed by the event that starts this segment, J
 
 
-def _indicator(model: Model, mode: str, x: np.ndarray, p: np.ndarray, s: float) -> float:
-    """Touch-down indicator (the gap, m) in "free"; release indicator (N, in N) in "slide"."""
-    if mode == "free":
-        return float(model.mech(x, p, s)[6])
-    z = np.asarray(model.z_init(x, p, s)).ravel()
-    return float(z[model.nx // 2 + 5])
+def _indicator(model: Model, i: int, x: np.ndarray, p: np.ndarray, s: float) -> float:
+    """Event indicator i of the model's mode at one state (gap in m, or N in N)."""
+    return float(np.asarray(model.indicator(x, p, s)).ravel()[i])
 
 
-def _refine(model, mode, p, x_left, t_left, t_right, f_left, f_right, sol):
+def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol):
     """Illinois root refinement of the indicator on (t_left, t_right]; returns (t*, x*)."""
     a, b, fa, fb = t_left, t_right, f_left, f_right
     xb = None
@@ -240,7 +241,7 @@ def _refine(model, mode, p, x_left, t_left, t_right, f_left, f_right, sol):
             tc = 0.5 * (a + b)
         pc = with_interval(model, p, t_left, tc - t_left)
         xc = integrate(model, pc, x_left, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["x"][-1]
-        fc = _indicator(model, mode, xc, pc, 1.0)
+        fc = _indicator(model, i, xc, pc, 1.0)
         if fc < 0:
             b, fb, xb = tc, fc, xc
             if side == -1:
@@ -260,7 +261,7 @@ def _refine(model, mode, p, x_left, t_left, t_right, f_left, f_right, sol):
 
 
 def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
-               events: list, t_global0: float) -> tuple[list[_Segment], str]:
+               events: list, t_global0: float, yaw: float = 0.0) -> tuple[list[_Segment], str]:
     """Integrate one phase, switching modes at events. Returns the segments and end mode."""
     sol = scenario.solver
     out_t = T_end * output_grid(T_end, sol.output_dt)
@@ -278,7 +279,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         Tseg = T_end - t_cur
         grid = np.concatenate([[0.0], (later - t_cur) / Tseg])
         grid[-1] = 1.0
-        p = pack_params(model, scenario, phase, theta0, Tseg, t_off=t_cur)
+        p = pack_params(model, scenario, phase, theta0, Tseg, t_off=t_cur, yaw=yaw)
         model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps)  # build errors are not IDAS's
         try:
             res = integrate(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
@@ -292,24 +293,29 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         tt = t_cur + Tseg * grid
         ch = channels(model, p, grid, res["x"], res["W"])
         # ---- look for the first event on the output grid
-        k_ev = None
-        if mode == "free" and "slide" in phase_modes(phase):
-            ind = ch["gap"]
-        elif mode == "slide" and n_touch < contact.max_contacts:
-            ind = np.where(tt >= release_after, ch["N"], 1.0)
-        else:
-            ind = None
-        if ind is not None:
-            neg = np.nonzero(ind[1:] < 0)[0]
-            if neg.size:
-                k_ev = int(neg[0]) + 1
+        k_ev, i_ev = None, None
+        if any(tg in phase_modes(phase) for _, tg in model.events):
+            n = len(grid)
+            E = np.asarray(model.indicator.map(n)(res["x"].T, np.tile(p[:, None], (1, n)), grid[None, :]))
+            for i, (kind, target) in enumerate(model.events):
+                if target not in phase_modes(phase):
+                    continue
+                e = E[i].copy()
+                if kind == "release":
+                    if n_touch >= contact.max_contacts:
+                        continue
+                    e[tt < release_after] = 1.0
+                neg = np.nonzero(e[1:] < 0)[0]
+                if neg.size and (k_ev is None or neg[0] + 1 < k_ev):
+                    k_ev, i_ev = int(neg[0]) + 1, i
         if k_ev is None:
             segs.append(_Segment(mode, tt, ch, res["x"][-1], res["stats"], pending_loss))
             break
         # ---- refine, keep the samples before the event and the pre-event state
         k0 = k_ev - 1
-        t_ev, x_ev = _refine(model, mode, p, res["x"][k0], tt[k0], tt[k_ev], float(ind[k0]), float(ind[k_ev]),
-                             sol)
+        kind, target = model.events[i_ev]
+        t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
+                             float(E[i_ev, k_ev]), sol)
         pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
         W_ev = res["W"][k0] + integrate(model, pe, res["x"][k0], np.array([0.0, 1.0]), sol.reltol, sol.abstol,
                                         sol.max_steps)["W"][-1]
@@ -317,43 +323,46 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         seg_ch = {n: np.concatenate([ch[n][:k_ev], ch_ev[n]]) for n in ch}
         segs.append(_Segment(mode, np.concatenate([tt[:k_ev], [t_ev]]), seg_ch, x_ev, res["stats"], pending_loss))
         # ---- the transition
-        if mode == "free":
-            new = build_model(model_spec(scenario, phase, "slide"))
-            pn = pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev)
+        if kind == "touchdown":
+            new = build_model(model_spec(scenario, phase, target))
+            pn = pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw)
             mech_pre = [np.asarray(o) for o in new.mech(x_ev, pn, 0.0)]
             xf = project(new, x_ev, pn, 0.0)
             xp, Lam = impact(new, xf, pn, 0.0)
             mech_post = [np.asarray(o) for o in new.mech(xp, pn, 0.0)]
             Tm, Vm = mech_pre[4].item(), mech_pre[5].item()
             Tp, Vp = mech_post[4].item(), mech_post[5].item()
+            nq = new.nq
             n_touch += 1
+            ni, mi = new.normal_index, new.moment_index
             events.append({
-                "kind": "touchdown", "phase": phase.name, "t": t_global0 + t_ev,
+                "kind": "touchdown", "phase": phase.name, "mode": target, "t": t_global0 + t_ev,
                 "gap_at_event_m": float(ch_ev["gap"][0]),
                 "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
                 "centre_after_m": [float(xp[2]), float(xp[3])],
-                "flattening_rotation_rad": float(xf[7] - x_ev[7]),
-                "centre_velocity_before_m_per_s": [float(x_ev[11]), float(x_ev[12])],
-                "centre_velocity_after_m_per_s": [float(xp[11]), float(xp[12])],
-                "impulse_normal_Ns": float(Lam[5]), "impulse_moment_Nms": float(Lam[6]),
+                "flattening_dq": float(np.max(np.abs(xf[:nq] - x_ev[:nq]))),
+                "centre_velocity_before_m_per_s": [float(x_ev[nq + 2]), float(x_ev[nq + 3])],
+                "centre_velocity_after_m_per_s": [float(xp[nq + 2]), float(xp[nq + 3])],
+                "impulse_normal_Ns": float(Lam[ni]) if ni is not None else 0.0,
+                "impulse_moment_Nms": float(Lam[mi]) if mi is not None else 0.0,
                 "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
                 "impact_duration_s": contact.impact_duration,
-                "avg_force_normal_N": float(Lam[5]) / contact.impact_duration,
+                "avg_force_normal_N": (float(Lam[ni]) if ni is not None else 0.0) / contact.impact_duration,
                 "avg_force_toe_N": float(np.hypot(Lam[0], Lam[1])) / contact.impact_duration,
                 "T_before_J": Tm, "T_after_J": Tp, "kinetic_energy_lost_J": Tm - Tp,
                 "flattening_dV_J": Vp - Vm,
                 "energy_removed_J": (Tm + Vm) - (Tp + Vp),
             })
-            x, mode = xp, "slide"
+            x, mode = xp, target
             pending_loss = events[-1]["energy_removed_J"]
             release_after = t_ev + contact.min_dwell
             if n_touch >= contact.max_contacts:
                 events.append({"kind": "zeno_guard", "phase": phase.name, "t": t_global0 + t_ev,
                                "note": f"{n_touch} touch-downs: release disabled for the rest of the phase"})
         else:
-            events.append({"kind": "release", "phase": phase.name, "t": t_global0 + t_ev,
+            events.append({"kind": "release", "phase": phase.name, "mode": target, "t": t_global0 + t_ev,
                            "energy_removed_J": 0.0})
-            x, mode = x_ev, "free"
+            x, mode = x_ev, target
             pending_loss = 0.0
         t_cur = t_ev
     return segs, mode
