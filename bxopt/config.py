@@ -12,13 +12,14 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .params import Bird, Contact, Finger, Initial, Joints, Phase, Scenario, Shackle, Solver, check_vec
+from .params import Bird, Contact, Finger, Initial, Joints, Pallet, Phase, Scenario, Shackle, Solver, check_vec
 from .presets import preset
 
 _BIRD_KEYS = {"preset", "m", "L", "a", "b", "c", "phi5_deg", "I"}
 _JOINT_KEYS = {"law", "k", "damping", "rest_deg", "blend_deg"}
 _SHACKLE_KEYS = {"D", "theta_deg", "R"}
-_PHASE_KEYS = {"kind", "duration", "omega", "initial", "finger", "name", "contact", "mu", "contact_params"}
+_PHASE_KEYS = {"kind", "duration", "omega", "initial", "finger", "name", "contact", "mu", "contact_params",
+               "gravity", "walls", "L_t", "L_b", "rest_deg"}
 _CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "impact_duration", "min_dwell",
                  "max_contacts"}
 _INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
@@ -168,6 +169,23 @@ def _phase(d: dict, i: int) -> Phase:
         kw["initial"] = _initial(d["initial"], f"{where}.initial")
     if "finger" in d:
         kw["finger"] = _finger(d["finger"], f"{where}.finger")
+    pkw: dict[str, Any] = {}
+    if "gravity" in d:
+        if not isinstance(d["gravity"], bool):
+            raise InputError(f"{where}.gravity", f"must be true or false, got {d['gravity']!r}")
+        pkw["gravity"] = d["gravity"]
+    if "walls" in d:
+        pkw["walls"] = check_vec(f"{where}.walls", d["walls"], 2)
+    for k in ("L_t", "L_b"):
+        if k in d:
+            pkw[k] = _num(d[k], f"{where}.{k}")
+    if "rest_deg" in d:
+        pkw["rest"] = _deg(d["rest_deg"], f"{where}.rest_deg", 2)
+    if pkw:
+        try:
+            kw["pallet"] = Pallet(**pkw)
+        except InputError as e:
+            raise InputError(e.field.replace("phase", where, 1), e.message) from None
     ckw: dict[str, Any] = {}
     if "contact" in d:
         ckw["model"] = d["contact"]

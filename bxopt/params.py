@@ -282,14 +282,44 @@ class Contact:
                                                                  self.max_contacts, 1, 1000)))
 
 
-PHASE_KINDS = ("F1", "SF2b")
+@dataclass(frozen=True)
+class Pallet:
+    """SF-2a settings of the pallet (plan view, ``bxopt.plan``).
+
+    gravity: include m g sin(theta_p) along the incline towards the pivot (the thesis's
+        Chapter 4 runs neglect it; §4.6.2 includes it).
+    walls: lateral offsets (w_left, w_right) of the sidewalls from the pallet centreline,
+        m; None means no walls. Contact with them follows the phase's ``contact`` model.
+    L_t, L_b: projected toe-to-hip and hip-to-centre lengths in plan, m; None means
+        "from the previous phase's end state" (its horizontal projection), or for a first
+        phase (L1 + L2 + L3) cos(theta_p) and L4 cos(theta_p) (Table 2-1).
+    rest: rest angles of beta1, beta4, rad (the thesis gives none; 0 = the SF-2a start).
+    """
+
+    gravity: bool = False
+    walls: tuple[float, float] | None = None
+    L_t: float | None = None
+    L_b: float | None = None
+    rest: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.walls is not None:
+            object.__setattr__(self, "walls", check_vec("phase.walls", self.walls, 2, 0.0, 1.0, lo_open=True))
+        for k in ("L_t", "L_b"):
+            if getattr(self, k) is not None:
+                object.__setattr__(self, k, check_range(f"phase.{k}", getattr(self, k), -1.0, 1.0))
+        object.__setattr__(self, "rest", check_vec("phase.rest_deg", self.rest, 2, -math.pi, math.pi))
+
+
+PHASE_KINDS = ("F1", "SF2a", "SF2b")
 
 
 @dataclass(frozen=True)
 class Phase:
     """One function of the machine.
 
-    kind: "F1" (fixed shackle at its slope, finger load) or "SF2b" (shackle turning
+    kind: "F1" (fixed shackle at its slope, finger load), "SF2a" (the pallet turning at
+        ``omega`` = omega_y about the vertical axis, plan view) or "SF2b" (shackle turning
         at ``omega`` about Z from the slope it has, up to vertical).
     duration: s; an SF2b phase ends at vertical or after ``duration``, whichever first.
     omega: shackle rate for SF2b, rad/s (> 0).
@@ -305,18 +335,27 @@ class Phase:
     finger: Finger = field(default_factory=Finger)
     name: str = ""
     contact: Contact = field(default_factory=Contact)
+    pallet: Pallet = field(default_factory=Pallet)
 
     def __post_init__(self) -> None:
         if self.kind not in PHASE_KINDS:
             raise InputError("phase.kind", f"must be one of {list(PHASE_KINDS)}, got {self.kind!r}")
         object.__setattr__(self, "duration", check_range("phase.duration", self.duration, 0.0, 100.0, lo_open=True))
         object.__setattr__(self, "omega", check_range("phase.omega", self.omega, -100.0, 100.0))
-        if self.kind == "SF2b" and self.omega <= 0:
-            raise InputError("phase.omega", f"an SF2b phase needs omega > 0 rad/s, got {self.omega:g}")
+        if self.kind in ("SF2a", "SF2b") and self.omega <= 0:
+            raise InputError("phase.omega", f"an {self.kind} phase needs omega > 0 rad/s, got {self.omega:g}")
+        if self.kind == "SF2a" and self.contact.model == "compliant":
+            raise InputError("phase.contact", "SF2a sidewalls take contact = \"rigid\" or \"none\"")
+        if self.kind == "SF2a" and self.finger.profile != "none":
+            raise InputError("phase.finger", "an SF2a phase has no finger load")
+        if self.kind == "SF2a" and self.initial is not None and (self.initial.phi[1] or self.initial.phi[2]):
+            raise InputError("phase.initial.phi_deg", "SF2a takes [beta1, 0, 0, beta4]: it has no hock or knee")
         if self.kind == "F1" and self.omega != 0:
             raise InputError("phase.omega", "an F1 phase has a fixed shackle; omega must be 0")
         if self.kind == "SF2b" and self.finger.profile != "none":
             raise InputError("phase.finger", "an SF2b phase has no finger load (the thesis's SF-2b)")
+        if self.kind != "SF2a" and self.pallet != Pallet():
+            raise InputError("phase.walls", "gravity, walls, L_t, L_b and rest_deg are SF2a settings")
         if not self.name:
             object.__setattr__(self, "name", self.kind)
 

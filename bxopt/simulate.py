@@ -43,6 +43,8 @@ EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 
 def model_spec(scenario: Scenario, phase: Phase, mode: str = "free") -> ModelSpec:
     """The structural spec a phase needs in a given mode."""
+    if phase.kind == "SF2a":
+        return ModelSpec(joint_law="linear", mode=mode, plane="XZ")
     f = phase.finger
     if f.profile == "table":
         return ModelSpec(joint_law=scenario.joints.law, finger="table", n_table=len(f.times), mode=mode)
@@ -51,6 +53,8 @@ def model_spec(scenario: Scenario, phase: Phase, mode: str = "free") -> ModelSpe
 
 def phase_modes(phase: Phase) -> tuple[str, ...]:
     """The modes a phase can be in, by its contact model."""
+    if phase.kind == "SF2a":
+        return ("free", "wall_left", "wall_right") if phase.contact.model == "rigid" else ("free",)
     return {"none": ("free",), "rigid": ("free", "slide"), "compliant": ("compliant",)}[phase.contact.model]
 
 
@@ -65,7 +69,8 @@ def phase_duration(phase: Phase, theta0: float) -> float:
 
 
 def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T: float,
-                t_off: float = 0.0, yaw: float = 0.0) -> np.ndarray:
+                t_off: float = 0.0, yaw: float = 0.0, slope: float | None = None,
+                plan: tuple[float, float] | None = None) -> np.ndarray:
     """The parameter vector p of ``model`` for one phase (SI units); the integrator covers
     phase-local times t_off .. t_off + T. theta0 is the phase's initial shackle slope
     (XY) or pallet turn (SF-2a), rad; yaw the pallet's turn about the vertical axis
@@ -77,6 +82,15 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
             "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
             "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1],
             "R": scenario.shackle.R, "yaw": yaw}
+    if phase.kind == "SF2a":
+        pal = phase.pallet
+        th_p = scenario.shackle.theta if slope is None else slope
+        if plan is None:
+            cp = math.cos(th_p)
+            plan = ((b.L[0] + b.L[1] + b.L[2]) * cp, b.L[3] * cp)
+        walls = pal.walls if (pal.walls is not None and c.model != "none") else (1e3, 1e3)
+        vals.update(theta_p=th_p, L_t=plan[0], L_b=plan[1], I4p=b.m[3] * (b.a ** 2 + b.c ** 2) / 5, c=b.c,
+                    g_incline=float(pal.gravity), w_l=walls[0], w_r=walls[1])
     for i in range(4):
         vals[f"m{i + 1}"] = b.m[i]
         vals[f"L{i + 1}"] = b.L[i]
@@ -84,6 +98,8 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
         vals[f"k{i + 1}"] = j.k[i]
         vals[f"c{i + 1}"] = j.damping[i]
         vals[f"rest{i + 1}"] = j.rest[i]
+    if phase.kind == "SF2a":
+        vals["rest1"], vals["rest4"] = phase.pallet.rest
     if model.spec.finger == "table":
         for n, (tt, vv) in enumerate(zip(f.times, f.values)):
             vals[f"F_t{n}"] = tt
@@ -261,7 +277,8 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol):
 
 
 def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
-               events: list, t_global0: float, yaw: float = 0.0) -> tuple[list[_Segment], str]:
+               events: list, t_global0: float, yaw: float = 0.0, slope: float | None = None,
+               plan: tuple[float, float] | None = None) -> tuple[list[_Segment], str]:
     """Integrate one phase, switching modes at events. Returns the segments and end mode."""
     sol = scenario.solver
     out_t = T_end * output_grid(T_end, sol.output_dt)
@@ -279,7 +296,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         Tseg = T_end - t_cur
         grid = np.concatenate([[0.0], (later - t_cur) / Tseg])
         grid[-1] = 1.0
-        p = pack_params(model, scenario, phase, theta0, Tseg, t_off=t_cur, yaw=yaw)
+        p = pack_params(model, scenario, phase, theta0, Tseg, t_off=t_cur, yaw=yaw, slope=slope, plan=plan)
         model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps)  # build errors are not IDAS's
         try:
             res = integrate(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
@@ -325,7 +342,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         # ---- the transition
         if kind == "touchdown":
             new = build_model(model_spec(scenario, phase, target))
-            pn = pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw)
+            pn = pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope, plan=plan)
             mech_pre = [np.asarray(o) for o in new.mech(x_ev, pn, 0.0)]
             xf = project(new, x_ev, pn, 0.0)
             xp, Lam = impact(new, xf, pn, 0.0)
@@ -399,60 +416,146 @@ def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float
     return Trajectory(t, np.array([phase.name] * len(t)), ch, units, [info], scenario=sdict)
 
 
+@dataclass
+class _Carry:
+    """What passes from one phase to the next."""
+
+    slope: float                      # shackle slope theta_p, rad
+    yaw: float = 0.0                  # pallet turn about the vertical axis, rad
+    x: np.ndarray | None = None       # end state of the previous phase
+    mode: str | None = None
+    plane: str = "XY"
+    x_side: np.ndarray | None = None  # last XY (side-plane) state and its mode
+    mode_side: str | None = None
+    plan_lengths: tuple[float, float] | None = None   # (L_t, L_b) projected at the XY end
+    omega: float = 0.0                # the previous phase's pallet rate, rad/s
+
+
+def _corotate(x: np.ndarray, dw: float) -> np.ndarray:
+    """Add a rigid rotation of rate dw (rad/s) about the pivot O to an XY state: the toe,
+    the body centre and phi_e turn with it; the joint angles (relative to the shackle)
+    keep their rates."""
+    x = x.copy()
+    nq = x.size // 2
+    for i in (0, 2):
+        x[nq + i] += -dw * x[i + 1]
+        x[nq + i + 1] += dw * x[i]
+    x[nq + 7] += dw
+    return x
+
+
+def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
+    """(model, mode, x0, theta0, plan lengths) at the start of a phase.
+
+    Mappings (stated): XY -> XY keeps the positions; XY -> SF-2a projects the side-plane
+    chain on the horizontal (L_t = J1x - J4x, L_b = J4x - J5x, beta = 0) and keeps the
+    horizontal velocities; SF-2a -> XY restarts from the last side-plane configuration
+    (SF-2a does not move the hock and knee: assumption 6) at rest relative to the
+    pallet, and the plan-view swing it ends with is dropped (reported). Every start
+    that continues a run then maps the velocities by a plastic impact onto the new
+    phase's constraints (a pallet starting to turn jerks the toe).
+    """
+    modes = phase_modes(phase)
+    xz = phase.kind == "SF2a"
+    theta0 = carry.yaw if xz else carry.slope
+    lengths = None
+    b = scenario.bird
+    if xz:
+        cp = math.cos(carry.slope)
+        lengths = (phase.pallet.L_t if phase.pallet.L_t is not None else
+                   (carry.plan_lengths[0] if carry.plan_lengths else (b.L[0] + b.L[1] + b.L[2]) * cp),
+                   phase.pallet.L_b if phase.pallet.L_b is not None else
+                   (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
+    if phase.initial is not None:
+        mode = modes[0]
+        model = build_model(model_spec(scenario, phase, mode))
+        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
+        x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, p)).ravel()
+        if not xz:
+            _check_initial(phase, idx, x0)
+        if phase.contact.model != "none":
+            g0 = float(model.mech(x0, p, 0.0)[6])
+            if g0 < 0:
+                raise InputError(f"phase[{idx}].initial.phi_deg",
+                                 f"the body starts {-g0 * 1e3:.2f} mm inside the "
+                                 f"{'sidewall' if xz else 'shackle surface'}; choose angles with the body clear "
+                                 "of it (gap >= 0)")
+        return model, mode, x0, theta0, lengths
+    note = "plastic map of the velocities onto the new phase's constraints"
+    extra = {}
+    if xz and carry.plane == "XY":
+        mode = modes[0]
+        model = build_model(model_spec(scenario, phase, mode))
+        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
+        xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
+        nq = model.nq
+        xs, nqs = carry.x, carry.x.size // 2
+        u = np.array([math.cos(carry.yaw), math.sin(carry.yaw)])
+        xi[nq:nq + 2] = xs[nqs] * u                      # horizontal velocities of toe and centre
+        xi[nq + 2:nq + 4] = xs[nqs + 2] * u
+        x0 = xi
+        note = "XY -> SF-2a: side-plane chain projected on the horizontal, horizontal velocities kept, " + note
+        full = (b.L[0] + b.L[1] + b.L[2]) * math.cos(carry.slope)
+        if phase.pallet.L_t is None and abs(lengths[0]) < 0.25 * full:
+            extra = {"warning": f"the projected leg L_t = {lengths[0] * 1e3:.1f} mm is short against its "
+                                f"extended {full * 1e3:.0f} mm: the plan view's leg is nearly degenerate; "
+                                "consider giving L_t and L_b in the SF2a phase"}
+    elif not xz and carry.plane == "XZ":
+        mode = carry.mode_side if carry.mode_side in modes else modes[0]
+        model = build_model(model_spec(scenario, phase, mode))
+        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope)
+        nqs = carry.x_side.size // 2
+        x0 = _corotate(np.concatenate([carry.x_side[:nqs], np.zeros(nqs)]), phase.omega)
+        xp = carry.x
+        extra = {"dropped_plan_swing": {"beta1_rad": float(xp[4]), "beta4_rad": float(xp[6]),
+                                        "note": "SF-2a's plan-view swing is not carried into the side plane"}}
+        note = ("SF-2a -> XY: last side-plane configuration, at rest relative to the pallet and carried by "
+                "its rotation, " + note)
+    else:
+        mode = carry.mode if carry.mode in modes else modes[0]
+        model = build_model(model_spec(scenario, phase, mode))
+        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
+        x0 = carry.x
+        if not xz:
+            x0 = _corotate(x0, phase.omega - carry.omega)
+            note = "velocities relative to the pallet kept, its change of rate superposed as a rigid motion; " + note
+    if mode in ("slide", "wall_left", "wall_right"):
+        x0 = project(model, x0, p, 0.0)
+    T_before = float(model.mech(x0, p, 0.0)[4])
+    x0, Lam = impact(model, x0, p, 0.0)
+    T_after = float(model.mech(x0, p, 0.0)[4])
+    events.append({"kind": "phase_start", "phase": phase.name, "t": t_start,
+                   "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
+                   "T_before_J": T_before, "T_after_J": T_after,
+                   "energy_removed_J": T_before - T_after, "note": note, **extra})
+    return model, mode, x0, theta0, lengths
+
+
 def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None) -> Trajectory:
     """Simulate all phases of ``scenario`` in order.
 
-    Each phase starts from its ``initial`` state, or else from the previous phase's end:
-    positions kept, and the velocities mapped by a plastic impact onto the new phase's
-    constraints (the shackle starting to turn jerks the toe; generalized momentum is kept
-    up to the constraint impulses). Raises InputError for inconsistent initial data and
-    SolverError (with ``partial``) when IDAS fails.
+    Each phase starts from its ``initial`` state, or else from the previous phase's end
+    by the mappings of ``_start_state``. Raises InputError for inconsistent initial data
+    and SolverError (with ``partial``) when IDAS fails.
     """
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
     parts: list[Trajectory] = []
     events: list[dict] = []
-    theta0 = scenario.shackle.theta
+    carry = _Carry(slope=scenario.shackle.theta)
     t_start = 0.0
     w_off = np.zeros(2)
     e_off = 0.0
-    x_prev, mode_prev = None, None
     for idx, phase in enumerate(scenario.phases):
-        T = phase_duration(phase, theta0)
-        modes = phase_modes(phase)
-        if phase.initial is not None:
-            mode = modes[0]
-            model = build_model(model_spec(scenario, phase, mode))
-            p = pack_params(model, scenario, phase, theta0, T)
-            x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, p)).ravel()
-            _check_initial(phase, idx, x0)
-            if phase.contact.model != "none":
-                g0 = float(model.mech(x0, p, 0.0)[6])
-                if g0 < 0:
-                    raise InputError(f"phase[{idx}].initial.phi_deg",
-                                     f"the body starts {-g0 * 1e3:.2f} mm inside the shackle surface; "
-                                     "choose angles with the body above it (gap >= 0)")
-        else:
-            mode = mode_prev if mode_prev in modes else modes[0]
-            model = build_model(model_spec(scenario, phase, mode))
-            p = pack_params(model, scenario, phase, theta0, T)
-            if mode == "slide":
-                x0 = project(model, x_prev, p, 0.0)
-            else:
-                x0 = x_prev
-            T_before = float(model.mech(x0, p, 0.0)[4])
-            x0, Lam = impact(model, x0, p, 0.0)
-            T_after = float(model.mech(x0, p, 0.0)[4])
-            events.append({"kind": "phase_start", "phase": phase.name, "t": t_start,
-                           "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
-                           "T_before_J": T_before, "T_after_J": T_after,
-                           "energy_removed_J": T_before - T_after,
-                           "note": "plastic map of the velocities onto the new phase's constraints"})
-        n_ev0 = len(events) - (phase.initial is None)
+        xz = phase.kind == "SF2a"
+        T = phase_duration(phase, carry.slope)
+        n_ev0 = len(events)
+        model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
         t0 = time.perf_counter()
         try:
-            segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start)
+            segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
+                                        slope=carry.slope, plan=lengths)
         except _PhaseFailure as f:
             part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
             part.status = "failed"
@@ -475,9 +578,15 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
                      f"{stats['events']} events, {wall * 1e3:.1f} ms")
         w_off = np.array([part["W_diss"][-1], part["W_in"][-1]])
         e_off = float(part["W_events"][-1])
-        theta0 = float(part["theta"][-1])
         t_start = float(part.t[-1])
-        x_prev, mode_prev = segs[-1].x_end, mode_end
+        carry.x, carry.mode, carry.plane = segs[-1].x_end, mode_end, ("XZ" if xz else "XY")
+        carry.omega = phase.omega
+        if xz:
+            carry.yaw = float(part["theta"][-1])
+        else:
+            carry.slope = float(part["theta"][-1])
+            carry.x_side, carry.mode_side = segs[-1].x_end, mode_end
+            carry.plan_lengths = (float(part["J1x"][-1] - part["J4x"][-1]), float(part["J4x"][-1] - part["J5x"][-1]))
     traj = concat(parts)
     traj.events = events
     return traj
