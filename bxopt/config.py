@@ -25,7 +25,8 @@ _CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "
 _INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
 _FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "lever", "times", "values"}
 _SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps"}
-_TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver"}
+_TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver", "head"}
+_HEAD_KEYS = {"m_head", "l", "k", "b"}
 
 
 def _table(d: Any, where: str) -> dict:
@@ -240,6 +241,12 @@ def scenario_from_dict(d: dict) -> Scenario:
     }
     if "g" in d:
         kw["g"] = _num(d["g"], "g")
+    if "head" in d:
+        from .head import Neck
+
+        h = _table(d["head"], "head")
+        _check_keys(h, _HEAD_KEYS, "head")
+        kw["head"] = Neck(**{k: _num(v, f"head.{k}") for k, v in h.items()})
     return Scenario(**kw)
 
 

@@ -10,8 +10,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .head import Neck
 
 #: Standard gravity, m/s^2 (the thesis uses g without printing its value).
 G_STANDARD = 9.81
@@ -388,7 +392,9 @@ class Solver:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A whole run: bird, joints, shackle, phases in order, solver, gravity (m/s^2)."""
+    """A whole run: bird, joints, shackle, phases in order, solver, gravity (m/s^2), and
+    the neck of the head-swing model (``bxopt.head.Neck``; default: Table A-1's rubber
+    finger as a 3-inch neck with an assumed 0.05 kg head)."""
 
     bird: Bird
     joints: Joints
@@ -397,8 +403,13 @@ class Scenario:
     solver: Solver = field(default_factory=Solver)
     g: float = G_STANDARD
     title: str = ""
+    head: Neck = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        if self.head is None:
+            from .head import Neck
+
+            object.__setattr__(self, "head", Neck())
         if not self.phases:
             raise InputError("phase", "a scenario needs at least one [[phase]]")
         if self.phases[0].initial is None:

@@ -589,7 +589,38 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
             carry.plan_lengths = (float(part["J1x"][-1] - part["J4x"][-1]), float(part["J4x"][-1] - part["J5x"][-1]))
     traj = concat(parts)
     traj.events = events
+    _add_head(traj, scenario)
     return traj
+
+
+def _add_head(traj: Trajectory, scenario: Scenario) -> None:
+    """Head swing (§4.6.1, eq 4-2) driven by the body's orientation in plan: the pallet's
+    turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
+    a from the centre on the side away from the hip; in plan the head sits at
+    J5 - a u(beta_e) - l u(gamma), at the body centre's height."""
+    from .head import head_response
+
+    neck = scenario.head
+    kind = {p.name: p.kind for p in traj.phases}
+    xz = np.array([kind.get(n) == "SF2a" for n in traj.phase])
+    beta = np.where(xz, traj["phi_e"], 0.0)
+    yaw = 0.0
+    for ph in traj.phases:                       # the pallet's turn during each XY phase
+        k = traj.phase == ph.name
+        if ph.kind == "SF2a":
+            yaw = float(traj["theta"][k][-1])
+        else:
+            beta[k] = yaw
+    t = traj.t.copy()
+    t[1:] = np.maximum.accumulate(t[1:])
+    keep = np.concatenate([[True], np.diff(t) > 0])   # drop duplicated event/boundary samples
+    g_u, _ = head_response(t[keep], beta[keep], neck)
+    gamma = np.interp(t, t[keep], g_u)
+    a = scenario.bird.a
+    X = traj["J5X"] - a * np.cos(beta) - neck.l * np.cos(gamma)
+    Z = traj["J5Z"] - a * np.sin(beta) - neck.l * np.sin(gamma)
+    traj.channels.update(head_beta=beta, head_gamma=gamma, head_X=X, head_Y=traj["J5Y"].copy(), head_Z=Z)
+    traj.units.update(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m")
 
 
 def _idas_reason(msg: str) -> str:
