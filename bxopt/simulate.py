@@ -246,8 +246,22 @@ def _indicator(model: Model, i: int, x: np.ndarray, p: np.ndarray, s: float) -> 
     return float(np.asarray(model.indicator(x, p, s)).ravel()[i])
 
 
-def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol):
-    """Illinois root refinement of the indicator on (t_left, t_right]; returns (t*, x*)."""
+def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback=None):
+    """Illinois root refinement of the indicator on (t_left, t_right]; returns (t*, x*).
+
+    Each trial integrates from the left output point; if IDAS's initialization fails
+    there (it can near a stick or a vanishing normal force), from ``fallback`` =
+    (x, t) of the segment's start, where it succeeded before."""
+    def advance(pc, dt):
+        try:
+            return _advance(model, pc, x_left, dt, sol)
+        except RuntimeError:
+            if fallback is None:
+                raise
+            xf, tf = fallback
+            pf = with_interval(model, p, tf, t_left + dt - tf)
+            return _advance(model, pf, xf, t_left + dt - tf, sol)
+
     a, b, fa, fb = t_left, t_right, f_left, f_right
     xb = None
     side = 0
@@ -256,7 +270,7 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol):
         if not a < tc < b:
             tc = 0.5 * (a + b)
         pc = with_interval(model, p, t_left, tc - t_left)
-        xc = integrate(model, pc, x_left, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["x"][-1]
+        xc = advance(pc, tc - t_left)
         fc = _indicator(model, i, xc, pc, 1.0)
         if fc < 0:
             b, fb, xb = tc, fc, xc
@@ -272,8 +286,15 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol):
             break
     if xb is None:  # the right end itself
         pc = with_interval(model, p, t_left, b - t_left)
-        xb = integrate(model, pc, x_left, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["x"][-1]
+        xb = advance(pc, b - t_left)
     return b, xb
+
+
+def _advance(model, p, x, dt, sol):
+    """State after dt (s) from x; below 1e-12 s the state itself (the error is ~ dt |v|)."""
+    if dt < 1e-12:
+        return x.copy()
+    return integrate(model, p, x, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["x"][-1]
 
 
 def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
@@ -331,11 +352,17 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         # ---- refine, keep the samples before the event and the pre-event state
         k0 = k_ev - 1
         kind, target = model.events[i_ev]
-        t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
-                             float(E[i_ev, k_ev]), sol)
-        pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
-        W_ev = res["W"][k0] + integrate(model, pe, res["x"][k0], np.array([0.0, 1.0]), sol.reltol, sol.abstol,
-                                        sol.max_steps)["W"][-1]
+        try:
+            t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
+                                 float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))
+            # work done up to the event: the quadratures from the segment start
+            pe = with_interval(model, p, t_cur, t_ev - t_cur)
+            W_ev = integrate(model, pe, x, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["W"][-1]
+        except RuntimeError as e:
+            segs.append(_Segment(mode, tt[:k_ev], {n: ch[n][:k_ev] for n in ch}, res["x"][k0], res["stats"],
+                                 pending_loss))
+            raise _PhaseFailure(segs, t_global0 + tt[k0], t_global0 + tt[k_ev],
+                                "locating the " + kind + " event: " + _idas_reason(str(e)), mode) from None
         ch_ev = channels(model, pe, np.array([1.0]), x_ev[None, :], W_ev[None, :])
         seg_ch = {n: np.concatenate([ch[n][:k_ev], ch_ev[n]]) for n in ch}
         segs.append(_Segment(mode, np.concatenate([tt[:k_ev], [t_ev]]), seg_ch, x_ev, res["stats"], pending_loss))
