@@ -75,3 +75,26 @@ def slide_conservative(**solver) -> Scenario:
     s = conservative(duration=0.25, **solver)
     s = replace(s, phases=(replace(s.phases[0], initial=Initial(phi=PHI_F1)),))
     return with_contact(s, "rigid", mu=0.0)
+
+
+def sf2a(gravity: bool = False, walls=None, contact: str = "none", dphi=(1.0, 0.0, 0.0, 0.0), duration=0.174,
+         **solver) -> Scenario:
+    """Table 4-2 SF-2a on its own: omega_y = 4.51 rad/s, R = 0.305 m, L_t + L_b = 0.194 m."""
+    from bxopt.params import Contact, Pallet
+
+    s = f1(**solver)
+    ph = Phase(kind="SF2a", duration=duration, omega=4.51, initial=Initial(phi=(0.0, 0.0, 0.0, 0.0), dphi=dphi),
+               pallet=Pallet(gravity=gravity, walls=walls, L_t=0.1725, L_b=0.0215),
+               contact=Contact(model=contact, mu=0.3))
+    return replace(s, shackle=replace(s.shackle, R=0.305), phases=(ph,))
+
+
+def chain_mapped(**solver) -> Scenario:
+    """F-1 (rigid contact) -> SF-2a -> SF-2b, each continuing from the previous end."""
+    from bxopt.params import Contact
+
+    s = f1_rigid(**solver)
+    c = Contact(model="rigid", mu=0.3)
+    return replace(s, phases=(s.phases[0],
+                              Phase(kind="SF2a", duration=0.1, omega=4.51),
+                              Phase(kind="SF2b", duration=0.116, omega=8.73, contact=c)))
