@@ -102,15 +102,21 @@ class Model:
         return 2 * self.nq
 
     def integrator(self, grid: tuple[float, ...], reltol: float, abstol: float,
-                   max_steps: int = 20000) -> ca.Function:
-        """An IDAS integrator over the normalized grid (cached per grid and tolerances)."""
-        return _integrator(self, tuple(grid), float(reltol), float(abstol), int(max_steps))
+                   max_steps: int = 20000, jit: bool = False) -> ca.Function:
+        """An IDAS integrator over the normalized grid (cached per grid and tolerances).
+
+        jit: compile the integrator's functions with the system C compiler (about 1.3 s
+        per distinct grid, then ~4x faster runs; worth it for batches on one grid)."""
+        return _integrator(self, tuple(grid), float(reltol), float(abstol), int(max_steps), bool(jit))
 
 
 @lru_cache(maxsize=256)
-def _integrator(model: Model, grid, reltol, abstol, max_steps):
+def _integrator(model: Model, grid, reltol, abstol, max_steps, jit=False):
     opts = dict(reltol=reltol, abstol=abstol, max_num_steps=max_steps, calc_ic=True,
                 suppress_algebraic=True, linear_solver="csparse", ad_weight=0)
+    if jit:
+        opts.update(jit=True, compiler="shell", jit_options=dict(flags=["-O2"], verbose=False),
+                    jit_cleanup=True)
     return ca.integrator("idas", "idas", model.dae, grid[0], list(grid[1:]), opts)
 
 

@@ -373,6 +373,7 @@ class Solver:
         phase's end).
     baumgarte: alpha of the constraint stabilization C'' + 2 alpha C' + alpha^2 C = 0, 1/s.
     max_steps: IDAS step limit per output interval.
+    jit: compile the main integrators with the C compiler (~1.3 s each, ~4x faster runs).
     """
 
     reltol: float = 1e-8
@@ -380,8 +381,11 @@ class Solver:
     output_dt: float = 1e-3
     baumgarte: float = 20.0
     max_steps: int = 20000
+    jit: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.jit, bool):
+            raise InputError("solver.jit", f"must be true or false, got {self.jit!r}")
         object.__setattr__(self, "reltol", check_range("solver.reltol", self.reltol, 1e-14, 1e-2))
         object.__setattr__(self, "abstol", check_range("solver.abstol", self.abstol, 1e-16, 1e-2))
         object.__setattr__(self, "output_dt", check_range("solver.output_dt", self.output_dt, 1e-6, 0.1))

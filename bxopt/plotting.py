@@ -1,10 +1,20 @@
 """Figures from a :class:`~bxopt.results.Trajectory` (matplotlib, object-oriented API).
 
 The ``plot_*`` functions draw into axes the caller gives, so figures can be composed;
-:func:`write_figures` builds the standard set and writes PNGs. Channels are SI; lengths
-are shown in mm and angles in degrees, converted only here, and every axis label names
-its unit. Nothing here computes physics beyond trivial geometry (snapshot times,
-the shackle line, |v|).
+:func:`write_figures` builds the standard set and writes PNGs (and, on request, the
+animated GIF of :func:`animate`). Channels are SI; lengths are shown in mm and angles in
+degrees, converted only here, and every axis label names its unit. Nothing here computes
+physics beyond trivial geometry (snapshot times, the shackle line, the body outline,
+the pallet's turn read back from the toe, |v|).
+
+Planes: F-1 and SF-2b run in the pallet's vertical plane, whose in-plane channels J*x,
+J*y are (x along the pallet's plane, Y up); SF-2a runs in plan, its J*x, J*y holding the
+global (X, Z). The J*X, J*Y, J*Z channels are global in every phase (Y vertical, the
+pallet turning about the vertical axis at X = -R, Z = 0). 2D plots draw one plane per
+axes; the 3D plots (:func:`plot_3d`, :func:`animate`) use the global channels, with
+matplotlib's vertical axis carrying the global Y and the plot's Z axis reversed so that
+the drawn X, Y, Z frame is right-handed. Plan views (X to the right, Z up) follow the
+diagram in :mod:`bxopt.plan`.
 """
 
 from __future__ import annotations
@@ -21,6 +31,7 @@ from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse
+from mpl_toolkits.mplot3d.axes3d import Axes3D
 
 from .params import Bird
 from .results import Trajectory
@@ -33,6 +44,12 @@ DPI = 120
 C1, C2, C3, C4 = "tab:blue", "tab:orange", "tab:green", "tab:red"
 #: Joint names of tau1..tau4 (torques at toe, hock, knee, hip).
 JOINT_NAMES = ("toe", "hock", "knee", "hip")
+#: Colour of the head and its path.
+C_HEAD = "tab:purple"
+#: Colour of the pallet (shackle) and the turning axis.
+C_PALLET = "0.3"
+#: Phase kinds drawn in plan (the in-plane channels hold X, Z).
+PLAN_KINDS = ("SF2a",)
 
 
 # --------------------------------------------------------------------- helpers
@@ -101,6 +118,169 @@ def snapshot_indices(traj: Trajectory, n: int) -> np.ndarray:
         return np.zeros(0, dtype=int)
     ts = np.linspace(traj.t[0], traj.t[-1], max(1, n))
     return np.array([int(np.argmin(np.abs(traj.t - tt))) for tt in ts], dtype=int)
+
+
+# --------------------------------------------------------------------- planes and global geometry
+
+def phase_colour(traj: Trajectory, name: str) -> str:
+    """Colour of a phase: C0, C1, ... in the order of ``traj.phases``."""
+    names = [p.name for p in traj.phases]
+    return f"C{names.index(name) % 10}" if name in names else "C0"
+
+
+def _kind(traj: Trajectory, name: str) -> str:
+    return next((p.kind for p in traj.phases if p.name == name), "")
+
+
+def is_plan(traj: Trajectory) -> bool:
+    """True when every phase of ``traj`` is drawn in plan (SF-2a: J*x, J*y hold X, Z)."""
+    return bool(traj.phases) and all(p.kind in PLAN_KINDS for p in traj.phases)
+
+
+def _plan_mask(traj: Trajectory) -> np.ndarray:
+    kinds = {p.name: p.kind for p in traj.phases}
+    return np.array([kinds.get(n, "") in PLAN_KINDS for n in traj.phase], dtype=bool)
+
+
+def one_plane(traj: Trajectory, phase: str | None = None) -> Trajectory:
+    """``traj.select(phase)`` if a phase is named; else ``traj`` when all its phases share a
+    plane, or its first phase when they do not (SF-2a's plan next to F-1/SF-2b's side view)."""
+    if phase is not None:
+        if phase not in [p.name for p in traj.phases]:
+            raise ValueError(f"no phase {phase!r}; phases: {', '.join(p.name for p in traj.phases)}")
+        return traj.select(phase)
+    if len({p.kind in PLAN_KINDS for p in traj.phases}) > 1:
+        return traj.select(traj.phases[0].name)
+    return traj
+
+
+def has_global(traj: Trajectory) -> bool:
+    """True when the trajectory has the global J1X..J5Z channels."""
+    return all(f"J{j}{c}" in traj.channels for j in range(1, 6) for c in "XYZ")
+
+
+def has_head(traj: Trajectory) -> bool:
+    """True when the trajectory has the head channels (head_beta, head_gamma, head_X/Y/Z)."""
+    return all(f"head_{c}" in traj.channels for c in ("beta", "gamma", "X", "Y", "Z"))
+
+
+def turn_radius(traj: Trajectory) -> float:
+    """R, m: distance of the pallet's pivot from the vertical turning axis (scenario shackle.R, else 0)."""
+    try:
+        return float((traj.scenario or {}).get("shackle", {}).get("R", 0.0) or 0.0)
+    except (AttributeError, TypeError, ValueError):
+        return 0.0
+
+
+def pallet_yaw(traj: Trajectory) -> np.ndarray:
+    """The pallet's turn about the vertical axis per sample, rad, read back from the toe:
+    the toe sits on the pallet at R + (its distance from the pivot) from the axis in every
+    phase, so the turn is atan2(J1Z, J1X + R). Zeros without the global channels."""
+    if not has_global(traj):
+        return np.zeros(len(traj))
+    X, Z = traj["J1X"], traj["J1Z"]
+    return np.where(np.abs(Z) < 1e-12, 0.0, np.arctan2(Z, X + turn_radius(traj)))
+
+
+def _plane_yaw(traj: Trajectory) -> float:
+    """The turn of the vertical plane of an XY trajectory (its first sample), rad."""
+    return float(pallet_yaw(traj)[0]) if len(traj) else 0.0
+
+
+def _plane_labels(traj: Trajectory, unit: str, what: str = "") -> tuple[str, str]:
+    """Axis labels of the in-plane channels: (X, Z) in plan, (X, Y) in the side view, the
+    side view's horizontal axis named x when the pallet's plane has been turned."""
+    if is_plan(traj):
+        return f"{what}X [{unit}]", f"{what}Z [{unit}]"
+    yaw = _plane_yaw(traj)
+    if abs(yaw) < 1e-6:
+        return f"{what}X [{unit}]", f"{what}Y [{unit}]"
+    return (f"{what}x [{unit}] (pallet plane, turned {math.degrees(yaw):.0f}° about Y)",
+            f"{what}Y [{unit}]")
+
+
+def _pivot_inplane(traj: Trajectory) -> np.ndarray:
+    """The pallet pivot O in in-plane coordinates per sample, (n, 2): the origin in the
+    side view, A + R u(theta_y) in plan (A = (-R, 0) the turning axis)."""
+    if is_plan(traj):
+        R = turn_radius(traj)
+        th = traj["theta"]
+        return np.column_stack([-R + R * np.cos(th), R * np.sin(th)])
+    return np.zeros((len(traj), 2))
+
+
+def scene(traj: Trajectory, bird: Bird, m: int = 48) -> dict[str, np.ndarray]:
+    """Global geometry per sample, m, shape (n, ..., 3) with columns (X, Y, Z), Y vertical.
+
+    ``joints`` (n, 5, 3) J1..J5; ``pallet`` (n, 2, 3) pivot to 1.4 times the toe's
+    distance along the pallet; ``axis`` (2, 3) the vertical turning axis; ``body`` and
+    ``body2`` (n, m, 3) outlines of the body ellipsoid, the first in its plane of motion
+    (a x b in the side view at phi_e, a x c in plan at beta_e), the second the ellipse
+    through the major axis and the remaining semi-axis; with head channels ``head``
+    (n, 3) and ``neck`` (n, 2, 3) from the body's front (a from J5 against u(head_beta),
+    at J5's height) to the head.
+    """
+    if not has_global(traj):
+        raise ValueError("no global channels J1X..J5Z in the trajectory")
+    n = len(traj)
+    R = turn_radius(traj)
+    J = np.stack([np.column_stack([traj[f"J{j}X"], traj[f"J{j}Y"], traj[f"J{j}Z"]]) for j in range(1, 6)], axis=1)
+    yaw = pallet_yaw(traj)
+    O = np.column_stack([-R + R * np.cos(yaw), np.zeros(n), R * np.sin(yaw)])
+    out = {"joints": J, "pallet": np.stack([O, O + 1.4 * (J[:, 0] - O)], axis=1), "yaw": yaw}
+    ymax = max(float(np.nanmax(J[..., 1])), 0.0)
+    out["axis"] = np.array([[-R, 0.0, 0.0], [-R, 1.15 * ymax, 0.0]])
+    plan = _plan_mask(traj)[:, None]
+    pe = traj["phi_e"]
+    cp, sp, cy, sy = np.cos(pe), np.sin(pe), np.cos(yaw), np.sin(yaw)
+    zero, one = np.zeros(n), np.ones(n)
+    e1 = np.where(plan, np.column_stack([cp, zero, sp]), np.column_stack([cp * cy, sp, cp * sy]))
+    e2 = np.where(plan, np.column_stack([-sp, zero, cp]), np.column_stack([-sp * cy, cp, -sp * sy]))
+    e3 = np.where(plan, np.column_stack([zero, one, zero]), np.column_stack([-sy, zero, cy]))
+    r2 = np.where(plan[:, 0], bird.c, bird.b)[:, None, None]
+    r3 = np.where(plan[:, 0], bird.b, bird.c)[:, None, None]
+    u = np.linspace(0.0, 2 * np.pi, m)[None, :, None]
+    C5 = J[:, 4][:, None, :]
+    out["body"] = C5 + bird.a * np.cos(u) * e1[:, None, :] + r2 * np.sin(u) * e2[:, None, :]
+    out["body2"] = C5 + bird.a * np.cos(u) * e1[:, None, :] + r3 * np.sin(u) * e3[:, None, :]
+    if has_head(traj):
+        H = np.column_stack([traj["head_X"], traj["head_Y"], traj["head_Z"]])
+        b = traj["head_beta"]
+        front = J[:, 4] - bird.a * np.column_stack([np.cos(b), zero, np.sin(b)])
+        out["head"] = H
+        out["neck"] = np.stack([front, H], axis=1)
+    return out
+
+
+def _p3(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Global (X, Y, Z) points (..., 3) in m -> matplotlib's 3D (x, y, z) = (X, Z, Y) in mm."""
+    P = np.asarray(P) * MM
+    return P[..., 0], P[..., 2], P[..., 1]
+
+
+def _set_3d_limits(ax: Axes3D, pts: np.ndarray, margin: float = 0.04) -> None:
+    """Limits from global points (k, 3) in m, equal scale on all axes (box aspect from the
+    data ranges), the Z axis reversed (right-handed X, Y-up, Z)."""
+    x, y, z = _p3(pts.reshape(-1, 3))
+    lo = np.array([np.nanmin(x), np.nanmin(y), np.nanmin(z)])
+    hi = np.array([np.nanmax(x), np.nanmax(y), np.nanmax(z)])
+    span = np.maximum(hi - lo, 0.08 * float(np.max(hi - lo)) + 1e-9)
+    mid = 0.5 * (lo + hi)
+    lo, hi = mid - (0.5 + margin) * span, mid + (0.5 + margin) * span
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(hi[1], lo[1])                 # global Z reversed: X, Y (up), Z right-handed
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(hi - lo))
+    ax.set_xlabel("X [mm]")
+    ax.set_ylabel("Z [mm]")
+    ax.set_zlabel("Y, vertical [mm]")
+
+
+def _scene_points(sc: dict[str, np.ndarray], idx: np.ndarray | None = None) -> np.ndarray:
+    """All points of the scene (k, 3), for limits; the samples ``idx`` only when given."""
+    keys = ("joints", "pallet", "body", "body2", "head", "neck")
+    parts = [sc[k] if idx is None else sc[k][idx] for k in keys if k in sc]
+    return np.concatenate([q.reshape(-1, 3) for q in parts] + [sc["axis"]])
 
 
 # --------------------------------------------------------------------- public plots

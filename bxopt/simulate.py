@@ -145,10 +145,10 @@ def _check_initial(phase: Phase, idx: int, x0: np.ndarray) -> None:
 
 
 def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, reltol: float,
-              abstol: float, max_steps: int = 20000) -> dict:
-    """One IDAS run over the normalized grid. Returns x, z, W (quadratures) at every grid
+              abstol: float, max_steps: int = 20000, jit: bool = False) -> dict:
+    """One IDAS run over the normalized grid. Returns x, W (quadratures) at every grid
     point (shape (n, .)) and the solver statistics. Raises RuntimeError on IDAS failure."""
-    F = model.integrator(tuple(grid), reltol, abstol, max_steps)
+    F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit)
     z0 = np.asarray(model.z_init(x0, p, grid[0])).ravel()
     t0 = time.perf_counter()
     r = F(x0=x0, z0=z0, p=p)
@@ -318,9 +318,9 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         grid = np.concatenate([[0.0], (later - t_cur) / Tseg])
         grid[-1] = 1.0
         p = pack_params(model, scenario, phase, theta0, Tseg, t_off=t_cur, yaw=yaw, slope=slope, plan=plan)
-        model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps)  # build errors are not IDAS's
+        model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)  # build errors: not IDAS's
         try:
-            res = integrate(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+            res = integrate(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
         except RuntimeError as e:
             res, sa, sb = _integrate_partial(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
             n = res["x"].shape[0]
