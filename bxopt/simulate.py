@@ -385,6 +385,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                 "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
                 "centre_after_m": [float(xp[2]), float(xp[3])],
                 "flattening_dq": float(np.max(np.abs(xf[:nq] - x_ev[:nq]))),
+                "flattening_rotation_rad": float(xf[7 if nq == 9 else 5] - x_ev[7 if nq == 9 else 5]),
                 "centre_velocity_before_m_per_s": [float(x_ev[nq + 2]), float(x_ev[nq + 3])],
                 "centre_velocity_after_m_per_s": [float(xp[nq + 2]), float(xp[nq + 3])],
                 "impulse_normal_Ns": float(Lam[ni]) if ni is not None else 0.0,
