@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .params import check_series
 
 #: Appendix A's data (A-1): first and third peak of Fig. A-2 (sensor units) and n.
 THESIS_X1 = 800.0
@@ -154,18 +155,7 @@ def from_signal(t: Sequence[float], x: Sequence[float], baseline: float | None =
     delta is :func:`from_peaks` of the amplitudes; the period is the least-squares slope of
     the peak times against their index.
     """
-    tt = np.asarray(t, dtype=float)
-    xx = np.asarray(x, dtype=float)
-    if tt.ndim != 1 or tt.size < 5:
-        raise InputError("t", f"must be a 1-D array of >= 5 sample times, got shape {tt.shape}")
-    if xx.shape != tt.shape:
-        raise InputError("x", f"must have the shape of t {tt.shape}, got {xx.shape}")
-    if not np.all(np.isfinite(tt)):
-        raise InputError("t", "must be finite")
-    if not np.all(np.isfinite(xx)):
-        raise InputError("x", "must be finite")
-    if not np.all(np.diff(tt) > 0):
-        raise InputError("t", "must be strictly increasing")
+    tt, xx = check_series(t, x, "x", min_n=5)
     if method not in ("peak-to-trough", "peak"):
         raise InputError("method", f"must be 'peak-to-trough' or 'peak', got {method!r}")
     if not (math.isfinite(min_fraction) and 0.0 <= min_fraction < 1.0):

@@ -54,7 +54,7 @@ import numpy as np
 
 from .damping import THESIS_N, THESIS_X1, THESIS_XN, damping_ratio, log_decrement
 from .errors import InputError
-from .params import check_range
+from .params import check_range, check_series
 
 #: Table A-1, finger properties (SI).
 FINGER_E = 6.1e6               # Young's modulus, Pa
@@ -152,19 +152,7 @@ def _expm(A: np.ndarray) -> np.ndarray:
 
 
 def _check_series(t, beta_e) -> tuple[np.ndarray, np.ndarray]:
-    tt = np.asarray(t, dtype=float)
-    bb = np.asarray(beta_e, dtype=float)
-    if tt.ndim != 1 or tt.size < 2:
-        raise InputError("t", f"must be a 1-D array of >= 2 times, got shape {tt.shape}")
-    if bb.shape != tt.shape:
-        raise InputError("beta_e", f"must have the shape of t {tt.shape}, got {bb.shape}")
-    if not np.all(np.isfinite(tt)):
-        raise InputError("t", "must be finite")
-    if not np.all(np.isfinite(bb)):
-        raise InputError("beta_e", "must be finite")
-    if not np.all(np.diff(tt) > 0):
-        raise InputError("t", "must be strictly increasing")
-    return tt, bb
+    return check_series(t, beta_e, "beta_e", min_n=2)
 
 
 def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float | None = None,

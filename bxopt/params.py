@@ -56,6 +56,26 @@ def check_vec(name: str, xs: Sequence[float], n: int, lo: float | None = None,
     return tuple(check_range(f"{name}[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
 
 
+def check_series(t, y, y_name: str, min_n: int = 2):
+    """Validate a sampled signal: t 1-D, finite, strictly increasing, >= min_n samples;
+    y finite with t's shape. Returns both as float arrays."""
+    import numpy as np
+
+    tt = np.asarray(t, dtype=float)
+    yy = np.asarray(y, dtype=float)
+    if tt.ndim != 1 or tt.size < min_n:
+        raise InputError("t", f"must be a 1-D array of >= {min_n} sample times, got shape {tt.shape}")
+    if yy.shape != tt.shape:
+        raise InputError(y_name, f"must have the shape of t {tt.shape}, got {yy.shape}")
+    if not np.all(np.isfinite(tt)):
+        raise InputError("t", "must be finite")
+    if not np.all(np.isfinite(yy)):
+        raise InputError(y_name, "must be finite")
+    if not np.all(np.diff(tt) > 0):
+        raise InputError("t", "must be strictly increasing")
+    return tt, yy
+
+
 @dataclass(frozen=True)
 class Bird:
     """Lumped bird: foot, leg (shank), thigh as rods; body as a solid ellipsoid.
