@@ -19,10 +19,14 @@ n = (-sin theta, cos theta), e_t = (cos theta, sin theta).
   (length 2a under the body, assumption 2) gives a restoring moment towards the
   surface's orientation, a spring-damper M0 = -(k_rot (phi_e - theta) + c_rot
   (phi_e' - theta')) saturated at the patch's capacity: M = N a tanh(M0 / (N a)), since
-  a non-negative pressure over the patch cannot have a moment above N a. As k_n and
-  k_rot grow (damping kept at a fixed ratio) the contact enforces gap = 0 and
-  phi_e = theta: the rigid model's sliding constraints. Impact and flattening are then
-  resolved in time.
+  a non-negative pressure over the patch cannot have a moment above N a. It is a
+  penalty form of the rigid model's sliding constraints gap = 0, phi_e = theta, and
+  resolves impact and flattening in time. Measured (studies/contact_cases): with the
+  damping grown like the stiffness (c ~ k, an overdamped, plastic limit) the end state
+  approaches the rigid one (0.09 mm at 1000x the default stiffness, mu = 0), but the
+  relaxation times c/k stay fixed, so the body creeps flat over tens of ms and the path
+  differs by ~1-2 mm at most; with c ~ sqrt(k) a restitution remains and the patch
+  bounces.
 """
 
 from __future__ import annotations

@@ -257,8 +257,9 @@ class Contact:
         2 sqrt(k_n m4) of the medium body on it.
     k_rot, c_rot: flattening stiffness (N m/rad) and damping (N m s/rad) of the patch's
         restoring moment, which saturates at the patch's capacity N a. Defaults (stated
-        assumptions): k_rot = 20 N m/rad flattens the medium body in ~15 ms
-        (sqrt(k_rot / I4) = 69 rad/s); c_rot = 0.6 N m s/rad is about critical.
+        assumptions): k_rot = 20 N m/rad, a time constant 1/sqrt(k_rot / I4) = 15 ms for
+        the medium body; c_rot = 0.6 N m s/rad is about critical (in Table 4-2's F-1 the
+        body is within 1 deg of flat ~65 ms after touch-down).
     cap_moment: cap the patch moment at N a (physical: the pressure cannot pull); False
         leaves the spring-damper moment uncapped (a penalty form of the rigid model's
         orientation constraint, which then is its limit for stiff contact).

@@ -151,7 +151,15 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
     F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit)
     z0 = np.asarray(model.z_init(x0, p, grid[0])).ravel()
     t0 = time.perf_counter()
-    r = F(x0=x0, z0=z0, p=p)
+    try:
+        r = F(x0=x0, z0=z0, p=p)
+    except RuntimeError as e:
+        # IDACalcIC's line search can fail from a state that is consistent already (z0 is
+        # the exact KKT solution); then start without it
+        if "IDACalcIC" not in str(e):
+            raise
+        F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=False)
+        r = F(x0=x0, z0=z0, p=p)
     wall = time.perf_counter() - t0
     X = np.hstack([x0[:, None], np.asarray(r["xf"])])
     W = np.hstack([np.zeros((2, 1)), np.asarray(r["qf"])])
@@ -384,7 +392,6 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                 "gap_at_event_m": float(ch_ev["gap"][0]),
                 "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
                 "centre_after_m": [float(xp[2]), float(xp[3])],
-                "flattening_dq": float(np.max(np.abs(xf[:nq] - x_ev[:nq]))),
                 "flattening_rotation_rad": float(xf[7 if nq == 9 else 5] - x_ev[7 if nq == 9 else 5]),
                 "centre_velocity_before_m_per_s": [float(x_ev[nq + 2]), float(x_ev[nq + 3])],
                 "centre_velocity_after_m_per_s": [float(xp[nq + 2]), float(xp[nq + 3])],

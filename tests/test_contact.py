@@ -182,7 +182,9 @@ def test_compliant_force_never_pulls_and_balances_energy():
 def test_compliant_approaches_rigid_as_stiffness_grows(rigid):
     """End-state distance to the rigid model falls as the contact stiffens. The damping
     grows with the stiffness (c ~ k), so the stiff limit is overdamped: a plastic impact,
-    as the rigid model's (with c ~ sqrt(k) a fixed restitution would remain)."""
+    as the rigid model's (with c ~ sqrt(k) a fixed restitution would remain). The path in
+    between differs by up to ~2 mm: with c ~ k the relaxation times c/k do not shrink, so
+    the compliant body flattens over tens of ms where the rigid rule flattens at once."""
     d = []
     for f in (0.1, 1.0, 10.0):
         s = with_contact(f1(), "compliant", mu=0.3, k_n=2e4 * f, c_n=360 * f, k_rot=20 * f, c_rot=0.6 * f)
