@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import time
 
-from . import core_cases
+from . import contact_cases, core_cases
 
-STUDIES = {"core_cases": core_cases}
+STUDIES = {"core_cases": core_cases, "contact_cases": contact_cases}
 
 
 def main() -> None:
