@@ -19,7 +19,7 @@ def _err(msg: str, code: int) -> int:
     return code
 
 
-def _write(traj, scenario, out: Path, plots: bool) -> list[Path]:
+def _write(traj, scenario, out: Path, plots: bool, animation: bool = False) -> list[Path]:
     files = list(traj.write(out).values())
     if plots and len(traj) > 1:
         import matplotlib
@@ -27,7 +27,7 @@ def _write(traj, scenario, out: Path, plots: bool) -> list[Path]:
         matplotlib.use("Agg")
         from .plotting import write_figures
 
-        files += write_figures(traj, scenario.bird, out)
+        files += write_figures(traj, scenario.bird, out, animation=animation)
     return files
 
 
@@ -40,12 +40,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     log = (lambda s: print(s, file=sys.stderr)) if not args.quiet else None
     try:
         traj = simulate(scenario, progress=log)
-    except SolverError as e:
+    except SolverError as e:  # keep what was computed
         if e.partial is not None:
             _write(e.partial, scenario, out, plots=not args.no_plots)
             print(f"bxopt: partial trajectory (to t = {e.partial.t[-1]:.6g} s) written to {out}", file=sys.stderr)
         return _err(str(e), 3)
-    files = _write(traj, scenario, out, plots=not args.no_plots)
+    files = _write(traj, scenario, out, plots=not args.no_plots, animation=args.animate)
     pk = traj.peaks()
     res = traj.residuals()
     print(f"peak shackle force {pk['F_toe']['value']:.3f} N at t = {pk['F_toe']['t']:.4f} s; "
@@ -83,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="scenario TOML file")
     s.add_argument("--out", default="out", help="output directory (default: out)")
     s.add_argument("--no-plots", action="store_true", help="skip the figures")
+    s.add_argument("--animate", action="store_true", help="also write motion.gif, an animation of the 3D motion")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
     s.set_defaults(func=cmd_simulate)
     p = sub.add_parser("presets", help="list the bird presets with their sources")

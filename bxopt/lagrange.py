@@ -115,7 +115,8 @@ class Model:
 @lru_cache(maxsize=256)
 def _integrator(model: Model, grid, reltol, abstol, max_steps, jit=False, calc_ic=True):
     opts = dict(reltol=reltol, abstol=abstol, max_num_steps=max_steps, calc_ic=calc_ic,
-                suppress_algebraic=True, linear_solver="csparse", ad_weight=0)
+                suppress_algebraic=True, linear_solver="csparse", ad_weight=0,
+                disable_internal_warnings=True)
     if jit:
         opts.update(jit=True, compiler="shell", jit_options=dict(flags=["-O2"], verbose=False),
                     jit_cleanup=True)
