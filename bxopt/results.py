@@ -94,6 +94,21 @@ class Trajectory:
             "momentum_max_N": float(np.nanmax(np.hypot(self["mom_res_x"], self["mom_res_y"]))),
         }
 
+    def contact_summary(self) -> dict:
+        """Contact diagnostics: time in contact, peak normal force, and the patch moment
+        ratio |M_c| / (N a) (above 1 the flattened patch could not carry the moment; the
+        rigid model reports it, the compliant one caps it)."""
+        k = (self["contact"] > 0.5) & (self["N"] > 1e-9)
+        if not np.any(k):
+            return {"samples_in_contact": 0}
+        a = float(self.scenario.get("bird", {}).get("a", np.nan))
+        ratio = np.abs(self["M_c"][k]) / (self["N"][k] * a)
+        j = int(np.nanargmax(ratio))
+        over = np.nonzero(ratio > 1.0)[0]
+        return {"samples_in_contact": int(k.sum()), "N_max_N": float(np.max(self["N"][k])),
+                "patch_moment_ratio_max": float(ratio[j]), "patch_moment_ratio_max_t": float(self.t[k][j]),
+                "patch_moment_exceeded_first_t": float(self.t[k][over[0]]) if over.size else None}
+
     def summary(self) -> dict:
         """Peaks, residuals, per-phase solver statistics, versions and the scenario."""
         import casadi
@@ -107,6 +122,7 @@ class Trajectory:
             "t_end": float(self.t[-1]) if len(self) else 0.0,
             "peaks": self.peaks() if len(self) else {},
             "residuals": self.residuals() if len(self) else {},
+            "contact": self.contact_summary() if len(self) else {},
             "phases": [p.__dict__ for p in self.phases],
             "events": self.events,
             "versions": {"bxopt": __version__, "casadi": casadi.__version__,

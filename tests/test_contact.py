@@ -192,3 +192,13 @@ def test_compliant_approaches_rigid_as_stiffness_grows(rigid):
         d.append(np.hypot(tr["J5x"][-1] - rigid["J5x"][-1], tr["J5y"][-1] - rigid["J5y"][-1]))
     assert d[0] > d[1] > d[2]
     assert d[2] < 1e-3
+
+
+def test_patch_moment_ratio_reported(rigid):
+    c = rigid.contact_summary()
+    assert c["samples_in_contact"] > 100
+    k = (rigid["contact"] > 0.5) & (rigid["N"] > 1e-9)
+    a = rigid.scenario["bird"]["a"]
+    assert c["patch_moment_ratio_max"] == pytest.approx(np.max(np.abs(rigid["M_c"][k]) / (rigid["N"][k] * a)))
+    assert c["patch_moment_exceeded_first_t"] is None      # F-1's sliding body needs < 10 % of N a
+    assert "contact" in rigid.summary()
