@@ -20,7 +20,10 @@ def test_bench_quick_writes_complete_table(tmp_path):
             for k in ("err_max", "err_end", "ms", "ratio"):
                 assert r[k] is not None and math.isfinite(r[k]) and r[k] >= 0, (case, m.key, k, r[k])
             assert r["nfev"] > 0
-    assert "| F1 -> SF2a -> SF2b with contact | - | skipped" in md
+    assert "| F1 -> SF2a -> SF2b with contact (Table 4-2) | bxopt simulate() (whole, events) |" in md
+    h = data["hybrid"]
+    assert math.isfinite(h["ms"]) and h["ms"] > 0 and math.isfinite(h["err_max"])
+    assert "touchdown" in h["events"]
     assert len(res["rows"]) == len(cases) * len(bench.METHODS)
     assert all(ri["agree"] for ri in data["reference"])
     b = data["batch"]

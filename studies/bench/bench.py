@@ -8,8 +8,8 @@ What is measured, in one process:
 
 * Cases: "F1 free chain 0.3 s" (Table 4-2's F-1 scenario, duration 0.3 s), "SF2b"
   (the shackle turning at 8.73 rad/s from 30 deg to vertical, from the F-1 start angles),
-  and a slot for "F1 -> SF2a -> SF2b with contact" (``case_contact``) that is skipped until
-  bxopt has body-shackle contact and SF-2a.
+  and the full Table 4-2 run "F1 -> SF2a -> SF2b with contact" (``hybrid``; bxopt only,
+  against a bxopt reference at reltol 1e-11, since the numpy reference has no contact).
 * Reference: the independent numpy model of ``bxopt.reference`` integrated by scipy DOP853
   at rtol 1e-12, atol 1e-13 on the case's output grid (1 ms). bxopt's ``integrate`` at
   reltol 1e-12 / abstol 1e-14 is run against it and the difference printed (both must agree
@@ -153,22 +153,55 @@ def make_case(key: str, label: str, scenario: Scenario) -> Case:
     return c
 
 
-def case_contact() -> Case | None:
-    """SLOT -- "F1 -> SF2a -> SF2b with contact": not yet possible.
+def hybrid(rounds: int, quick: bool) -> dict:
+    """The three-function run of Table 4-2 with contact events (bxopt only: the numpy
+    reference has no contact). Error: max |phi_i - phi_i,ref| over the samples common to
+    the run and a bxopt reference at reltol 1e-11 (event samples sit at slightly different
+    times, so only the regular output times are compared), and at the end."""
+    base = bxopt.load_scenario(HYBRID_TOML)
 
-    Fill in when bxopt has body-shackle contact and an SF2a phase. It is a multi-phase
-    scenario, so it also needs (a) a reference (bxopt at reltol 1e-12, since the numpy
-    reference model has no contact) and (b) an integrate-level runner that chains the
-    phases. Until then it returns None and the table shows a skipped row.
-    """
-    return None
+    def run(rt):
+        sc = replace(base, solver=replace(base.solver, reltol=rt, abstol=rt * ATOL_FACTOR))
+        t0 = time.perf_counter()
+        tr = bxopt.simulate(sc)
+        return tr, time.perf_counter() - t0
+
+    ref, _ = run(1e-11)
+    keyr = {(ph, round(t, 9)): i for i, (ph, t) in enumerate(zip(ref.phase, ref.t))}
+
+    def err(tr):
+        idx = [(i, keyr[(ph, round(t, 9))]) for i, (ph, t) in enumerate(zip(tr.phase, tr.t))
+               if (ph, round(t, 9)) in keyr]
+        a = np.array([i for i, _ in idx])
+        b = np.array([j for _, j in idx])
+        d = np.max([np.abs(tr[f"phi{k}"][a] - ref[f"phi{k}"][b]) for k in (1, 4)], axis=0)
+        return float(np.max(d)), float(d[-1]), len(idx)
+
+    picked, scan = None, []
+    for rt in ([1e-5, 1e-7, 1e-9] if quick else [1e-5, 10 ** -5.5, 1e-6, 10 ** -6.5, 1e-7, 10 ** -7.5, 1e-8]):
+        tr, _ = run(rt)
+        e_max, e_end, n = err(tr)
+        scan.append({"rtol": rt, "err_max": e_max})
+        if e_max <= TARGET and picked is None:
+            picked = (rt, e_max, e_end, n)
+    if picked is None:
+        picked = (scan[-1]["rtol"], scan[-1]["err_max"], float("nan"), 0)
+    rt = picked[0]
+    walls = []
+    for _ in range(rounds):
+        tr, w = run(rt)
+        walls.append(w * 1e3)
+    return {"case": "F1 -> SF2a -> SF2b with contact (Table 4-2)", "rtol": rt, "err_max": picked[1],
+            "err_end": picked[2], "compared_samples": picked[3], "ms": statistics.median(walls), "ms_all": walls,
+            "events": [e["kind"] for e in tr.events], "nsteps": sum(int(p.stats.get("nsteps", 0)) for p in tr.phases),
+            "scan": scan}
 
 
 CASE_SLOTS: list[tuple[str, str, Callable[[], Case | None]]] = [
     ("f1", "F1 free chain 0.3 s", lambda: make_case("f1", "F1 free chain 0.3 s", scenario_f1(F1_DURATION))),
     ("sf2b", "SF2b", lambda: make_case("sf2b", "SF2b", scenario_sf2b())),
-    ("contact", "F1 -> SF2a -> SF2b with contact", case_contact),
 ]
+HYBRID_TOML = Path(__file__).resolve().parents[1] / "scenarios" / "three_functions_table4-2.toml"
 
 
 # ---------------------------------------------------------------------------- runners
@@ -474,12 +507,8 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
 
     # ---- cases and the reference check
     cases, skipped = [], []
-    for _key, label, factory in CASE_SLOTS:
-        c = factory()
-        if c is None:
-            skipped.append({"case": label, "reason": "not implemented in bxopt yet (body-shackle contact, SF-2a)"})
-        else:
-            cases.append(c)
+    for _key, _label, factory in CASE_SLOTS:
+        cases.append(factory())
     ref_info = []
     for c in cases:
         r = integrate(c.model, c.p, c.x0, c.grid, *BX_TIGHT)
@@ -549,6 +578,8 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
                 row["idas_wall_ms_median"] = statistics.median(e["idas_wall_ms"] for e in extras[(c.key, m.key)])
             rows.append(row)
 
+    print("  hybrid three-function run ...")
+    hyb = hybrid(rounds, quick)
     # ---- build times and batch
     f1 = next(c for c in cases if c.key == "f1")
     rt_f1 = picked[("f1", "bx_int")]["setting"]
@@ -576,8 +607,9 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
     for row in rows:
         md.append(f"| {row['case']} | {row['method']} | {row['setting']} | {_fmt_e(row['err_max'])} | "
                   f"{_fmt_e(row['err_end'])} | {_fmt_ms(row['ms'])} | {row['nfev']} | {row['ratio']:.2f} |")
-    for s in skipped:
-        md.append(f"| {s['case']} | - | skipped: {s['reason']} | - | - | - | - | - |")
+    md.append(f"| {hyb['case']} | bxopt simulate() (whole, events) | reltol {hyb['rtol']:.2g} (scan pick) | "
+              f"{_fmt_e(hyb['err_max'])} | {_fmt_e(hyb['err_end'])} | {_fmt_ms(hyb['ms'])} | - | 1.00 |")
+    md.append("| (same) | scipy / thesis RK5 | - (the numpy reference has no contact model) | - | - | - | - | - |")
     md += ["", "Reference check (bxopt integrate() at reltol "
            f"{BX_TIGHT[0]:g}, abstol {BX_TIGHT[1]:g} against the DOP853 reference):", ""]
     for ri in ref_info:
@@ -607,13 +639,16 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
            f"{bat['pool_runs_per_s']:.0f} |",
            f"| all cores, incl. pool start-up {bat['pool_startup_s']:.2f} s | {bat['cores']} | "
            f"{bat['pool_startup_s'] + bat['pool_map_s']:.2f} | {bat['pool_runs_per_s_with_startup']:.0f} |", ""]
+    md += [f"Hybrid run: error against bxopt at reltol 1e-11 over {hyb['compared_samples']} common output "
+           f"samples; events {', '.join(hyb['events'])}; {hyb['nsteps']} IDAS steps; scan (rtol: max err): "
+           + ", ".join(f"{x['rtol']:.2g}: {_fmt_e(x['err_max'])}" for x in hyb["scan"]) + ".", ""]
     wall = time.perf_counter() - t_all
     md.append(f"Benchmark wall time {wall:.1f} s.")
     text = "\n".join(md) + "\n"
     print()
     print(text)
 
-    res = {"rows": rows, "skipped": skipped, "reference": ref_info, "build": build, "batch": bat,
+    res = {"rows": rows, "skipped": skipped, "hybrid": hyb, "reference": ref_info, "build": build, "batch": bat,
            "meta": {"rounds": rounds, "batch": batch_n, "quick": quick, "target_rad": TARGET,
                     "atol_factor": ATOL_FACTOR, "ref": {"method": "DOP853", "rtol": REF_RTOL, "atol": REF_ATOL},
                     "machine": platform.machine(), "cores": n_cores(), "python": platform.python_version(),
