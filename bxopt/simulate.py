@@ -145,20 +145,20 @@ def _check_initial(phase: Phase, idx: int, x0: np.ndarray) -> None:
 
 
 def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, reltol: float,
-              abstol: float, max_steps: int = 20000, jit: bool = False) -> dict:
+              abstol: float, max_steps: int = 20000, jit: bool = False, calc_ic: bool = True) -> dict:
     """One IDAS run over the normalized grid. Returns x, W (quadratures) at every grid
-    point (shape (n, .)) and the solver statistics. Raises RuntimeError on IDAS failure."""
-    F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit)
+    point (shape (n, .)) and the solver statistics. Raises RuntimeError on IDAS failure.
+
+    z0 is the exact KKT solution at x0. IDACalcIC (``calc_ic``) then only refines x'; its
+    line search can fail from such a consistent state, and a start without it can fail
+    its first error test: each is tried when the other fails."""
     z0 = np.asarray(model.z_init(x0, p, grid[0])).ravel()
     t0 = time.perf_counter()
+    F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=calc_ic)
     try:
         r = F(x0=x0, z0=z0, p=p)
-    except RuntimeError as e:
-        # IDACalcIC's line search can fail from a state that is consistent already (z0 is
-        # the exact KKT solution); then start without it
-        if "IDACalcIC" not in str(e):
-            raise
-        F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=False)
+    except RuntimeError:
+        F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=not calc_ic)
         r = F(x0=x0, z0=z0, p=p)
     wall = time.perf_counter() - t0
     X = np.hstack([x0[:, None], np.asarray(r["xf"])])
@@ -302,7 +302,8 @@ def _advance(model, p, x, dt, sol):
     """State after dt (s) from x; below 1e-12 s the state itself (the error is ~ dt |v|)."""
     if dt < 1e-12:
         return x.copy()
-    return integrate(model, p, x, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["x"][-1]
+    return integrate(model, p, x, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps,
+                     calc_ic=False)["x"][-1]
 
 
 def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
