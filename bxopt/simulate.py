@@ -362,8 +362,15 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         k0 = k_ev - 1
         kind, target = model.events[i_ev]
         try:
-            t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
-                                 float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))
+            if kind == "release" and E[i_ev, k0] < 0:
+                # the normal force went negative during the dwell after a touch-down: the
+                # release is due when the dwell ends (no root to refine in the bracket)
+                t_ev = min(max(release_after, tt[k0]), tt[k_ev])
+                pe0 = with_interval(model, p, tt[k0], t_ev - tt[k0])
+                x_ev = _advance(model, pe0, res["x"][k0], t_ev - tt[k0], sol)
+            else:
+                t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
+                                     float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))
             # work done up to the event: the quadratures from the segment start
             pe = with_interval(model, p, t_cur, t_ev - t_cur)
             W_ev = integrate(model, pe, x, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["W"][-1]
@@ -634,7 +641,7 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
     J5 - a u(beta_e) - l u(gamma), at the body centre's height."""
-    from .head import head_response
+    from .head import head_position, head_response
 
     neck = scenario.head
     kind = {p.name: p.kind for p in traj.phases}
@@ -652,10 +659,12 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     keep = np.concatenate([[True], np.diff(t) > 0])   # drop duplicated event/boundary samples
     g_u, _ = head_response(t[keep], beta[keep], neck)
     gamma = np.interp(t, t[keep], g_u)
-    a = scenario.bird.a
-    X = traj["J5X"] - a * np.cos(beta) - neck.l * np.cos(gamma)
-    Z = traj["J5Z"] - a * np.sin(beta) - neck.l * np.sin(gamma)
-    traj.channels.update(head_beta=beta, head_gamma=gamma, head_X=X, head_Y=traj["J5Y"].copy(), head_Z=Z)
+    # the hip lies along +u(beta) from the centre (J5 = J4 - L_b u(beta_e)), so the front
+    # of the body, where the neck sits, is along u(beta + pi), and so is the neck at rest
+    centre = np.column_stack([traj["J5X"], traj["J5Y"], traj["J5Z"]])
+    head = head_position(centre, beta + np.pi, gamma + np.pi, scenario.bird.a, neck.l)
+    traj.channels.update(head_beta=beta, head_gamma=gamma, head_X=head[:, 0], head_Y=head[:, 1],
+                         head_Z=head[:, 2])
     traj.units.update(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m")
 
 

@@ -5,7 +5,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from problems import f1, f1_rigid, lift_and_land, slide_conservative, with_contact
+from problems import ROOT, f1, f1_rigid, lift_and_land, slide_conservative, with_contact
 
 import bxopt
 from bxopt import InputError
@@ -202,3 +202,16 @@ def test_patch_moment_ratio_reported(rigid):
     assert c["patch_moment_ratio_max"] == pytest.approx(np.max(np.abs(rigid["M_c"][k]) / (rigid["N"][k] * a)))
     assert c["patch_moment_exceeded_first_t"] is None      # F-1's sliding body needs < 10 % of N a
     assert "contact" in rigid.summary()
+
+
+def test_release_during_dwell_waits_for_the_dwell():
+    """A touch-down whose normal force is already negative releases when min_dwell ends,
+    not at the previous output point (Table 4-2 SF-2b, large bird)."""
+    s = bxopt.load_scenario(ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml")
+    s = replace(s, bird=bxopt.preset("large"), phases=(s.phases[2],))
+    tr = bxopt.simulate(s)
+    kinds = [e["kind"] for e in tr.events]
+    if "release" in kinds:
+        td = next(e for e in tr.events if e["kind"] == "touchdown")
+        rel = next(e for e in tr.events if e["kind"] == "release")
+        assert rel["t"] >= td["t"] + s.phases[0].contact.min_dwell - 1e-12
