@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from . import contact_cases, core_cases
+from . import appendix_a, contact_cases, core_cases, report, thesis_ch3, thesis_ch4, thesis_prelim
 
-STUDIES = {"core_cases": core_cases, "contact_cases": contact_cases}
+STUDIES = {"core_cases": core_cases, "contact_cases": contact_cases, "thesis_ch3": thesis_ch3,
+           "thesis_ch4": thesis_ch4, "thesis_prelim": thesis_prelim, "appendix_a": appendix_a}
 
 
 def main() -> None:
@@ -20,6 +21,7 @@ def main() -> None:
         print(f"== {name}")
         STUDIES[name].main(f"{a.results}/{name}")
         print(f"== {name} done in {time.perf_counter() - t0:.1f} s")
+    print(f"== report: {report.main(a.results)}")
 
 
 if __name__ == "__main__":
