@@ -148,11 +148,12 @@ class Trajectory:
         out.mkdir(parents=True, exist_ok=True)
         csv_path = self.to_csv(out / "trajectory.csv")
         js = out / "summary.json"
-        js.write_text(json.dumps(self.summary(), indent=2, default=_jsonable))
+        js.write_text(json.dumps(self.summary(), indent=2, default=jsonable))
         return {"trajectory": csv_path, "summary": js}
 
 
-def _jsonable(o):
+def jsonable(o):
+    """``json.dumps`` default for numpy arrays and scalars, tuples and anything else (as str)."""
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer)):

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from bxopt import Scenario, SolverError, simulate
-from bxopt.results import Trajectory
+from bxopt.results import Trajectory, jsonable
 
 #: Looser IDAS tolerances of the stated fallback (see :func:`run_logged`).
 FALLBACK_TOL = (1e-6, 1e-8)
@@ -65,18 +65,8 @@ def write_comparison(out: Path, study: str, command: str, rows: list[dict], figu
     doc = {"study": study, "command": command, "rows": rows, "figures": figures, "notes": notes or [],
            "wall_s": wall_s, **(extra or {})}
     p = out / "comparison.json"
-    p.write_text(json.dumps(doc, indent=2, default=_jsonable))
+    p.write_text(json.dumps(doc, indent=2, default=jsonable))
     return p
-
-
-def _jsonable(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, tuple):
-        return list(o)
-    return str(o)
 
 
 def with_output_dt(s: Scenario, output_dt: float | None) -> Scenario:
