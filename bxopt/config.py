@@ -24,7 +24,7 @@ _CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "
                  "max_contacts"}
 _INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
 _FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "lever", "times", "values"}
-_SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit"}
+_SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit", "formulation"}
 _TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver", "head"}
 _HEAD_KEYS = {"m_head", "l", "k", "b"}
 
@@ -216,7 +216,7 @@ def _phase(d: dict, i: int) -> Phase:
 def _solver(d: dict) -> Solver:
     d = _table(d, "solver")
     _check_keys(d, _SOLVER_KEYS, "solver")
-    return Solver(**{k: (v if k == "jit" else _num(v, f"solver.{k}")) for k, v in d.items()})
+    return Solver(**{k: (v if k in ("jit", "formulation") else _num(v, f"solver.{k}")) for k, v in d.items()})
 
 
 def scenario_from_dict(d: dict) -> Scenario:

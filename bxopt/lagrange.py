@@ -15,6 +15,7 @@ channels.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -120,7 +121,26 @@ def _integrator(model: Model, grid, reltol, abstol, max_steps, jit=False, calc_i
     if jit:
         opts.update(jit=True, compiler="shell", jit_options=dict(flags=["-O2"], verbose=False),
                     jit_cleanup=True)
+        with in_jit_directory():
+            return ca.integrator("idas", "idas", model.dae, grid[0], list(grid[1:]), opts)
     return ca.integrator("idas", "idas", model.dae, grid[0], list(grid[1:]), opts)
+
+
+@contextmanager
+def in_jit_directory():
+    """Run CasADi's jit compilation in a directory under the system's temp dir: it writes
+    its temporary C files to the working directory (CasADi 3.8 has no option for it)."""
+    import os
+    import tempfile
+
+    d = os.path.join(tempfile.gettempdir(), "bxopt-jit")
+    os.makedirs(d, exist_ok=True)
+    cwd = os.getcwd()
+    os.chdir(d)
+    try:
+        yield
+    finally:
+        os.chdir(cwd)
 
 
 def ddt_factory(q, v, s, T):

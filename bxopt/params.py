@@ -337,6 +337,8 @@ class Pallet:
 
 
 PHASE_KINDS = ("F1", "SF2a", "SF2b")
+#: Solver formulations (``Solver.formulation``).
+FORMULATIONS = ("dae", "joint-ode")
 
 
 @dataclass(frozen=True)
@@ -395,6 +397,9 @@ class Solver:
     baumgarte: alpha of the constraint stabilization C'' + 2 alpha C' + alpha^2 C = 0, 1/s.
     max_steps: IDAS step limit per output interval.
     jit: compile the main integrators with the C compiler (~1.3 s each, ~4x faster runs).
+    formulation: "dae" (the constrained Lagrange DAE, IDAS; every phase) or "joint-ode"
+        (``bxopt.fast``: the free chain as an ODE in the four joint angles, CVODES; used
+        for F1/SF2b phases with contact "none", every other phase keeps the DAE).
     """
 
     reltol: float = 1e-8
@@ -403,8 +408,11 @@ class Solver:
     baumgarte: float = 20.0
     max_steps: int = 20000
     jit: bool = False
+    formulation: str = "dae"
 
     def __post_init__(self) -> None:
+        if self.formulation not in FORMULATIONS:
+            raise InputError("solver.formulation", f"must be one of {list(FORMULATIONS)}, got {self.formulation!r}")
         if not isinstance(self.jit, bool):
             raise InputError("solver.jit", f"must be true or false, got {self.jit!r}")
         object.__setattr__(self, "reltol", check_range("solver.reltol", self.reltol, 1e-14, 1e-2))

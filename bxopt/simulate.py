@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import fast
 from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import InputError, SolverError
 from .lagrange import Model
@@ -309,7 +310,12 @@ def _advance(model, p, x, dt, sol):
 def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
                events: list, t_global0: float, yaw: float = 0.0, slope: float | None = None,
                plan: tuple[float, float] | None = None) -> tuple[list[_Segment], str]:
-    """Integrate one phase, switching modes at events. Returns the segments and end mode."""
+    """Integrate one phase, switching modes at events. Returns the segments and end mode.
+
+    With ``solver.formulation = "joint-ode"`` a side-plane phase (F1, SF2b) with contact
+    "none" is integrated by the joint-angle ODE of ``bxopt.fast`` (CVODES) and its channels
+    computed by mapping to the DAE's full state; contact phases (rigid, compliant) and
+    SF-2a keep the DAE (IDAS)."""
     sol = scenario.solver
     out_t = T_end * output_grid(T_end, sol.output_dt)
     segs: list[_Segment] = []
@@ -327,11 +333,19 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         grid = np.concatenate([[0.0], (later - t_cur) / Tseg])
         grid[-1] = 1.0
         p = pack_params(model, scenario, phase, theta0, Tseg, t_off=t_cur, yaw=yaw, slope=slope, plan=plan)
-        model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)  # build errors: not IDAS's
+        # ---- solver.formulation "joint-ode" (bxopt.fast): the free side-plane chain as an
+        #      ODE in the joint angles (CVODES); the same states, W and channels come back
+        if sol.formulation == "joint-ode" and contact.model == "none" and fast.supports(model.spec):
+            integ, partial = fast.integrate, fast.integrate_partial
+            fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+        else:
+            integ, partial = integrate, _integrate_partial
+            model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)  # build errors: not IDAS's
+        # ---- end of the joint-ode branch
         try:
-            res = integrate(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+            res = integ(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
         except RuntimeError as e:
-            res, sa, sb = _integrate_partial(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+            res, sa, sb = partial(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
             n = res["x"].shape[0]
             ch = channels(model, p, grid[:n], res["x"], res["W"])
             segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, pending_loss))
@@ -602,7 +616,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         except _PhaseFailure as f:
             part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
             part.status = "failed"
-            part.message = (f"IDAS failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
+            part.message = (f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
                             f"{f.tb:.6g} s: {f.reason}")
             partial = concat(parts + [part])
             partial.events = events

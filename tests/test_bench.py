@@ -17,9 +17,15 @@ def test_bench_quick_writes_complete_table(tmp_path):
             rows = [r for r in data["rows"] if r["case"] == case and r["key"] == m.key]
             assert len(rows) == 1
             r = rows[0]
-            for k in ("err_max", "err_end", "ms", "ratio"):
+            for k in ("err_max", "err_end", "ms", "ms_min", "ratio"):
                 assert r[k] is not None and math.isfinite(r[k]) and r[k] >= 0, (case, m.key, k, r[k])
             assert r["nfev"] > 0
+            if m.key.endswith("_jit"):
+                # compiled and uncompiled integrators compute the same; compile time reported apart
+                assert r["jit_compile_ms"] > 0 and r["jit_vs_nojit_max_diff"] <= 1e-12, (case, m.key)
+        # the joint-ode formulation meets the accuracy target with error control
+        jo = next(r for r in data["rows"] if r["case"] == case and r["key"] == "jo_int")
+        assert jo["met"] and jo["err_max"] <= bench.TARGET
     assert "| F1 -> SF2a -> SF2b with contact (Table 4-2) | bxopt simulate() (whole, events) |" in md
     h = data["hybrid"]
     assert math.isfinite(h["ms"]) and h["ms"] > 0 and math.isfinite(h["err_max"])
@@ -30,4 +36,10 @@ def test_bench_quick_writes_complete_table(tmp_path):
     assert b["failed"] == 0 and b["pool_vs_loop_max_abs_diff"] == 0.0
     for k in ("loop_runs_per_s", "pool_runs_per_s"):
         assert math.isfinite(b[k]) and b[k] > 0
+    bj = data["batch_joint_ode"]
+    assert bj["failed"] == 0 and bj["pool_vs_loop_max_abs_diff"] == 0.0 and bj["workers"] == 2
+    for k in ("loop_runs_per_s", "pool_runs_per_s", "pool_runs_per_s_with_startup", "compile_s"):
+        assert math.isfinite(bj[k]) and bj[k] > 0, k
+    assert bj["final_err_vs_tight_max"] < 1e-4
+    assert "Batch, joint-ode + jit" in md
     assert all(math.isfinite(v) for k, v in data["build"].items() if k.endswith("_ms"))

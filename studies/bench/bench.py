@@ -18,7 +18,12 @@ What is measured, in one process:
   output trajectory, and the one at the end, against the reference.
 * Methods: bxopt ``integrate(...)`` (the IDAS call only; the model and the integrator are
   built and cached before timing) and the whole ``bxopt.simulate(scenario)``, both at the
-  loosest reltol (abstol = reltol * 1e-2) of a scan that meets <= 1e-6 rad; scipy
+  loosest reltol (abstol = reltol * 1e-2) of a scan that meets <= 1e-6 rad; the same
+  ``integrate`` with ``jit=True`` at that reltol; the joint-angle ODE of ``bxopt.fast``
+  (the CVODES call on [phi, dphi, W] only, built and cached) with its own scan, and the
+  same compiled (jit) at its pick. A compiled integrator computes what the uncompiled
+  one does (the table lists the largest difference) so it takes the uncompiled row's
+  pick instead of a scan of compiles (~1 s each); the compile time is listed apart; scipy
   ``solve_ivp`` LSODA, DOP853 and Radau on the reference model's numpy right-hand side,
   each at the loosest rtol (atol = rtol * 1e-2) of the same scan meeting 1e-6 rad; the
   thesis's fixed-step RK5 at h = 0.4 ms (its error is what it is), and for information
@@ -36,7 +41,10 @@ What is measured, in one process:
 * Batch: N birds with masses and lengths perturbed by a uniform +-10 % (fixed seed; the
   rod and body inertias recomputed from them), F1 case, bxopt ``init`` + ``integrate`` per
   run, on one core (a loop) and on all cores (a spawn ``multiprocessing.Pool`` whose
-  initializer receives the built model once per worker).
+  initializer receives the built model once per worker). The same birds by the joint-ode
+  + jit path (one CVODES call per run from the joint state), on one core and on a pool
+  of 2 workers, each receiving the built JointODE once and compiling its integrator in
+  the initializer; runs/s with and without the pool's start-up.
 
 Honesty rules: the numbers are what the machine gave; if bxopt is slower than a peer the
 ratio column shows it. Nothing here asserts a timing.
@@ -63,6 +71,7 @@ import numpy as np
 import scipy
 
 import bxopt
+from bxopt import fast
 from bxopt import kinematics as kin
 from bxopt.params import Phase, Scenario
 from bxopt.reference import ReferenceModel, rk5_thesis, solve_scipy
@@ -228,6 +237,51 @@ def run_bx_integrate(c: Case, rtol: float) -> Out:
     return Out(r["x"][:, PHI_IDX], r["stats"]["nfevals"], wall, extra=extra)
 
 
+#: First construction time (ms) of each jit-compiled integrator, by (method key, case key,
+#: rtol): the compile cost, reported apart from the timed runs.
+JIT_COMPILE_MS: dict[tuple[str, str, float], float] = {}
+
+
+def _timed_build(key: str, c: Case, rtol: float, build: Callable):
+    """Build (or fetch from the cache) an integrator; record the first build's time."""
+    t0 = time.perf_counter()
+    F = build()
+    JIT_COMPILE_MS.setdefault((key, c.key, rtol), (time.perf_counter() - t0) * 1e3)
+    return F
+
+
+def run_bx_integrate_jit(c: Case, rtol: float) -> Out:
+    """bxopt integrate() with ``jit=True`` (IDAS, the DAE's functions compiled)."""
+    atol = rtol * ATOL_FACTOR
+    _timed_build("bx_jit", c, rtol, lambda: c.model.integrator(tuple(c.grid), rtol, atol, 20000, True))
+    t0 = time.perf_counter()
+    r = integrate(c.model, c.p, c.x0, c.grid, rtol, atol, jit=True)
+    wall = time.perf_counter() - t0
+    extra = {"nsteps": r["stats"]["nsteps"], "idas_wall_ms": r["stats"]["wall_s"] * 1e3}
+    return Out(r["x"][:, PHI_IDX], r["stats"]["nfevals"], wall, extra=extra)
+
+
+def run_joint_ode(key: str, jit: bool, method: str = fast.DEFAULT_METHOD) -> Callable[[Case, float], Out]:
+    """The joint-angle ODE (``bxopt.fast``): the integrator call only (CVODES unless
+    ``method`` says otherwise), on x = [phi, dphi, W] with the model and the integrator
+    built and cached (the first build, a jit compile when ``jit``, is recorded in
+    JIT_COMPILE_MS). The angles are states: no mapping."""
+
+    def run(c: Case, rtol: float) -> Out:
+        atol = rtol * ATOL_FACTOR
+        jo = fast.build_joint_ode(c.model.spec)
+        xw0 = np.concatenate([jo.from_full(c.x0), np.zeros(fast.NW)])
+        F = _timed_build(key, c, rtol, lambda: jo.integrator(tuple(c.grid), rtol, atol, jit=jit, method=method))
+        t0 = time.perf_counter()
+        r = F(x0=xw0, p=c.p)
+        wall = time.perf_counter() - t0
+        X = np.asarray(r["xf"])
+        st = fast.solver_stats(F)
+        phi = np.vstack([xw0[None, :4], X[:4].T])
+        return Out(phi, st["nfevals"], wall, extra={"nsteps": st["nsteps"], "method": method})
+    return run
+
+
 def _scenario_tol(c: Case, rtol: float) -> Scenario:
     return replace(c.scenario, solver=replace(c.scenario.solver, reltol=rtol, abstol=rtol * ATOL_FACTOR))
 
@@ -285,6 +339,14 @@ class Method:
 METHODS = [
     Method("bx_int", "bxopt integrate() (IDAS)", run_bx_integrate, "tol"),
     Method("bx_sim", "bxopt simulate() (whole)", run_bx_simulate, "tol", same_as="bx_int"),
+    Method("bx_jit", "bxopt integrate() (IDAS) jit", run_bx_integrate_jit, "tol", same_as="bx_int"),
+    Method("jo_int", "bxopt joint-ode integrate() (CVODES)", run_joint_ode("jo_int", False), "tol"),
+    Method("jo_jit", "bxopt joint-ode integrate() (CVODES) jit", run_joint_ode("jo_jit", True), "tol",
+           same_as="jo_int"),
+    Method("jo_erk", "bxopt joint-ode, CasADi erk rk45 (for comparison)", run_joint_ode("jo_erk", False, "erk-rk45"),
+           "tol"),
+    Method("jo_erk_jit", "bxopt joint-ode, CasADi erk rk45 jit (for comparison)",
+           run_joint_ode("jo_erk_jit", True, "erk-rk45"), "tol", same_as="jo_erk"),
     Method("lsoda", "scipy LSODA", run_scipy("LSODA"), "tol"),
     Method("dop853", "scipy DOP853", run_scipy("DOP853"), "tol"),
     Method("radau", "scipy Radau", run_scipy("Radau"), "tol"),
@@ -328,7 +390,10 @@ def setting_text(m: Method, v: float, met: bool, picked: bool) -> str:
              else f"rtol {v:.2g}, atol {v * ATOL_FACTOR:.2g}")
     else:
         s = f"h = {v * 1e3:.3g} ms"
-    if picked:
+    if picked and m.same_as:
+        label = next(x.label for x in METHODS if x.key == m.same_as)
+        s += f" (pick of the {label} scan{'' if met else '; NOT MET'})"
+    elif picked:
         s += " (scan pick)" if met else " (NOT MET: best of scan)"
     else:
         s += " (fixed)"
@@ -368,10 +433,18 @@ m2.integrator(tuple(grid), rt, at)
 t9 = time.perf_counter()
 m2.integrator(tuple(grid), rt * 0.5, at * 0.5)
 t10 = time.perf_counter()
+from bxopt import fast
+jo = fast.build_joint_ode(spec)
+t11 = time.perf_counter()
+F = jo.integrator(tuple(grid), rt, at)
+t12 = time.perf_counter()
+F(x0=np.concatenate([jo.from_full(x0), np.zeros(2)]), p=p)
+t13 = time.perf_counter()
 print(json.dumps({"import_ms": (t1 - t0) * 1e3, "build_ms": (t3 - t2) * 1e3, "integrator_ms": (t4 - t3) * 1e3,
                   "first_run_ms": (t6 - t5) * 1e3, "second_run_ms": (t7 - t6) * 1e3,
                   "cached_build_ms": (t8 - t7) * 1e3, "cached_integrator_ms": (t9 - t8) * 1e3,
-                  "new_tol_integrator_ms": (t10 - t9) * 1e3}))
+                  "new_tol_integrator_ms": (t10 - t9) * 1e3, "jo_build_ms": (t11 - t10) * 1e3,
+                  "jo_integrator_ms": (t12 - t11) * 1e3, "jo_first_run_ms": (t13 - t12) * 1e3}))
 """
 
 BUILD_ROWS = [
@@ -383,6 +456,9 @@ BUILD_ROWS = [
     ("cached_build_ms", "cached: build_model(spec) again (lru_cache hit)"),
     ("cached_integrator_ms", "cached: model.integrator(same grid, tol) again"),
     ("new_tol_integrator_ms", "built model, integrator for new tolerances"),
+    ("jo_build_ms", "joint-ode: build_joint_ode(spec) (the DAE model built)"),
+    ("jo_integrator_ms", "joint-ode: first CVODES integrator construction (no jit)"),
+    ("jo_first_run_ms", "joint-ode: first integrator call"),
 ]
 
 
@@ -424,6 +500,12 @@ def _worker_run(task) -> np.ndarray:
 
 
 def _ping(_) -> int:
+    return os.getpid()
+
+
+def _ping_slow(_) -> int:
+    """A worker's pid, after a pause long enough that one worker cannot take every ping."""
+    time.sleep(0.05)
     return os.getpid()
 
 
@@ -472,6 +554,97 @@ def batch(c: Case, rtol: float, n: int) -> dict:
             "failed": int(np.isnan(loop).any(axis=1).sum()),
             "pool_vs_loop_max_abs_diff": float(np.nanmax(np.abs(par - loop))),
             "final_phi_spread_rad": float(spread)}
+
+
+_JW: dict = {}
+JO_WORKERS = 2                      # the speed issue's target is stated for 2 cores
+
+
+def _jo_worker_init(jo, grid, rtol, atol) -> None:
+    """Pool initializer: receives the built JointODE once per worker and compiles its
+    integrator there (jit; the compiled code does not survive pickling, CasADi rebuilds it)."""
+    t0 = time.perf_counter()
+    F = jo.integrator(tuple(grid), rtol, atol, jit=True)
+    _JW.update(jo=jo, F=F, compile_s=time.perf_counter() - t0)
+
+
+def _jo_worker_run(task) -> np.ndarray:
+    """One perturbed bird by the joint-angle ODE: x = [phi, dphi, W = 0], one CVODES call.
+    Returns the final joint angles (nan on a failure)."""
+    p, phi, dphi = task
+    try:
+        r = _JW["F"](x0=np.concatenate([phi, dphi, np.zeros(fast.NW)]), p=p)
+    except RuntimeError:
+        return np.full(4, np.nan)
+    return np.asarray(r["xf"])[:4, -1]
+
+
+def _final_angles_tight(c: Case, tasks: list) -> np.ndarray:
+    """Final joint angles of the given birds by IDAS at the bench's tight tolerance."""
+    out = []
+    for p, phi, dphi in tasks:
+        x0 = np.asarray(c.model.init(phi, dphi, p)).ravel()
+        out.append(integrate(c.model, p, x0, c.grid, *BX_TIGHT)["x"][-1, PHI_IDX])
+    return np.array(out)
+
+
+def batch_joint_ode(c: Case, rtol_nominal: float, n: int, dae_rtol: float, scan_values) -> dict:
+    """The batch of ``batch`` by the joint-ode + jit path: a loop on one core and a spawn
+    Pool of JO_WORKERS workers (the JointODE shipped once per worker by the initializer,
+    which compiles its integrator: part of the pool's start-up).
+
+    Tolerance: the nominal bird's pick need not hold for the perturbed ones, so the batch
+    runs at the loosest scan value, from the nominal pick on, at which the final angles of
+    the first (up to) 20 birds are within TARGET of IDAS at the tight tolerance (scanned
+    uncompiled; the compiled run computes the same). The DAE batch's error at its own
+    tolerance is reported next to it."""
+    tasks = batch_tasks(c, n)
+    m = min(n, 20)
+    tight = _final_angles_tight(c, tasks[:m])
+    jo = fast.build_joint_ode(c.model.spec)
+    tol_scan = []
+    rtol = None
+    for rt in [v for v in scan_values if v <= rtol_nominal * (1 + 1e-9)]:
+        _JW.update(F=jo.integrator(tuple(c.grid), rt, rt * ATOL_FACTOR))
+        err = float(np.nanmax(np.abs(np.array([_jo_worker_run(t) for t in tasks[:m]]) - tight)))
+        tol_scan.append({"rtol": rt, "final_err_max": err})
+        if err <= TARGET:
+            rtol = rt
+            break
+    if rtol is None:
+        rtol = tol_scan[-1]["rtol"]
+    atol = rtol * ATOL_FACTOR
+    t0 = time.perf_counter()
+    _jo_worker_init(jo, c.grid, rtol, atol)
+    # the compile happened here, or earlier for the jit row at the same setting
+    compile_s = JIT_COMPILE_MS.get(("jo_jit", c.key, rtol), (time.perf_counter() - t0) * 1e3) / 1e3
+    t0 = time.perf_counter()
+    loop = np.array([_jo_worker_run(t) for t in tasks])
+    t_loop = time.perf_counter() - t0
+    k = JO_WORKERS
+    t0 = time.perf_counter()
+    with mp.get_context("spawn").Pool(k, initializer=_jo_worker_init, initargs=(jo, c.grid, rtol, atol)) as pool:
+        # start-up ends when every worker has run its initializer (its compile included)
+        while len(set(pool.map(_ping_slow, range(k), chunksize=1))) < k:
+            pass
+        t_start = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        par = np.array(pool.map(_jo_worker_run, tasks, chunksize=max(1, n // (4 * k))))
+        t_map = time.perf_counter() - t1
+        pool.close()         # let the workers exit normally: CasADi then removes its jit temporaries
+        pool.join()
+    _worker_init(c.model, c.grid, dae_rtol, dae_rtol * ATOL_FACTOR)
+    dae = np.array([_worker_run(t) for t in tasks[:m]])
+    return {"case": c.label, "n": n, "rtol": rtol, "rtol_nominal_pick": rtol_nominal, "tol_scan": tol_scan,
+            "seed": BATCH_SEED, "workers": k, "cores": n_cores(),
+            "compile_s": compile_s, "loop_s": t_loop, "loop_runs_per_s": n / t_loop,
+            "pool_startup_s": t_start, "pool_map_s": t_map, "pool_runs_per_s": n / t_map,
+            "pool_runs_per_s_with_startup": n / (t_start + t_map),
+            "failed": int(np.isnan(loop).any(axis=1).sum()),
+            "pool_vs_loop_max_abs_diff": float(np.nanmax(np.abs(par - loop))),
+            "final_err_vs_tight_max": float(np.nanmax(np.abs(loop[:m] - tight))),
+            "dae_batch_final_err_vs_tight_max": float(np.nanmax(np.abs(dae - tight))), "dae_rtol": dae_rtol,
+            "compared_birds": m}
 
 
 # ---------------------------------------------------------------------------- main
@@ -531,6 +704,11 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
                 e_max, e_end = errors(c, o)
                 picked[(c.key, m.key)] = {"setting": v, "met": e_max <= TARGET, "scan": [], "out": o,
                                           "err_max": e_max, "err_end": e_end, "picked": True}
+                if m.key.endswith("_jit"):   # compiled code against the same method uncompiled
+                    ref_o = picked[(c.key, m.same_as)]["out"]
+                    picked[(c.key, m.key)]["jit_vs_nojit_max_diff"] = float(np.max(np.abs(o.phi - ref_o.phi)))
+                    if o.nfev == 0:          # erk keeps no statistics when compiled: the same run's count
+                        o.nfev = ref_o.nfev
             elif m.kind == "fixed":
                 o = m.run(c, m.fixed)
                 e_max, e_end = errors(c, o)
@@ -543,7 +721,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
                 picked[(c.key, m.key)] = {"setting": v, "met": met, "scan": scan, "out": o,
                                           "err_max": e_max, "err_end": e_end, "picked": True}
             d = picked[(c.key, m.key)]
-            print(f"  {c.label:22s} {m.label:26s} {setting_text(m, d['setting'], d['met'], d['picked']):44s} "
+            print(f"  {c.label:22s} {m.label:42s} {setting_text(m, d['setting'], d['met'], d['picked']):44s} "
                   f"err {_fmt_e(d['err_max'])}")
 
     # ---- timed rounds, interleaved
@@ -569,13 +747,18 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
                    "setting": setting_text(m, d["setting"], d["met"], d["picked"]),
                    "setting_value": d["setting"], "met": bool(d["met"]),
                    "err_max": d["err_max"], "err_end": d["err_end"], "ms": ms,
-                   "ms_all": times[(c.key, m.key)], "nfev": int(o.nfev), "ratio": ms / base,
+                   "ms_all": times[(c.key, m.key)], "ms_min": min(times[(c.key, m.key)]), "nfev": int(o.nfev),
+                   "ratio": ms / base,
                    "scan": d["scan"]}
             for k in ("nsteps", "njev"):
                 if k in o.extra:
                     row[k] = o.extra[k]
-            if m.key == "bx_int":
+            if m.key in ("bx_int", "bx_jit"):
                 row["idas_wall_ms_median"] = statistics.median(e["idas_wall_ms"] for e in extras[(c.key, m.key)])
+            if (m.key, c.key, d["setting"]) in JIT_COMPILE_MS and m.key.endswith("_jit"):
+                row["jit_compile_ms"] = JIT_COMPILE_MS[(m.key, c.key, d["setting"])]
+            if "jit_vs_nojit_max_diff" in d:
+                row["jit_vs_nojit_max_diff"] = d["jit_vs_nojit_max_diff"]
             rows.append(row)
 
     print("  hybrid three-function run ...")
@@ -587,6 +770,9 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
     build = build_times(1 if quick else min(rounds, 5), rt_f1)
     print(f"  batch of {batch_n} perturbed birds ...")
     bat = batch(f1, rt_f1, batch_n)
+    rt_jo = picked[("f1", "jo_int")]["setting"]
+    print(f"  batch of {batch_n} perturbed birds, joint-ode + jit ...")
+    bat_jo = batch_joint_ode(f1, rt_jo, batch_n, rt_f1, scan_values)
 
     # ---- tables
     md = ["# bxopt benchmark", "",
@@ -599,17 +785,31 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
           f"atol = rtol x {ATOL_FACTOR:g}; the pick is the loosest value meeting it whose next tighter value "
           f"meets it too. Time: median of {rounds} interleaved round(s), ms per run "
           f"(bxopt integrate(): the IDAS call with the model and integrator built and cached; simulate(): "
-          f"the whole call). x bxopt = time / bxopt integrate() time of the same case (> 1: slower than bxopt). "
-          f"rhs evals: IDAS residual evaluations for bxopt (Jacobians by AD, not included), "
+          f"the whole call; joint-ode integrate(): the CVODES call of bxopt.fast's joint-angle ODE on "
+          f"[phi, dphi, W], built and cached, Adams-Moulton with functional iteration; jit rows: the same "
+          f"integrators with their functions compiled (gcc; -O2 IDAS, -O3 joint-ode), at the setting picked by the "
+          f"uncompiled row's scan, compile time listed below). "
+          f"x bxopt = time / bxopt integrate() time of the same case (> 1: slower than bxopt). "
+          f"rhs evals: IDAS residual evaluations for bxopt (Jacobians by AD, not included), CVODES right-hand "
+          f"side evaluations for the joint-ode rows, "
           f"ReferenceModel.rhs calls for scipy (finite-difference Jacobians included) and RK5.", "",
-          "| case | method | setting | max err (rad) | end err (rad) | median ms | rhs evals | x bxopt |",
-          "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+          "| case | method | setting | max err (rad) | end err (rad) | median ms | min ms | rhs evals | x bxopt |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in rows:
         md.append(f"| {row['case']} | {row['method']} | {row['setting']} | {_fmt_e(row['err_max'])} | "
-                  f"{_fmt_e(row['err_end'])} | {_fmt_ms(row['ms'])} | {row['nfev']} | {row['ratio']:.2f} |")
+                  f"{_fmt_e(row['err_end'])} | {_fmt_ms(row['ms'])} | {_fmt_ms(row['ms_min'])} | {row['nfev']} | "
+                  f"{row['ratio']:.2f} |")
     md.append(f"| {hyb['case']} | bxopt simulate() (whole, events) | reltol {hyb['rtol']:.2g} (scan pick) | "
-              f"{_fmt_e(hyb['err_max'])} | {_fmt_e(hyb['err_end'])} | {_fmt_ms(hyb['ms'])} | - | 1.00 |")
-    md.append("| (same) | scipy / thesis RK5 | - (the numpy reference has no contact model) | - | - | - | - | - |")
+              f"{_fmt_e(hyb['err_max'])} | {_fmt_e(hyb['err_end'])} | {_fmt_ms(hyb['ms'])} | "
+              f"{_fmt_ms(min(hyb['ms_all']))} | - | 1.00 |")
+    md.append("| (same) | scipy / thesis RK5 | - (the numpy reference has no contact model) | - | - | - | - | - | - |")
+    md += ["", "jit compile (first construction of the compiled integrator at the row's setting; not in the "
+           "timed runs) and the compiled runs' largest difference from the uncompiled ones:", "",
+           "| case | method | compile ms | max abs diff (rad) |", "| --- | --- | --- | --- |"]
+    for row in rows:
+        if "jit_compile_ms" in row:
+            md.append(f"| {row['case']} | {row['method']} | {row['jit_compile_ms']:.0f} | "
+                      f"{row.get('jit_vs_nojit_max_diff', float('nan')):.1e} |")
     md += ["", "Reference check (bxopt integrate() at reltol "
            f"{BX_TIGHT[0]:g}, abstol {BX_TIGHT[1]:g} against the DOP853 reference):", ""]
     for ri in ref_info:
@@ -639,6 +839,22 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
            f"{bat['pool_runs_per_s']:.0f} |",
            f"| all cores, incl. pool start-up {bat['pool_startup_s']:.2f} s | {bat['cores']} | "
            f"{bat['pool_startup_s'] + bat['pool_map_s']:.2f} | {bat['pool_runs_per_s_with_startup']:.0f} |", ""]
+    bj = bat_jo
+    md += [f"Batch, joint-ode + jit: the same {bj['n']} birds, CVODES call on [phi, dphi, W] from the joint state at "
+           f"reltol {bj['rtol']:.2g}, final angles returned; {bj['failed']} failed; pool results equal the loop's to "
+           f"{bj['pool_vs_loop_max_abs_diff']:.1e} rad. Tolerance: the loosest scan value from the nominal bird's "
+           f"pick ({bj['rtol_nominal_pick']:.2g}) on at which the final angles of the first {bj['compared_birds']} "
+           f"birds are within {TARGET:g} rad of IDAS at reltol {BX_TIGHT[0]:g} ("
+           + ", ".join(f"{x['rtol']:.2g}: {_fmt_e(x['final_err_max'])}" for x in bj["tol_scan"])
+           + f"); error at it {bj['final_err_vs_tight_max']:.1e} rad (the DAE batch at reltol {bj['dae_rtol']:.2g}: "
+           f"{bj['dae_batch_final_err_vs_tight_max']:.1e} rad). The built JointODE is shipped once per worker "
+           f"(spawn Pool initializer), which compiles its integrator (in the start-up); the compile in this "
+           f"process took {bj['compile_s']:.2f} s (not in the loop's time).", "",
+           "| mode | workers | wall s | runs/s |", "| --- | --- | --- | --- |",
+           f"| one core, loop | 1 | {bj['loop_s']:.3f} | {bj['loop_runs_per_s']:.0f} |",
+           f"| spawn Pool (after start-up) | {bj['workers']} | {bj['pool_map_s']:.3f} | {bj['pool_runs_per_s']:.0f} |",
+           f"| spawn Pool, incl. start-up {bj['pool_startup_s']:.2f} s | {bj['workers']} | "
+           f"{bj['pool_startup_s'] + bj['pool_map_s']:.2f} | {bj['pool_runs_per_s_with_startup']:.0f} |", ""]
     md += [f"Hybrid run: error against bxopt at reltol 1e-11 over {hyb['compared_samples']} common output "
            f"samples; events {', '.join(hyb['events'])}; {hyb['nsteps']} IDAS steps; scan (rtol: max err): "
            + ", ".join(f"{x['rtol']:.2g}: {_fmt_e(x['err_max'])}" for x in hyb["scan"]) + ".", ""]
@@ -649,6 +865,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
     print(text)
 
     res = {"rows": rows, "skipped": skipped, "hybrid": hyb, "reference": ref_info, "build": build, "batch": bat,
+           "batch_joint_ode": bat_jo,
            "meta": {"rounds": rounds, "batch": batch_n, "quick": quick, "target_rad": TARGET,
                     "atol_factor": ATOL_FACTOR, "ref": {"method": "DOP853", "rtol": REF_RTOL, "atol": REF_ATOL},
                     "machine": platform.machine(), "cores": n_cores(), "python": platform.python_version(),
