@@ -68,7 +68,7 @@ from .lagrange import Sym, in_jit_directory
 from .laws import SHACKLE_LAWS
 
 __all__ = ["DEFAULT_METHOD", "FALLBACK_METHOD", "METHODS", "JointODE", "build_joint_ode", "integrate",
-           "integrate_partial", "solver_stats", "supports"]
+           "solver_stats", "supports"]
 
 #: Integrator variants: name -> (CasADi plugin, its options). The CVODES ones are the
 #: formulation's; "erk-rk45" (CasADi 3.8's explicit Runge-Kutta 5(4) with dense output,
@@ -288,23 +288,3 @@ def integrate(model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, reltol: fl
     X = np.asarray(jo.to_full.map(n)(Xr, np.tile(p[:, None], (1, n)), grid[None, :n]))
     stats = {"wall_s": wall, **solver_stats(F), "formulation": "joint-ode", "method": used}
     return {"x": X.T, "W": XW[NX:].T, "x_reduced": Xr.T, "stats": stats}
-
-
-def integrate_partial(model, p, x0, grid, reltol, abstol, max_steps, n_seg=16):
-    """After a failure: integrate segment by segment to keep what succeeds (as
-    ``simulate._integrate_partial`` does for the DAE). Returns (the result up to the
-    last good grid point, the failing segment's bounds in s)."""
-    edges = np.unique(np.linspace(0, len(grid) - 1, n_seg + 1).astype(int))
-    x = np.asarray(x0, dtype=float)
-    xs, ws = [x[None, :]], [np.zeros((1, NW))]
-    wacc = np.zeros(NW)
-    for a, b in zip(edges[:-1], edges[1:]):
-        try:
-            r = integrate(model, p, x, grid[a:b + 1], reltol, abstol, max_steps)
-        except RuntimeError:
-            return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[a], grid[b]
-        xs.append(r["x"][1:])
-        ws.append(r["W"][1:] + wacc)
-        wacc = wacc + r["W"][-1]
-        x = r["x"][-1]
-    return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[-1], grid[-1]

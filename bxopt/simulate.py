@@ -170,18 +170,17 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
     return {"x": X.T, "W": W.T, "stats": stats}
 
 
-def _integrate_partial(model, p, x0, grid, reltol, abstol, max_steps, n_seg=16):
-    """After a failure: integrate segment by segment to keep what succeeds.
-
-    Returns (result up to the last good grid point, the failing segment's bounds in s).
-    """
+def _integrate_partial(integ, model, p, x0, grid, reltol, abstol, max_steps, n_seg=16):
+    """After a failure: integrate segment by segment with ``integ`` (``integrate`` or
+    ``fast.integrate``) to keep what succeeds. Returns (the result up to the last good
+    grid point, the failing segment's bounds in s)."""
     edges = np.unique(np.linspace(0, len(grid) - 1, n_seg + 1).astype(int))
     xs, ws = [x0[None, :]], [np.zeros((1, 2))]
     x = x0
     wacc = np.zeros(2)
     for a, b in zip(edges[:-1], edges[1:]):
         try:
-            r = integrate(model, p, x, grid[a:b + 1], reltol, abstol, max_steps)
+            r = integ(model, p, x, grid[a:b + 1], reltol, abstol, max_steps)
         except RuntimeError:
             return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[a], grid[b]
         xs.append(r["x"][1:])
@@ -336,16 +335,16 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         # ---- solver.formulation "joint-ode" (bxopt.fast): the free side-plane chain as an
         #      ODE in the joint angles (CVODES); the same states, W and channels come back
         if sol.formulation == "joint-ode" and contact.model == "none" and fast.supports(model.spec):
-            integ, partial = fast.integrate, fast.integrate_partial
+            integ = fast.integrate
             fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
         else:
-            integ, partial = integrate, _integrate_partial
+            integ = integrate
             model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)  # build errors: not IDAS's
         # ---- end of the joint-ode branch
         try:
             res = integ(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
         except RuntimeError as e:
-            res, sa, sb = partial(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+            res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
             n = res["x"].shape[0]
             ch = channels(model, p, grid[:n], res["x"], res["W"])
             segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, pending_loss))

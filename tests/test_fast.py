@@ -99,25 +99,6 @@ def test_joint_ode_residual_channels(pair):
         assert np.max(np.abs(dae[ch] - ode[ch])) < AMPLIFICATION * RTOL * scale, (name, ch)
 
 
-def test_momentum_balance_finite_difference_joint_ode():
-    """As tests/test_invariants.py for the DAE: the toe force from the joint-ode run balances
-    d(sum m v)/dt from central differences of the momentum channel."""
-    s = f1(output_dt=5e-5, formulation="joint-ode")
-    tr = bxopt.simulate(s)
-    m, g = sum(s.bird.m), s.g
-    t = tr.t
-    h = t[1] - t[0]
-    dpx = (tr["px"][2:] - tr["px"][:-2]) / (2 * h)
-    dpy = (tr["py"][2:] - tr["py"][:-2]) / (2 * h)
-    fx = tr["F_toe_x"][1:-1] + tr["F_finger_x"][1:-1]
-    fy = tr["F_toe_y"][1:-1] - m * g + tr["F_finger_y"][1:-1]
-    tm = t[1:-1]
-    keep = (np.abs(tm - 0.06) > 3 * h) & (tm > 3 * h)
-    err = np.hypot(dpx - fx, dpy - fy)[keep]
-    scale = np.max(np.hypot(tr["F_toe_x"], tr["F_toe_y"]))
-    assert np.max(err) < 1e-3 * scale and scale > 5.0
-
-
 def test_maps_match_the_dae_model():
     """to_full reproduces the DAE's consistent initial state, z_full its exact KKT solve,
     and the parameter vector is the DAE's."""

@@ -57,11 +57,13 @@ def test_energy_balance_instantaneous():
     assert np.max(np.abs(tr["P_in"])) > 1.0
 
 
-def test_momentum_balance_finite_difference():
+@pytest.mark.parametrize("formulation", ["dae", "joint-ode"])
+def test_momentum_balance_finite_difference(formulation):
     """Shackle force = d(sum m_i v_i)/dt - m g - F_finger, with dp/dt by central
-    differences of the momentum channel (independent of the accelerations the DAE
-    solved for). Grid 0.05 ms; the finger pulse's kinks at 0 and 0.06 s are skipped."""
-    tr = bxopt.simulate(f1(output_dt=5e-5))
+    differences of the momentum channel (independent of the accelerations the model
+    solved for), for both formulations. Grid 0.05 ms; the finger pulse's kinks at 0 and
+    0.06 s are skipped."""
+    tr = bxopt.simulate(f1(output_dt=5e-5, formulation=formulation))
     s = tr.scenario
     m = sum(s["bird"]["m"])
     g = s["g"]
