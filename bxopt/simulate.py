@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -157,7 +158,8 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
     t0 = time.perf_counter()
     F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=calc_ic)
     try:
-        r = F(x0=x0, z0=z0, p=p)
+        with _quiet_stderr():   # SUNDIALS prints its failure; the retry below handles it
+            r = F(x0=x0, z0=z0, p=p)
     except RuntimeError:
         F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=not calc_ic)
         r = F(x0=x0, z0=z0, p=p)
@@ -168,6 +170,29 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
     stats = {"wall_s": wall, "nsteps": int(st.get("nsteps", 0)), "nfevals": int(st.get("nfevals", 0)),
              "nlinsetups": int(st.get("nlinsetups", 0)), "netfails": int(st.get("netfails", 0))}
     return {"x": X.T, "W": W.T, "stats": stats}
+
+
+@contextmanager
+def _quiet_stderr():
+    """Silence the C-level stderr (SUNDIALS's own messages) for a call that has a fallback."""
+    import os
+    import sys
+
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):   # no real stderr (e.g. captured): nothing to do
+        yield
+        return
+    saved = os.dup(fd)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        sys.stderr.flush()
+        os.dup2(null, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(null)
 
 
 def _integrate_partial(integ, model, p, x0, grid, reltol, abstol, max_steps, n_seg=16):
