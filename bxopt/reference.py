@@ -29,7 +29,6 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .params import Phase, Scenario
 
@@ -240,6 +239,8 @@ def solve_scipy(model: ReferenceModel, y0, t_eval, method: str = "DOP853", rtol:
     and return the states at t_eval, shape (len(t_eval), 8). The span is split at the
     load's non-smooth points (``model.breakpoints``) so the error control never steps
     across a kink. Raises RuntimeError when scipy fails."""
+    from scipy.integrate import solve_ivp  # scipy is a test/benchmark dependency only
+
     t_eval = np.asarray(t_eval, float)
     t0, t1 = float(t_eval[0]), float(t_eval[-1])
     edges = [t0, *model.breakpoints(t0, t1), t1]
