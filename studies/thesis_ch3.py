@@ -47,7 +47,7 @@ from .thesis_common import (
     fmt,
     model_and_params,
     row,
-    run_logged,
+    run_cases,
     savefig,
     solve_rates,
     with_output_dt,
@@ -396,14 +396,10 @@ def main(out: str | Path = "results/thesis_ch3", quick: bool = False) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     scen = prepare(0.004 if quick else None)
-    log: list[str] = []
-    tr, info = {}, {}
-    for name, s in scen.items():
-        tr[name], info[name] = run_logged(s, name, log)
-        tr[name].write(out / name)
-        if name in ("sf2a", "sf2b") and not quick:
-            write_figures(tr[name], s.bird, out / name)
-        print(f"{name}: {info[name]['status']}, {len(tr[name])} samples, {info[name]['wall_s']:.2f} s")
+    tr, info, log = run_cases(scen, out)
+    if not quick:
+        for name in ("sf2a", "sf2b"):
+            write_figures(tr[name], scen[name].bird, out / name)
     t0 = time.perf_counter()
     hs, tols, ref_h, ref = ((H_MS_QUICK, TOLS_QUICK, REF_H_MS_QUICK, REF_TOL_QUICK) if quick
                             else (H_MS, TOLS, REF_H_MS, REF_TOL))

@@ -47,7 +47,7 @@ from .thesis_common import (
     initial_state,
     model_and_params,
     row,
-    run_logged,
+    run_cases,
     savefig,
     solve_rates,
     with_output_dt,
@@ -438,12 +438,7 @@ def main(out: str | Path = "results/thesis_ch4", quick: bool = False) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     scen = prepare(0.005 if quick else None)
-    log: list[str] = []
-    runs, info = {}, {}
-    for name, s in scen.items():
-        runs[name], info[name] = run_logged(s, name, log)
-        runs[name].write(out / name)
-        print(f"{name}: {info[name]['status']}, {info[name]['wall_s']:.2f} s")
+    runs, info, log = run_cases(scen, out)
     med = runs["medium"]
     figs = []
     if not quick:

@@ -103,6 +103,19 @@ def run_logged(s: Scenario, label: str, log: list[str]) -> tuple[Trajectory, dic
     return tr, {"wall_s": time.perf_counter() - t0, "fallback": first, "status": status}
 
 
+def run_cases(scen: dict[str, Scenario], out: Path, subdir=None) -> tuple[dict, dict, list[str]]:
+    """Simulate every scenario with :func:`run_logged`, write each run's trajectory.csv and
+    summary.json to ``out / subdir(name)`` (default ``out / name``) and print a line per run.
+    Returns (runs, info, log)."""
+    log: list[str] = []
+    runs, info = {}, {}
+    for name, s in scen.items():
+        runs[name], info[name] = run_logged(s, name, log)
+        runs[name].write(out / (subdir(name) if subdir else name))
+        print(f"{name}: {info[name]['status']}, {len(runs[name])} samples, {info[name]['wall_s']:.2f} s")
+    return runs, info, log
+
+
 def model_and_params(s: Scenario, phase_index: int = 0, mode: str = "free"):
     """(model, p) of a first-phase-like start of ``s.phases[phase_index]`` (its own initial
     state, the shackle at its initial slope, no pallet yaw), via bxopt's own builders."""

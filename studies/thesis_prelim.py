@@ -38,7 +38,7 @@ from bxopt.head import head_response, step_response_closed_form, transfer
 from bxopt.params import Contact
 from bxopt.plotting import plot_3d, plot_head
 
-from .thesis_common import fmt, row, run_logged, savefig, with_output_dt, write_comparison
+from .thesis_common import fmt, row, run_cases, run_logged, savefig, with_output_dt, write_comparison
 
 HERE = Path(__file__).resolve().parent
 CHAIN = HERE / "scenarios" / "three_functions_table4-2.toml"
@@ -472,12 +472,7 @@ def main(out: str | Path = "results/thesis_prelim", quick: bool = False) -> Path
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     scen = prepare(0.004 if quick else None)
-    log: list[str] = []
-    runs, info = {}, {}
-    for name, s in scen.items():
-        runs[name], info[name] = run_logged(s, name, log)
-        runs[name].write(out / ("head" if name == "chain" else name))
-        print(f"{name}: {info[name]['status']}, {info[name]['wall_s']:.2f} s")
+    runs, info, log = run_cases(scen, out, subdir=lambda name: "head" if name == "chain" else name)
     chain = runs["chain"]
     q = chain.select("SF2a")
     neck = scen["chain"].head
