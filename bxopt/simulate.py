@@ -24,10 +24,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import fast
+from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import InputError, SolverError
 from .lagrange import Model
 from .params import Phase, Scenario
+from .plan import IDX_BE
 from .results import PhaseInfo, Trajectory, concat
 
 #: Tolerances of the check of a given J5 / phi_e against the forward kinematics:
@@ -84,15 +86,6 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
             "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
             "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1],
             "R": scenario.shackle.R, "yaw": yaw}
-    if phase.kind == "SF2a":
-        pal = phase.pallet
-        th_p = scenario.shackle.theta if slope is None else slope
-        if plan is None:
-            cp = math.cos(th_p)
-            plan = ((b.L[0] + b.L[1] + b.L[2]) * cp, b.L[3] * cp)
-        walls = pal.walls if (pal.walls is not None and c.model != "none") else (1e3, 1e3)
-        vals.update(theta_p=th_p, L_t=plan[0], L_b=plan[1], I4p=b.m[3] * (b.a ** 2 + b.c ** 2) / 5, c=b.c,
-                    g_incline=float(pal.gravity), w_l=walls[0], w_r=walls[1])
     for i in range(4):
         vals[f"m{i + 1}"] = b.m[i]
         vals[f"L{i + 1}"] = b.L[i]
@@ -101,7 +94,15 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
         vals[f"c{i + 1}"] = j.damping[i]
         vals[f"rest{i + 1}"] = j.rest[i]
     if phase.kind == "SF2a":
-        vals["rest1"], vals["rest4"] = phase.pallet.rest
+        pal = phase.pallet
+        th_p = scenario.shackle.theta if slope is None else slope
+        if plan is None:
+            cp = math.cos(th_p)
+            plan = ((b.L[0] + b.L[1] + b.L[2]) * cp, b.L[3] * cp)
+        walls = pal.walls if (pal.walls is not None and c.model != "none") else (1e3, 1e3)
+        vals.update(theta_p=th_p, L_t=plan[0], L_b=plan[1], I4p=b.m[3] * (b.a ** 2 + b.c ** 2) / 5, c=b.c,
+                    g_incline=float(pal.gravity), w_l=walls[0], w_r=walls[1], rest1=pal.rest[0],
+                    rest4=pal.rest[1])
     if model.spec.finger == "table":
         for n, (tt, vv) in enumerate(zip(f.times, f.values)):
             vals[f"F_t{n}"] = tt
@@ -331,6 +332,22 @@ def _advance(model, p, x, dt, sol):
                      calc_ic=False)["x"][-1]
 
 
+def _work_to(model, p, res, k0, tt, t_ev, seg_start, sol):
+    """The quadratures [W_diss, W_in] at the event time: those at the output point before
+    it plus the integral from there (from the segment's start if that run fails)."""
+    dt = t_ev - tt[k0]
+    if dt < 1e-12:
+        return res["W"][k0]
+    try:
+        pe = with_interval(model, p, tt[k0], dt)
+        return res["W"][k0] + integrate(model, pe, res["x"][k0], np.array([0.0, 1.0]), sol.reltol, sol.abstol,
+                                        sol.max_steps, calc_ic=False)["W"][-1]
+    except RuntimeError:
+        x0, t0 = seg_start
+        pe = with_interval(model, p, t0, t_ev - t0)
+        return integrate(model, pe, x0, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["W"][-1]
+
+
 def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
                events: list, t_global0: float, yaw: float = 0.0, slope: float | None = None,
                plan: tuple[float, float] | None = None) -> tuple[list[_Segment], str]:
@@ -409,9 +426,8 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             else:
                 t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
                                      float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))
-            # work done up to the event: the quadratures from the segment start
-            pe = with_interval(model, p, t_cur, t_ev - t_cur)
-            W_ev = integrate(model, pe, x, np.array([0.0, 1.0]), sol.reltol, sol.abstol, sol.max_steps)["W"][-1]
+            W_ev = _work_to(model, p, res, k0, tt, t_ev, (x, t_cur), sol)
+            pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
         except RuntimeError as e:
             segs.append(_Segment(mode, tt[:k_ev], {n: ch[n][:k_ev] for n in ch}, res["x"][k0], res["stats"],
                                  pending_loss))
@@ -433,19 +449,21 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             nq = new.nq
             n_touch += 1
             ni, mi = new.normal_index, new.moment_index
+            imp_n = float(Lam[ni]) if ni is not None else 0.0
+            io = kin.PHIE_IDX if new.spec.plane == "XY" else IDX_BE     # the body orientation in q
             events.append({
                 "kind": "touchdown", "phase": phase.name, "mode": target, "t": t_global0 + t_ev,
                 "gap_at_event_m": float(ch_ev["gap"][0]),
                 "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
                 "centre_after_m": [float(xp[2]), float(xp[3])],
-                "flattening_rotation_rad": float(xf[7 if nq == 9 else 5] - x_ev[7 if nq == 9 else 5]),
+                "flattening_rotation_rad": float(xf[io] - x_ev[io]),
                 "centre_velocity_before_m_per_s": [float(x_ev[nq + 2]), float(x_ev[nq + 3])],
                 "centre_velocity_after_m_per_s": [float(xp[nq + 2]), float(xp[nq + 3])],
-                "impulse_normal_Ns": float(Lam[ni]) if ni is not None else 0.0,
+                "impulse_normal_Ns": imp_n,
                 "impulse_moment_Nms": float(Lam[mi]) if mi is not None else 0.0,
                 "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
                 "impact_duration_s": contact.impact_duration,
-                "avg_force_normal_N": (float(Lam[ni]) if ni is not None else 0.0) / contact.impact_duration,
+                "avg_force_normal_N": imp_n / contact.impact_duration,
                 "avg_force_toe_N": float(np.hypot(Lam[0], Lam[1])) / contact.impact_duration,
                 "T_before_J": Tm, "T_after_J": Tp, "kinetic_energy_lost_J": Tm - Tp,
                 "flattening_dV_J": Vp - Vm,
