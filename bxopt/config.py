@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import asdict, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -265,5 +266,14 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def scenario_to_dict(s: Scenario) -> dict:
-    """The resolved scenario in SI units (angles in rad), for summary.json."""
+    """The resolved scenario in SI units (angles in rad), for summary.json (a fresh top
+    level; the nested values are shared between calls and must not be mutated)."""
+    try:
+        return dict(_scenario_dict(s))
+    except TypeError:            # an unhashable field value: convert without the cache
+        return asdict(s)
+
+
+@lru_cache(maxsize=128)
+def _scenario_dict(s: Scenario) -> dict:
     return asdict(s)

@@ -176,7 +176,10 @@ def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float |
                   [-kJ, -bJ, kJ, bJ],
                   [0.0, 0.0, 0.0, 1.0],
                   [0.0, 0.0, 0.0, 0.0]])
-    hu, inv = np.unique(h, return_inverse=True)
+    # one transition matrix per distinct step (steps equal to 1e-12 relative share one:
+    # a uniform grid's steps differ in their last bits; the error is ~1e-12 of Phi - I)
+    hu, inv = np.unique(np.round(h / h.max(), 12), return_inverse=True)
+    hu = hu * h.max()
     Phi = _expm(M[None, :, :] * hu[:, None, None])[inv]          # (N-1, 4, 4)
     u = np.einsum("nij,nj->ni", Phi[:, :2, 2:], np.stack([bb[:-1], slope], axis=1))
     a11, a12, a21, a22 = (Phi[:, i, j].tolist() for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))

@@ -73,6 +73,8 @@ class Model:
     mech: (x, p, s) -> (M, G, C, Ct, T, V, gap) for impact maps and projections.
     indicator: (x, p, s) -> event indicators of this mode (a touch-down's gap in m, a
         release's normal force in N); an event fires when one turns negative.
+    indicator_xz: (x, z, p, s) -> the same indicators given z (SX; for formulations that
+        compute z their own way, ``bxopt.reduced``).
     events: per indicator, (kind, target mode): "touchdown" or "release".
     normal_index, moment_index: positions in lam of this mode's contact normal force
         and patch moment (None when absent).
@@ -93,6 +95,7 @@ class Model:
     events: tuple = ()
     normal_index: int | None = None
     moment_index: int | None = None
+    indicator_xz: ca.Function | None = None
 
     def index(self, name: str) -> int:
         """Position of parameter ``name`` in p."""
@@ -195,7 +198,8 @@ def assemble(spec, tm: Terms) -> Model:
     resid = ca.Function("resid", [x, P.vec, s], [tm.C, Cd], ["x", "p", "s"], ["C", "Cd"])
     return Model(spec=spec, names=P.names, nq=nq, nz=nq + lam.shape[0], dae=dae, init=tm.init, z_init=z_init,
                  out=out, resid=resid, mech=mech, indicator=indicator, channel_names=tuple(CHANNELS),
-                 events=tuple(tm.events), normal_index=tm.normal_index, moment_index=tm.moment_index)
+                 events=tuple(tm.events), normal_index=tm.normal_index, moment_index=tm.moment_index,
+                 indicator_xz=ind)
 
 
 def init_from_angles(q, v, s, P, q0_of, Cd_free, indep: list[int], dep: list[int], n_angles: int):

@@ -338,7 +338,7 @@ class Pallet:
 
 PHASE_KINDS = ("F1", "SF2a", "SF2b")
 #: Solver formulations (``Solver.formulation``).
-FORMULATIONS = ("dae", "joint-ode")
+FORMULATIONS = ("dae", "joint-ode", "compiled")
 
 
 @dataclass(frozen=True)
@@ -399,7 +399,11 @@ class Solver:
     jit: compile the main integrators with the C compiler (~1.3 s each, ~4x faster runs).
     formulation: "dae" (the constrained Lagrange DAE, IDAS; every phase) or "joint-ode"
         (``bxopt.fast``: the free chain as an ODE in the four joint angles, CVODES; used
-        for F1/SF2b phases with contact "none", every other phase keeps the DAE).
+        for F1/SF2b phases with contact "none", every other phase keeps the DAE) or
+        "compiled" (``bxopt.engine``: every rigid-contact mode as an ODE in the joint angles,
+        ``bxopt.reduced``, integrated by our compiled Dormand-Prince 5(4) with error control
+        and event location; the compliant contact keeps the DAE; needs a C compiler).
+        With "compiled", max_steps limits the steps of each segment between events.
     """
 
     reltol: float = 1e-8

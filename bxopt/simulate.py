@@ -253,15 +253,22 @@ def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
     nq = x.size // 2
     M0 = np.asarray(model.mech(x, p, s)[0])
     y = x.copy()
+    K = rhs = None
     for _ in range(50):
-        _, G, C, *_ = (np.asarray(o) for o in model.mech(y, p, s))
-        C = C.ravel()
+        _, G, C, *_ = model.mech(y, p, s)
+        G, C = np.asarray(G), np.asarray(C).ravel()
         if np.max(np.abs(C)) < PROJECTION_TOL:
             return y
-        nc = G.shape[0]
-        K = np.block([[M0, G.T], [G, np.zeros((nc, nc))]])
-        dq = np.linalg.solve(K, np.concatenate([M0 @ (x[:nq] - y[:nq]), -C]))[:nq]
-        y[:nq] += dq
+        if K is None:
+            nc = G.shape[0]
+            K = np.zeros((nq + nc, nq + nc))
+            K[:nq, :nq] = M0
+            rhs = np.empty(nq + nc)
+        K[:nq, nq:] = G.T
+        K[nq:, :nq] = G
+        rhs[:nq] = M0 @ (x[:nq] - y[:nq])
+        rhs[nq:] = -C
+        y[:nq] += np.linalg.solve(K, rhs)[:nq]
     raise RuntimeError(f"flattening projection did not converge (|C| = {np.max(np.abs(C)):.2e})")
 
 
@@ -273,6 +280,7 @@ class _Segment:
     x_end: np.ndarray
     stats: dict = field(default_factory=dict)
     loss_before: float = 0.0      # energy removed by the event that starts this segment, J
+    mat: np.ndarray | None = None  # the channels as rows (ch's order), when computed that way
 
 
 def _indicator(model: Model, i: int, x: np.ndarray, p: np.ndarray, s: float) -> float:
@@ -358,6 +366,8 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
     computed by mapping to the DAE's full state; contact phases (rigid, compliant) and
     SF-2a keep the DAE (IDAS)."""
     sol = scenario.solver
+    if sol.formulation == "compiled" and phase.contact.model != "compliant":
+        return _run_phase_compiled(scenario, phase, theta0, T_end, x0, mode, events, t_global0, yaw, slope, plan)
     out_t = T_end * output_grid(T_end, sol.output_dt)
     segs: list[_Segment] = []
     t_cur, x = 0.0, x0
@@ -440,48 +450,134 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         if kind == "touchdown":
             new = build_model(model_spec(scenario, phase, target))
             pn = pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope, plan=plan)
-            mech_pre = [np.asarray(o) for o in new.mech(x_ev, pn, 0.0)]
-            xf = project(new, x_ev, pn, 0.0)
-            xp, Lam = impact(new, xf, pn, 0.0)
-            mech_post = [np.asarray(o) for o in new.mech(xp, pn, 0.0)]
-            Tm, Vm = mech_pre[4].item(), mech_pre[5].item()
-            Tp, Vp = mech_post[4].item(), mech_post[5].item()
-            nq = new.nq
+            x, rec = _touchdown(new, pn, 0.0, x_ev, phase, target, t_global0 + t_ev, float(ch_ev["gap"][0]))
+            events.append(rec)
+            mode = target
             n_touch += 1
-            ni, mi = new.normal_index, new.moment_index
-            imp_n = float(Lam[ni]) if ni is not None else 0.0
-            io = kin.PHIE_IDX if new.spec.plane == "XY" else IDX_BE     # the body orientation in q
-            events.append({
-                "kind": "touchdown", "phase": phase.name, "mode": target, "t": t_global0 + t_ev,
-                "gap_at_event_m": float(ch_ev["gap"][0]),
-                "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
-                "centre_after_m": [float(xp[2]), float(xp[3])],
-                "flattening_rotation_rad": float(xf[io] - x_ev[io]),
-                "centre_velocity_before_m_per_s": [float(x_ev[nq + 2]), float(x_ev[nq + 3])],
-                "centre_velocity_after_m_per_s": [float(xp[nq + 2]), float(xp[nq + 3])],
-                "impulse_normal_Ns": imp_n,
-                "impulse_moment_Nms": float(Lam[mi]) if mi is not None else 0.0,
-                "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
-                "impact_duration_s": contact.impact_duration,
-                "avg_force_normal_N": imp_n / contact.impact_duration,
-                "avg_force_toe_N": float(np.hypot(Lam[0], Lam[1])) / contact.impact_duration,
-                "T_before_J": Tm, "T_after_J": Tp, "kinetic_energy_lost_J": Tm - Tp,
-                "flattening_dV_J": Vp - Vm,
-                "energy_removed_J": (Tm + Vm) - (Tp + Vp),
-            })
-            x, mode = xp, target
-            pending_loss = events[-1]["energy_removed_J"]
+            pending_loss = rec["energy_removed_J"]
             release_after = t_ev + contact.min_dwell
             if n_touch >= contact.max_contacts:
-                events.append({"kind": "zeno_guard", "phase": phase.name, "t": t_global0 + t_ev,
-                               "note": f"{n_touch} touch-downs: release disabled for the rest of the phase"})
+                events.append(_zeno_record(phase, t_global0 + t_ev, n_touch))
         else:
-            events.append({"kind": "release", "phase": phase.name, "mode": target, "t": t_global0 + t_ev,
-                           "energy_removed_J": 0.0})
+            events.append(_release_record(phase, target, t_global0 + t_ev))
             x, mode = x_ev, target
             pending_loss = 0.0
         t_cur = t_ev
     return segs, mode
+
+
+def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
+                        events: list, t_global0: float, yaw: float = 0.0, slope: float | None = None,
+                        plan: tuple[float, float] | None = None) -> tuple[list[_Segment], str]:
+    """``_run_phase`` on the compiled engine (``solver.formulation = "compiled"``).
+
+    One parameter vector covers the whole phase (t_off = 0, T = the phase's duration);
+    each segment between events is one call of the mode's compiled integrator from the
+    segment's start s to 1, which returns at the first event located on its dense output
+    (the same indicators, dwell and Zeno rules as the DAE path), so no step is taken in
+    Python. Transitions (flattening, plastic impact) are the DAE path's, on the DAE
+    model's mech Function compiled into the same library."""
+    sol = scenario.solver
+    s_grid = output_grid(T_end, sol.output_dt)
+    modes = phase_modes(phase)
+    contact = phase.contact
+    segs: list[_Segment] = []
+    s_cur, x = 0.0, x0
+    n_touch = 0
+    release_after = 0.0
+    pending_loss = 0.0
+    s_tol = EVENT_T_TOL / T_end
+    while True:
+        cm = _compiled(model_spec(scenario, phase, mode))
+        later = s_grid[s_grid > s_cur + s_tol]
+        if later.size == 0:
+            break
+        p = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
+        active = np.array([math.inf if target not in modes
+                           else (math.inf if n_touch >= contact.max_contacts else release_after / T_end)
+                           if kind == "release" else 0.0 for kind, target in cm.events])
+        xr = cm.from_full(x)
+        r = cm.run(xr, p, s_cur, 1.0, later, active, sol.reltol, sol.abstol, sol.max_steps, 1.0, 0.0, s_tol)
+        S = np.concatenate([[s_cur], later[:r["x"].shape[0]]])
+        X = np.vstack([xr[None, :], r["x"]])
+        if r["rc"] == 1:
+            S = np.append(S, r["s_event"])
+            X = np.vstack([X, r["x_event"][None, :]])
+        Y = np.ascontiguousarray(cm.chan(X, p, S).T)
+        ch = dict(zip(cm.channel_names, Y))
+        x_end, _ = cm.full(X[-1], p, S[-1])
+        stats = dict(r["stats"], formulation="compiled")
+        if r["rc"] < 0:
+            segs.append(_Segment(mode, T_end * S, ch, x_end, dict(stats, error=r["message"]), pending_loss, Y))
+            t_fail = t_global0 + T_end * r["s_event"]
+            raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"], mode)
+        segs.append(_Segment(mode, T_end * S, ch, x_end, stats, pending_loss, Y))
+        if r["rc"] == 0:
+            break
+        s_ev = r["s_event"]
+        kind, target = cm.events[r["i_event"]]
+        t_ev = T_end * s_ev
+        if kind == "touchdown":
+            new = _compiled(model_spec(scenario, phase, target))
+            pn = pack_params(new, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
+            x, rec = _touchdown(new, pn, s_ev, x_end, phase, target, t_global0 + t_ev, float(ch["gap"][-1]))
+            events.append(rec)
+            mode = target
+            n_touch += 1
+            pending_loss = rec["energy_removed_J"]
+            release_after = t_ev + contact.min_dwell
+            if n_touch >= contact.max_contacts:
+                events.append(_zeno_record(phase, t_global0 + t_ev, n_touch))
+        else:
+            events.append(_release_record(phase, target, t_global0 + t_ev))
+            x, mode = x_end, target
+            pending_loss = 0.0
+        s_cur = s_ev
+    return segs, mode
+
+
+def _touchdown(new, pn: np.ndarray, s: float, x_ev: np.ndarray, phase: Phase, target: str, t_global: float,
+               gap_ev: float) -> tuple[np.ndarray, dict]:
+    """Flatten onto the new mode's constraints and apply the plastic impact at state x_ev
+    (normalized time s of ``pn``). Returns the post-impact state and the event record."""
+    contact = phase.contact
+    mech_pre = [np.asarray(o) for o in new.mech(x_ev, pn, s)]
+    xf = project(new, x_ev, pn, s)
+    xp, Lam = impact(new, xf, pn, s)
+    mech_post = [np.asarray(o) for o in new.mech(xp, pn, s)]
+    Tm, Vm = mech_pre[4].item(), mech_pre[5].item()
+    Tp, Vp = mech_post[4].item(), mech_post[5].item()
+    nq = new.nq
+    ni, mi = new.normal_index, new.moment_index
+    imp_n = float(Lam[ni]) if ni is not None else 0.0
+    io = kin.PHIE_IDX if new.spec.plane == "XY" else IDX_BE     # the body orientation in q
+    return xp, {
+        "kind": "touchdown", "phase": phase.name, "mode": target, "t": t_global,
+        "gap_at_event_m": gap_ev,
+        "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
+        "centre_after_m": [float(xp[2]), float(xp[3])],
+        "flattening_rotation_rad": float(xf[io] - x_ev[io]),
+        "centre_velocity_before_m_per_s": [float(x_ev[nq + 2]), float(x_ev[nq + 3])],
+        "centre_velocity_after_m_per_s": [float(xp[nq + 2]), float(xp[nq + 3])],
+        "impulse_normal_Ns": imp_n,
+        "impulse_moment_Nms": float(Lam[mi]) if mi is not None else 0.0,
+        "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
+        "impact_duration_s": contact.impact_duration,
+        "avg_force_normal_N": imp_n / contact.impact_duration,
+        "avg_force_toe_N": float(np.hypot(Lam[0], Lam[1])) / contact.impact_duration,
+        "T_before_J": Tm, "T_after_J": Tp, "kinetic_energy_lost_J": Tm - Tp,
+        "flattening_dV_J": Vp - Vm,
+        "energy_removed_J": (Tm + Vm) - (Tp + Vp),
+    }
+
+
+def _zeno_record(phase: Phase, t_global: float, n_touch: int) -> dict:
+    return {"kind": "zeno_guard", "phase": phase.name, "t": t_global,
+            "note": f"{n_touch} touch-downs: release disabled for the rest of the phase"}
+
+
+def _release_record(phase: Phase, target: str, t_global: float) -> dict:
+    return {"kind": "release", "phase": phase.name, "mode": target, "t": t_global, "energy_removed_J": 0.0}
 
 
 class _PhaseFailure(Exception):
@@ -493,26 +589,31 @@ class _PhaseFailure(Exception):
 def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
                             e_off: float, stats: dict, sdict: dict) -> Trajectory:
     """Join a phase's segments: cumulative work, event losses and the energy residual."""
-    chs = []
-    w_acc = w_off.copy()
+    names = list(segs[0].ch)
+    mats = [sg.mat if sg.mat is not None else np.array([sg.ch[n] for n in names]) for sg in segs]
+    lens = [m.shape[1] for m in mats]
+    Y = np.hstack(mats)                                  # (channels, samples)
+    iw = [names.index("W_diss"), names.index("W_in")]
+    offs = np.empty((2, len(segs)))
+    w_ev = np.empty(len(segs))
+    acc = np.asarray(w_off, dtype=float).copy()
     W_events = e_off
-    for j, sg in enumerate(segs):
-        ch = dict(sg.ch)
-        ch["W_diss"] = ch["W_diss"] + w_acc[0]
-        ch["W_in"] = ch["W_in"] + w_acc[1]
+    for j, m in enumerate(mats):                         # each segment's works start at 0
+        offs[:, j] = acc
         if j > 0:
-            W_events += sg.loss_before
-        ch["W_events"] = np.full(len(sg.t), W_events)
-        w_acc = np.array([ch["W_diss"][-1], ch["W_in"][-1]])
-        chs.append(ch)
-    ch = {n: np.concatenate([c[n] for c in chs]) for n in chs[0]}
+            W_events += segs[j].loss_before
+        w_ev[j] = W_events
+        acc = acc + m[iw, -1]
+    Y[iw] += np.repeat(offs, lens, axis=1)
+    ch = dict(zip(names, Y))
+    ch["W_events"] = np.repeat(w_ev, lens)
     E = ch["T"] + ch["V"]
     ch["E_res"] = E - E[0] + (ch["W_diss"] - ch["W_diss"][0]) - (ch["W_in"] - ch["W_in"][0]) \
         + (ch["W_events"] - ch["W_events"][0])
     t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
     units = dict(CHANNELS, **EXTRA_UNITS)
-    return Trajectory(t, np.array([phase.name] * len(t)), ch, units, [info], scenario=sdict)
+    return Trajectory(t, np.full(len(t), phase.name), ch, units, [info], scenario=sdict)
 
 
 @dataclass
@@ -543,6 +644,25 @@ def _corotate(x: np.ndarray, dw: float) -> np.ndarray:
     return x
 
 
+def _model_for(scenario: Scenario, phase: Phase, mode: str):
+    """The model a phase runs in a mode: the DAE Model, or with ``solver.formulation =
+    "compiled"`` (rigid or no contact) the compiled engine, whose mech/init are the DAE's."""
+    spec = model_spec(scenario, phase, mode)
+    if scenario.solver.formulation == "compiled" and phase.contact.model != "compliant":
+        return _compiled(spec)
+    return build_model(spec)
+
+
+def _compiled(spec: ModelSpec):
+    """The compiled engine of a spec; no compiler is an input error of the formulation."""
+    from .engine import EngineUnavailable, compiled
+
+    try:
+        return compiled(spec)
+    except EngineUnavailable as e:
+        raise InputError("solver.formulation", str(e)) from None
+
+
 def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     """(model, mode, x0, theta0, plan lengths) at the start of a phase.
 
@@ -567,7 +687,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
     if phase.initial is not None:
         mode = modes[0]
-        model = build_model(model_spec(scenario, phase, mode))
+        model = _model_for(scenario, phase, mode)
         p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
         x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, p)).ravel()
         if not xz:
@@ -584,7 +704,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     extra = {}
     if xz and carry.plane == "XY":
         mode = modes[0]
-        model = build_model(model_spec(scenario, phase, mode))
+        model = _model_for(scenario, phase, mode)
         p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
         xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
         nq = model.nq
@@ -601,7 +721,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                                 "consider giving L_t and L_b in the SF2a phase"}
     elif not xz and carry.plane == "XZ":
         mode = carry.mode_side if carry.mode_side in modes else modes[0]
-        model = build_model(model_spec(scenario, phase, mode))
+        model = _model_for(scenario, phase, mode)
         p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope)
         nqs = carry.x_side.size // 2
         x0 = _corotate(np.concatenate([carry.x_side[:nqs], np.zeros(nqs)]), phase.omega)
@@ -612,7 +732,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                 "its rotation, " + note)
     else:
         mode = carry.mode if carry.mode in modes else modes[0]
-        model = build_model(model_spec(scenario, phase, mode))
+        model = _model_for(scenario, phase, mode)
         p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
         x0 = carry.x
         if not xz:
@@ -700,8 +820,7 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     from .head import head_position, head_response
 
     neck = scenario.head
-    kind = {p.name: p.kind for p in traj.phases}
-    xz = np.array([kind.get(n) == "SF2a" for n in traj.phase])
+    xz = np.isin(traj.phase, [p.name for p in traj.phases if p.kind == "SF2a"])
     beta = np.where(xz, traj["phi_e"], 0.0)
     yaw = 0.0
     for ph in traj.phases:                       # the pallet's turn during each XY phase

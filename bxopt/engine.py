@@ -1,0 +1,298 @@
+"""The compiled engine: each mode's reduced ODE (``bxopt.reduced``) as C code, with our
+Dormand-Prince 5(4) driver (``bxopt/csrc/dopri5.c``), compiled once and cached on disk.
+
+``compiled(spec)`` returns a ``CModel``: the mode's integrator with event location
+(``run``), its channels (``chan``), the map to the DAE's state (``full``) and the DAE
+model's impact/projection Functions (``mech``, ``init``), all C functions called through
+ctypes. It quacks like ``bxopt.lagrange.Model`` where ``bxopt.simulate`` needs it (names,
+spec, nq, events, mech, init), so the hybrid loop runs on either.
+
+Cache (stated): one shared library per ModelSpec under ``$BXOPT_CACHE_DIR`` (default
+``~/.cache/bxopt``), named by a SHA-256 of the spec, the source of every module that
+defines the equations or the driver, the CasADi version and the compiler flags; a JSON
+sidecar holds the sizes and names, so a cached load builds no CasADi expression. A
+library is written to a temporary name and renamed, so concurrent workers can share the
+directory. Without a C compiler ``compiled`` raises ``EngineUnavailable``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .dynamics import ModelSpec
+
+#: Compiler flags (stated, by measurement in ``studies/bench``: -O2 compiles in about half
+#: the time of -O3 for the same run time on these straight-line functions).
+CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
+#: Modules whose source defines the equations or the driver (the cache key hashes them).
+_SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
+            "engine.py", "csrc/dopri5.c")
+_RC = {0: "ok", 1: "event", -1: "too many steps", -2: "step size below 1e-14 (the equations may be stiff or "
+       "singular here)", -3: "the right-hand side is not finite"}
+
+_D = _I = _L = ctypes.c_void_p      # arrays are passed as their data addresses
+
+
+class EngineUnavailable(RuntimeError):
+    """The compiled engine cannot be built here (no C compiler)."""
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept ($BXOPT_CACHE_DIR, default ~/.cache/bxopt)."""
+    d = os.environ.get("BXOPT_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "bxopt")
+    return Path(d)
+
+
+def compiler() -> str | None:
+    """The C compiler used ($CC, else cc or gcc on PATH), or None."""
+    for c in (os.environ.get("CC"), "cc", "gcc"):
+        if c and shutil.which(c):
+            return c
+    return None
+
+
+@lru_cache(maxsize=1)
+def _source_digest() -> str:
+    import casadi
+
+    h = hashlib.sha256()
+    here = Path(__file__).parent
+    for n in _SOURCES:
+        h.update((here / n).read_bytes())
+    h.update(casadi.__version__.encode())
+    h.update(" ".join(CFLAGS).encode())
+    return h.hexdigest()
+
+
+def spec_key(spec: ModelSpec) -> str:
+    """The cache key of a spec's library."""
+    return hashlib.sha256((repr(spec) + _source_digest()).encode()).hexdigest()[:24]
+
+
+def _wrapper(fname: str, f, args: list[str], outs: list[str], static: bool = True) -> str:
+    """C wrapper calling a CasADi-generated function with stack work arrays."""
+    decl = ", ".join([f"const double* {a}" for a in args] + [f"double* {o}" for o in outs])
+    body = [f"{'static ' if static else ''}void {fname}({decl}) {{",
+            f"    const double* arg[{max(f.sz_arg(), 1)}]; double* res[{max(f.sz_res(), 1)}];",
+            f"    long long int iw[{f.sz_iw() + 1}]; double w[{f.sz_w() + 1}];"]
+    body += [f"    arg[{i}] = {a};" for i, a in enumerate(args)]
+    body += [f"    res[{i}] = {o};" for i, o in enumerate(outs)]
+    body += [f"    {f.name()}(arg, res, iw, w, 0);", "}"]
+    return "\n".join(body)
+
+
+def _generate(spec: ModelSpec, work: Path) -> dict:
+    """Write gen.c (CasADi code) and lib.c (wrappers + driver) for ``spec``; return the meta."""
+    import casadi as ca
+
+    from .reduced import build_reduced
+
+    red = build_reduced(spec)
+    m = red.model
+    x = ca.SX.sym("x", m.nx)
+    p = ca.SX.sym("p", len(m.names))
+    s = ca.SX.sym("s")
+    mech = ca.Function("mech_d", [x, p, s], [ca.densify(o) for o in m.mech(x, p, s)])
+    phi, dphi = ca.SX.sym("phi", 4), ca.SX.sym("dphi", 4)
+    init = ca.Function("init_d", [phi, dphi, p], [ca.densify(m.init(phi, dphi, p))])
+    ind = red.ind
+    nind = ind.size1_out(0)
+    funcs = {"rhs": red.rhs, "ind": ind, "chan": red.chan, "full": red.full, "mech_d": mech, "init_d": init}
+    cg = ca.CodeGenerator("gen.c", {"with_header": False, "casadi_real": "double"})
+    for f in funcs.values():
+        cg.add(f)
+    cg.generate(str(work) + os.sep)
+    nxr, nch, nq = red.nxr, red.chan.size1_out(0), m.nq
+    nc = m.nz - m.nq
+    lib = ['#include "gen.c"', f"#define NX {nxr}", f"#define NIND {nind}",
+           "static void f_rhs(const double* x, const double* p, double s, double* dx);",
+           "static void f_ind(const double* x, const double* p, double s, double* e);"]
+    lib.append(_wrapper("rhs_w", red.rhs, ["x", "p", "s"], ["dx"]))
+    lib.append("static void f_rhs(const double* x, const double* p, double s, double* dx) "
+               "{ rhs_w(x, p, &s, dx); }")
+    if nind:
+        lib.append(_wrapper("ind_w", ind, ["x", "p", "s"], ["e"]))
+        lib.append("static void f_ind(const double* x, const double* p, double s, double* e) "
+                   "{ ind_w(x, p, &s, e); }")
+    else:
+        lib.append("static void f_ind(const double* x, const double* p, double s, double* e) "
+                   "{ (void)x; (void)p; (void)s; (void)e; }")
+    lib.append(_wrapper("chan_w", red.chan, ["x", "p", "s"], ["y"]))
+    lib.append(f"void bx_chan(int n, const double* X, const double* p, const double* S, double* Y) {{\n"
+               f"    int i; for (i = 0; i < n; ++i) chan_w(X + (long)i * {nxr}, p, S + i, Y + (long)i * {nch});\n}}")
+    lib.append(_wrapper("bx_full", red.full, ["xr", "p", "s"], ["x", "z"], static=False))
+    lib.append(_wrapper("bx_ind", ind, ["xr", "p", "s"], ["e"], static=False) if nind else
+               "void bx_ind(const double* xr, const double* p, const double* s, double* e) "
+               "{ (void)xr; (void)p; (void)s; (void)e; }")
+    lib.append(_wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False))
+    lib.append(_wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False))
+    lib.append('#include "dopri5.c"')
+    (work / "lib.c").write_text("\n\n".join(lib) + "\n")
+    return {"spec": repr(spec), "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq, "nc": nc,
+            "nz": m.nz, "names": list(m.names), "channel_names": list(m.channel_names),
+            "events": [list(e) for e in m.events], "normal_index": m.normal_index,
+            "moment_index": m.moment_index, "idx": list(red.idx)}
+
+
+def _build(spec: ModelSpec, path: Path) -> None:
+    cc = compiler()
+    if cc is None:
+        raise EngineUnavailable("solver.formulation 'compiled' needs a C compiler (cc or gcc on PATH, or $CC); "
+                                "use formulation 'dae'")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="bxopt-build-") as tmp:
+        work = Path(tmp)
+        meta = _generate(spec, work)
+        out = work / "lib.so"
+        cmd = [cc, *CFLAGS, "-I", str(Path(__file__).parent / "csrc"), "-o", str(out), str(work / "lib.c"), "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise EngineUnavailable(f"compiling the engine for {spec} failed: {r.stderr.strip()[:400]}")
+        tmp_so = path.with_suffix(f".{os.getpid()}.tmp.so")
+        shutil.copyfile(out, tmp_so)
+        tmp_meta = path.with_suffix(f".{os.getpid()}.tmp.json")
+        tmp_meta.write_text(json.dumps(meta))
+        os.replace(tmp_meta, path.with_suffix(".json"))
+        os.replace(tmp_so, path)
+
+
+class CModel:
+    """One mode's compiled engine (see the module docstring). Pickles by its spec: a worker
+    process loads the same cached library (or builds it)."""
+
+    def __init__(self, spec: ModelSpec, path: Path) -> None:
+        meta = json.loads(path.with_suffix(".json").read_text())
+        self.spec = spec
+        self.path = path
+        self.names = tuple(meta["names"])
+        self.channel_names = tuple(meta["channel_names"])
+        self.nxr, self.nind, self.nch = meta["nxr"], meta["nind"], meta["nch"]
+        self.nq, self.nc, self.nz = meta["nq"], meta["nc"], meta["nz"]
+        self.events = tuple(tuple(e) for e in meta["events"])
+        self.normal_index, self.moment_index = meta["normal_index"], meta["moment_index"]
+        self.idx = tuple(meta["idx"])
+        self._lib = lib = ctypes.CDLL(str(path))
+        lib.bx_run.restype = ctypes.c_int
+        lib.bx_run.argtypes = [_D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_int, _D, _D, _I, _D,
+                               ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_double,
+                               ctypes.c_double, _D, _D, _I, _L, _D]
+        lib.bx_chan.argtypes = [ctypes.c_int, _D, _D, _D, _D]
+        lib.bx_full.argtypes = [_D, _D, _D, _D, _D]
+        lib.bx_ind.argtypes = [_D, _D, _D, _D]
+        lib.bx_mech.argtypes = [_D] * 10
+        lib.bx_init.argtypes = [_D] * 4
+
+    def __reduce__(self):
+        return (compiled, (self.spec,))
+
+    @property
+    def nx(self) -> int:
+        return 2 * self.nq
+
+    def index(self, name: str) -> int:
+        """Position of parameter ``name`` in p."""
+        return self.names.index(name)
+
+    # ---- the DAE model's functions (impact maps, initial states)
+    def mech(self, x, p, s) -> tuple:
+        """(M, G, C, Ct, T, V, gap) of the DAE model at the full state x (as ``Model.mech``)."""
+        nq, nc = self.nq, self.nc
+        x, p = _arr(x), _arr(p)
+        M, G = np.empty((nq, nq), order="F"), np.empty((nc, nq), order="F")
+        C, Ct = np.empty((nc, 1)), np.empty((nc, 1))
+        sc = np.empty(4)
+        sc[3] = s
+        a = _p(sc)
+        self._lib.bx_mech(_p(x), _p(p), a + 24, _p(M), _p(G), _p(C), _p(Ct), a, a + 8, a + 16)
+        return M, G, C, Ct, np.float64(sc[0]), np.float64(sc[1]), np.float64(sc[2])
+
+    def init(self, phi, dphi, p) -> np.ndarray:
+        """The DAE state at s = 0 from joint angles and rates (as ``Model.init``)."""
+        phi, dphi, p = _arr(phi), _arr(dphi), _arr(p)
+        x0 = np.empty(self.nx)
+        self._lib.bx_init(_p(phi), _p(dphi), _p(p), _p(x0))
+        return x0
+
+    # ---- the reduced ODE
+    def from_full(self, x, W=None) -> np.ndarray:
+        """xr = [phi, dphi, W] of a DAE state x = [q, v]."""
+        x = np.asarray(x, dtype=float).ravel()
+        nq = x.size // 2
+        idx = list(self.idx)
+        w = np.zeros(2) if W is None else np.asarray(W, dtype=float).ravel()
+        return np.concatenate([x[idx], x[nq:][idx], w])
+
+    def full(self, xr, p, s) -> tuple[np.ndarray, np.ndarray]:
+        """(x, z) of the DAE model at the reduced state xr."""
+        xr, p = _arr(xr), _arr(p)
+        x, z = np.empty(self.nx), np.empty(self.nz)
+        self._lib.bx_full(_p(xr), _p(p), _p(np.array([float(s)])), _p(x), _p(z))
+        return x, z
+
+    def indicators(self, xr, p, s) -> np.ndarray:
+        """The mode's event indicators at xr."""
+        xr, p = _arr(xr), _arr(p)
+        e = np.empty(max(self.nind, 1))
+        self._lib.bx_ind(_p(xr), _p(p), _p(np.array([float(s)])), _p(e))
+        return e[:self.nind]
+
+    def chan(self, Xr: np.ndarray, p, S: np.ndarray) -> np.ndarray:
+        """Channels (n, nch) at the reduced states Xr (n, nxr) and times S (n,)."""
+        Xr = np.ascontiguousarray(Xr, dtype=float)
+        S = np.ascontiguousarray(S, dtype=float)
+        n = Xr.shape[0]
+        Y = np.empty((n, self.nch))
+        self._lib.bx_chan(n, _p(Xr), _p(_arr(p)), _p(S), _p(Y))
+        return Y
+
+    def run(self, xr0, p, s0: float, s1: float, s_out: np.ndarray, active_from: np.ndarray, rtol: float,
+            atol: float, max_steps: int, h_max: float, h_init: float = 0.0, s_tol: float = 1e-12) -> dict:
+        """Integrate from s0 to s1 or the first event (see ``dopri5.c``). Returns rc (0 end,
+        1 event, < 0 failure), the states at the s_out points reached (n, nxr), the event's
+        s, state and indicator index, the statistics and the proposed next step."""
+        xr0, p = _arr(xr0), _arr(p)
+        s_out = np.ascontiguousarray(s_out, dtype=float)
+        n = s_out.size
+        X = np.empty((n, self.nxr))
+        nw = ctypes.c_int(0)
+        iev = ctypes.c_int(-1)
+        sev = ctypes.c_double(0.0)
+        hn = ctypes.c_double(0.0)
+        xev = np.empty(self.nxr)
+        st = (ctypes.c_long * 4)()
+        fr = np.ascontiguousarray(active_from, dtype=float)
+        if fr.size == 0:
+            fr = np.zeros(1)
+        rc = self._lib.bx_run(_p(xr0), _p(p), s0, s1, n, _p(s_out), _p(X), ctypes.addressof(nw), _p(fr), rtol,
+                              atol, int(max_steps), h_init, h_max, s_tol, ctypes.addressof(sev), _p(xev),
+                              ctypes.addressof(iev), ctypes.addressof(st), ctypes.addressof(hn))
+        return {"rc": rc, "message": _RC.get(rc, f"code {rc}"), "x": X[:nw.value], "s_event": sev.value,
+                "x_event": xev, "i_event": iev.value, "h_next": hn.value,
+                "stats": {"nsteps": st[0], "nreject": st[1], "nfevals": st[2], "nind": st[3]}}
+
+
+def _arr(a) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(a, dtype=float).ravel())
+
+
+def _p(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+@lru_cache(maxsize=64)
+def compiled(spec: ModelSpec) -> CModel:
+    """The compiled engine of one mode (built and cached on disk on first use)."""
+    path = cache_dir() / f"bx-{spec_key(spec)}.so"
+    if not (path.exists() and path.with_suffix(".json").exists()):
+        _build(spec, path)
+    return CModel(spec, path)
