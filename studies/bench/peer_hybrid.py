@@ -7,10 +7,13 @@ Command (from the repository root)::
 It checks the peer against ``bxopt.simulate`` at tight tolerances and times one peer run
 per scipy method (LSODA, DOP853, Radau) at rtol 1e-8.
 
-The formulation is written by hand here (numpy only in the right-hand sides; no CasADi,
-no automatic or finite differences) and is independent of ``bxopt.dynamics``: bxopt
-differentiates energies of a 9-coordinate DAE with 5 or 7 constraints, the peer works in
-the joint angles with only the contact constraints left.
+The formulation is written by hand here (no CasADi, no automatic or finite differences)
+and is independent of ``bxopt.dynamics``: bxopt differentiates energies of a 9-coordinate
+DAE with 5 or 7 constraints, the peer works in the joint angles with only the contact
+constraints left. The right-hand sides use small numpy arrays and solve their 4 x 4
+(symmetric positive definite) and 6 x 6 (KKT) systems by LAPACK's dposv / dgesv through
+``scipy.linalg.lapack`` (under 1 us a call here, against 4-5 us for ``np.linalg.solve``,
+whose checks and wrapping dominate at this size).
 
 Side plane (F1, SF2b): ``SidePlane`` (extends ``bxopt.reference.ReferenceModel``, whose
 parameters, finger load and free-chain model it reuses). State y = [phi1..4, dphi1..4],
@@ -90,7 +93,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg.lapack import dgesv, dposv
 
 from bxopt.params import Phase, Scenario
-from bxopt.reference import C5, SIGN, W, ReferenceModel
+from bxopt.reference import C5, SIGN, ReferenceModel, W
 
 ROOT = Path(__file__).resolve().parents[2]
 HYBRID_TOML = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
@@ -273,7 +276,7 @@ class SidePlane(ReferenceModel):
     def slide_residuals(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(C, Cd) of the sliding constraints, m and rad, m/s and rad/s."""
         y = np.asarray(y, float)
-        chi, chid = S_chi(y[:4]), S_chi(y[4:])
+        chi, chid = to_chi(y[:4]), to_chi(y[4:])
         C = np.array([float(self.sl @ np.sin(chi)) - self.b_ax, chi[3] - self.phi5])
         Cd = np.array([float((self.sl * np.cos(chi)) @ chid), chid[3]])
         return C, Cd
@@ -294,7 +297,7 @@ class SidePlane(ReferenceModel):
     def project(self, t: float, phi: np.ndarray, metric: str = "bxopt") -> np.ndarray:
         """The configuration on C1 = C2 = 0 nearest to ``phi`` in the kinetic-energy metric
         frozen at phi (see the module docstring; metric "bxopt" or "joint"), by Newton."""
-        chi_m = S_chi(np.asarray(phi, float))
+        chi_m = to_chi(np.asarray(phi, float))
         e_m, ep_m, cp, sp = self._links(t, chi_m)
         if metric == "bxopt":
             Hq = self._H(cp, sp, rods_only=True)     # rods in chi1..3, I4 on chi4 (phi_e)
@@ -328,36 +331,34 @@ class SidePlane(ReferenceModel):
                 return S_INV @ chi
         raise RuntimeError(f"flattening projection did not converge (|C| = {np.max(np.abs(C)):.2e})")
 
-    def impact(self, t: float, phi_plus: np.ndarray, dphi_minus: np.ndarray,
-               phi_minus: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Plastic impact onto the sliding constraints at configuration ``phi_plus``.
+    def impact(self, t: float, y: np.ndarray, phi_before: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Plastic impact onto the sliding constraints: y = [phi (on them), dphi-].
 
-        Returns (dphi+, [normal impulse N s, moment impulse N m s]). With ``phi_minus``
-        (the configuration before the flattening) the pre-impact momentum carries the body
-        centre's Cartesian velocity as bxopt does; without it the joint rates."""
-        chi_p = S_chi(np.asarray(phi_plus, float))
-        u_m = S_chi(np.asarray(dphi_minus, float))
-        e, ep, cp, sp = self._links(t, chi_p)
+        Returns (y+ = [phi, dphi+], [normal impulse N s, moment impulse N m s]); the
+        positions are kept. With ``phi_before`` (the configuration before the flattening)
+        the pre-impact momentum carries the body centre's Cartesian velocity through the
+        flattening, as bxopt does; without it the joint rates (see the module docstring)."""
+        y = np.asarray(y, float)
+        chi = to_chi(y[:4])
+        u_m = to_chi(y[4:])
+        _, ep, cp, sp = self._links(t, chi)
         H = self._H(cp, sp)
         p_m = H @ u_m
-        if phi_minus is not None:
-            ep_m = self._links(t, S_chi(np.asarray(phi_minus, float)))[1]
-            dV5 = (ep_m - ep).T @ (u_m + self.omega)          # V5(q-, dphi-) - V5(q+, dphi-)
+        if phi_before is not None:
+            ep_b = self._links(t, to_chi(np.asarray(phi_before, float)))[1]
+            dV5 = (ep_b - ep).T @ (u_m + self.omega)          # V5(q-, dphi-) - V5(q+, dphi-)
             p_m = p_m + self.m[3] * (ep @ dV5)
-        g1 = self.sl * np.cos(chi_p)
+        g1 = self.sl * np.cos(chi)
         K = np.zeros((6, 6))
         K[:4, :4] = H
         K[:4, 4], K[:4, 5] = -g1, -E4
         K[4, :4], K[5, :4] = g1, E4
         z = np.linalg.solve(K, np.concatenate([p_m, [0.0, 0.0]]))
-        return S_INV @ z[:4], z[4:]
-
-    def kinetic_energy(self, t: float, y: np.ndarray) -> float:
-        """T = 1/2 dphi^T M dphi + (terms from the shackle's rate), J (reference's energy)."""
-        return self.energy(t, np.asarray(y, float))[0]
+        return np.concatenate([y[:4], S_INV @ z[:4]]), z[4:]
 
 
-def S_chi(phi: np.ndarray) -> np.ndarray:
+def to_chi(phi: np.ndarray) -> np.ndarray:
     """chi = S phi: link angles relative to the shackle (or their rates)."""
     p0, p1, p2, p3 = phi[0], phi[1], phi[2], phi[3]
     return np.array([p0, p0 - p1, p0 - p1 + p2, p0 - p1 + p2 - p3], float)
@@ -389,12 +390,6 @@ class PlanView:
         self.c1, self.c4 = float(j.damping[0]), float(j.damping[3])
         self.r1, self.r4 = float(pal.rest[0]), float(pal.rest[1])
         self.nfev = 0
-
-    def mass_matrix(self, y) -> tuple[float, float, float]:
-        cb4 = math.cos(y[1])
-        Lt, Lb, m4, I4 = self.L_t, self.L_b, self.m4, self.I4p
-        return (self.M_rods + m4 * (Lt * Lt + Lb * Lb + 2 * Lt * Lb * cb4) + I4,
-                -m4 * (Lt * Lb * cb4 + Lb * Lb) - I4, m4 * Lb * Lb + I4)
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         self.nfev += 1
@@ -484,20 +479,23 @@ def _run_side(scenario: Scenario, phase: Phase, theta0: float, T: float, grid: n
         ys.append(yg)
         if t_ev is None:
             break
-        ev = {"kind": kind, "phase": phase.name, "t": t_glob + t_ev, "t_local": t_ev}
+        ev = {"kind": kind, "phase": phase.name, "t": t_glob + t_ev, "t_local": t_ev, "y_before": y_ev.copy()}
         if kind == "touchdown":
             phi_p = model.project(t_ev, y_ev[:4], metric)
-            dphi_p, lam = model.impact(t_ev, phi_p, y_ev[4:], y_ev[:4] if momentum == "bxopt" else None)
-            y = np.r_[phi_p, dphi_p]
+            y, lam = model.impact(t_ev, np.r_[phi_p, y_ev[4:]], y_ev[:4] if momentum == "bxopt" else None)
             n_touch += 1
             release_after = t_ev + contact.min_dwell
             ev.update(impulse_normal_Ns=float(lam[0]), impulse_moment_Nms=float(lam[1]),
-                      flattening_rotation_rad=float(S_chi(phi_p)[3] - S_chi(y_ev[:4])[3]))
+                      flattening_rotation_rad=float(to_chi(phi_p)[3] - to_chi(y_ev[:4])[3]))
             mode = "slide"
         else:
             y = y_ev
             mode = "free"
+        ev["y_after"] = y.copy()
+        model.mode = mode
         events.append(ev)
+        if kind == "touchdown" and n_touch >= contact.max_contacts:
+            events.append({"kind": "zeno_guard", "phase": phase.name, "t": t_glob + t_ev, "t_local": t_ev})
         ts += [np.array([t_ev]), np.array([t_ev])]
         ys += [y_ev[None, :], y[None, :]]
         t = t_ev
@@ -586,8 +584,9 @@ def compare(peer: dict, tr) -> dict:
     the output-grid samples only. Returns {"dt_events", "event_kinds_match", "dphi_max"
     (rad, all phases), "per_phase": {name: {"dphi_max", "n", "paired_by"}}}."""
     bx_ev = [e for e in tr.events if e["kind"] in ("touchdown", "release")]
-    kinds_match = [e["kind"] for e in bx_ev] == [e["kind"] for e in peer["events"]]
-    dt_ev = [abs(a["t"] - float(b["t"])) for a, b in zip(peer["events"], bx_ev)]
+    pe_ev = [e for e in peer["events"] if e["kind"] in ("touchdown", "release")]
+    kinds_match = [e["kind"] for e in bx_ev] == [e["kind"] for e in pe_ev]
+    dt_ev = [abs(a["t"] - float(b["t"])) for a, b in zip(pe_ev, bx_ev)]
     per = {}
     bx_phi = np.column_stack([tr[f"phi{i}"] for i in range(1, 5)])
     for ph in peer["phases"]:
@@ -616,7 +615,7 @@ def compare(peer: dict, tr) -> dict:
             how = "grid"
         per[ph["name"]] = {"dphi_max": float(d.max()), "n": int(d.shape[0]), "paired_by": how}
     return {"dt_events": dt_ev, "dt_event_max": max(dt_ev, default=0.0), "event_kinds_match": kinds_match,
-            "n_events": (len(peer["events"]), len(bx_ev)),
+            "n_events": (len(pe_ev), len(bx_ev)),
             "dphi_max": max(v["dphi_max"] for v in per.values()), "per_phase": per}
 
 
