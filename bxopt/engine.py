@@ -31,9 +31,11 @@ import numpy as np
 
 from .dynamics import ModelSpec
 
-#: Compiler flags (stated, by measurement in ``studies/bench``: -O2 compiles in about half
-#: the time of -O3 for the same run time on these straight-line functions).
-CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
+#: Compiler flags (stated, measured): the hot unit (right-hand side, indicators, driver)
+#: at -O2; the cold one (channels, mech, init: per sample or per event) at -O1, which
+#: compiles in ~0.6x the time. -fno-math-errno lets gcc inline sqrt.
+HOT_FLAGS = ("-O2", "-fno-math-errno")
+COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
             "engine.py", "csrc/dopri5.c")
@@ -70,7 +72,7 @@ def _source_digest() -> str:
     for n in _SOURCES:
         h.update((here / n).read_bytes())
     h.update(casadi.__version__.encode())
-    h.update(" ".join(CFLAGS).encode())
+    h.update(" ".join(HOT_FLAGS + COLD_FLAGS).encode())
     return h.hexdigest()
 
 
@@ -92,7 +94,9 @@ def _wrapper(fname: str, f, args: list[str], outs: list[str], static: bool = Tru
 
 
 def _generate(spec: ModelSpec, work: Path) -> dict:
-    """Write gen.c (CasADi code) and lib.c (wrappers + driver) for ``spec``; return the meta."""
+    """Write the C sources of ``spec`` into ``work``: hot.c (the right-hand side and the
+    indicators, with the driver: the integration loop) and cold.c (channels, the map to
+    the DAE state, mech, init: called per output sample or per event); return the meta."""
     import casadi as ca
 
     from .reduced import build_reduced
@@ -107,63 +111,88 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
     init = ca.Function("init_d", [phi, dphi, p], [ca.densify(m.init(phi, dphi, p))])
     ind = red.ind
     nind = ind.size1_out(0)
-    funcs = {"rhs": red.rhs, "ind": ind, "chan": red.chan, "full": red.full, "mech_d": mech, "init_d": init}
-    cg = ca.CodeGenerator("gen.c", {"with_header": False, "casadi_real": "double"})
-    for f in funcs.values():
+    nxr, nch, nq = red.nxr, red.chan.size1_out(0), m.nq
+    opts = {"with_header": False, "casadi_real": "double"}
+    # ---- hot: rhs, indicators, the driver
+    cg = ca.CodeGenerator("hot_gen.c", opts)
+    cg.add(red.rhs)
+    cg.add(ind)
+    cg.generate(str(work) + os.sep)
+    hot = ['#include "hot_gen.c"', f"#define NX {nxr}", f"#define NIND {nind}",
+           _wrapper("rhs_w", red.rhs, ["x", "p", "s"], ["dx"]),
+           "static void f_rhs(const double* x, const double* p, double s, double* dx) { rhs_w(x, p, &s, dx); }"]
+    if nind:
+        hot += [_wrapper("ind_w", ind, ["x", "p", "s"], ["e"]),
+                "static void f_ind(const double* x, const double* p, double s, double* e) { ind_w(x, p, &s, e); }",
+                _wrapper("bx_ind", ind, ["xr", "p", "s"], ["e"], static=False)]
+    else:
+        hot += ["static void f_ind(const double* x, const double* p, double s, double* e) "
+                "{ (void)x; (void)p; (void)s; (void)e; }",
+                "void bx_ind(const double* xr, const double* p, const double* s, double* e) "
+                "{ (void)xr; (void)p; (void)s; (void)e; }"]
+    hot.append('#include "dopri5.c"')
+    (work / "hot.c").write_text("\n\n".join(hot) + "\n")
+    # ---- cold: per-sample and per-event functions
+    cg = ca.CodeGenerator("cold_gen.c", opts)
+    for f in (red.chan, red.full, mech, init):
         cg.add(f)
     cg.generate(str(work) + os.sep)
-    nxr, nch, nq = red.nxr, red.chan.size1_out(0), m.nq
-    nc = m.nz - m.nq
-    lib = ['#include "gen.c"', f"#define NX {nxr}", f"#define NIND {nind}",
-           "static void f_rhs(const double* x, const double* p, double s, double* dx);",
-           "static void f_ind(const double* x, const double* p, double s, double* e);"]
-    lib.append(_wrapper("rhs_w", red.rhs, ["x", "p", "s"], ["dx"]))
-    lib.append("static void f_rhs(const double* x, const double* p, double s, double* dx) "
-               "{ rhs_w(x, p, &s, dx); }")
-    if nind:
-        lib.append(_wrapper("ind_w", ind, ["x", "p", "s"], ["e"]))
-        lib.append("static void f_ind(const double* x, const double* p, double s, double* e) "
-                   "{ ind_w(x, p, &s, e); }")
-    else:
-        lib.append("static void f_ind(const double* x, const double* p, double s, double* e) "
-                   "{ (void)x; (void)p; (void)s; (void)e; }")
-    lib.append(_wrapper("chan_w", red.chan, ["x", "p", "s"], ["y"]))
-    lib.append(f"void bx_chan(int n, const double* X, const double* p, const double* S, double* Y) {{\n"
-               f"    int i; for (i = 0; i < n; ++i) chan_w(X + (long)i * {nxr}, p, S + i, Y + (long)i * {nch});\n}}")
-    lib.append(_wrapper("bx_full", red.full, ["xr", "p", "s"], ["x", "z"], static=False))
-    lib.append(_wrapper("bx_ind", ind, ["xr", "p", "s"], ["e"], static=False) if nind else
-               "void bx_ind(const double* xr, const double* p, const double* s, double* e) "
-               "{ (void)xr; (void)p; (void)s; (void)e; }")
-    lib.append(_wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False))
-    lib.append(_wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False))
-    lib.append('#include "dopri5.c"')
-    (work / "lib.c").write_text("\n\n".join(lib) + "\n")
-    return {"spec": repr(spec), "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq, "nc": nc,
-            "nz": m.nz, "names": list(m.names), "channel_names": list(m.channel_names),
+    cold = ['#include "cold_gen.c"', _wrapper("chan_w", red.chan, ["x", "p", "s"], ["y"]),
+            f"void bx_chan(int n, const double* X, const double* p, const double* S, double* Y) {{\n"
+            f"    int i; for (i = 0; i < n; ++i) chan_w(X + (long)i * {nxr}, p, S + i, Y + (long)i * {nch});\n}}",
+            _wrapper("bx_full", red.full, ["xr", "p", "s"], ["x", "z"], static=False),
+            _wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False),
+            _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False)]
+    (work / "cold.c").write_text("\n\n".join(cold) + "\n")
+    return {"spec": repr(spec), "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq,
+            "nc": m.nz - m.nq, "nz": m.nz, "names": list(m.names), "channel_names": list(m.channel_names),
             "events": [list(e) for e in m.events], "normal_index": m.normal_index,
             "moment_index": m.moment_index, "idx": list(red.idx)}
 
 
-def _build(spec: ModelSpec, path: Path) -> None:
+def _build_all(specs: list[ModelSpec]) -> None:
+    """Generate and compile the libraries of ``specs`` (missing ones), the compiler jobs of
+    all of them at once (one per CPU), then link each and move it into the cache."""
     cc = compiler()
     if cc is None:
         raise EngineUnavailable("solver.formulation 'compiled' needs a C compiler (cc or gcc on PATH, or $CC); "
                                 "use formulation 'dae'")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    csrc = str(Path(__file__).parent / "csrc")
     with tempfile.TemporaryDirectory(prefix="bxopt-build-") as tmp:
-        work = Path(tmp)
-        meta = _generate(spec, work)
-        out = work / "lib.so"
-        cmd = [cc, *CFLAGS, "-I", str(Path(__file__).parent / "csrc"), "-o", str(out), str(work / "lib.c"), "-lm"]
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        if r.returncode != 0:
-            raise EngineUnavailable(f"compiling the engine for {spec} failed: {r.stderr.strip()[:400]}")
-        tmp_so = path.with_suffix(f".{os.getpid()}.tmp.so")
-        shutil.copyfile(out, tmp_so)
-        tmp_meta = path.with_suffix(f".{os.getpid()}.tmp.json")
-        tmp_meta.write_text(json.dumps(meta))
-        os.replace(tmp_meta, path.with_suffix(".json"))
-        os.replace(tmp_so, path)
+        jobs, units = [], []
+        for k, spec in enumerate(specs):
+            work = Path(tmp) / str(k)
+            work.mkdir()
+            meta = _generate(spec, work)
+            units.append((spec, work, meta))
+            for name, flags in (("hot", HOT_FLAGS), ("cold", COLD_FLAGS)):
+                jobs.append([cc, *flags, "-fPIC", "-c", "-I", csrc, "-o", str(work / f"{name}.o"),
+                             str(work / f"{name}.c")])
+        _run_jobs(jobs)
+        links = [[cc, "-shared", "-o", str(work / "lib.so"), str(work / "hot.o"), str(work / "cold.o"), "-lm"]
+                 for _, work, _ in units]
+        _run_jobs(links)
+        for spec, work, meta in units:
+            path = _path(spec)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tag = f".{os.getpid()}.tmp"
+            tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
+            shutil.copyfile(work / "lib.so", tmp_so)
+            tmp_meta.write_text(json.dumps(meta))
+            os.replace(tmp_meta, path.with_suffix(".json"))
+            os.replace(tmp_so, path)
+
+
+def _run_jobs(cmds: list[list[str]]) -> None:
+    """Run compiler commands, os.cpu_count() at a time; a failure raises EngineUnavailable."""
+    n = max(1, os.cpu_count() or 1)
+    for i in range(0, len(cmds), n):
+        procs = [(c, subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+                 for c in cmds[i:i + n]]
+        for c, pr in procs:
+            _, err = pr.communicate()
+            if pr.returncode != 0:
+                raise EngineUnavailable(f"compiling the engine failed ({' '.join(c[-1:])}): {err.strip()[:400]}")
 
 
 class CModel:
@@ -181,6 +210,9 @@ class CModel:
         self.events = tuple(tuple(e) for e in meta["events"])
         self.normal_index, self.moment_index = meta["normal_index"], meta["moment_index"]
         self.idx = tuple(meta["idx"])
+        sizes = [self.nq * self.nq, self.nc * self.nq, self.nc, self.nc, 1, 1, 1, 1]
+        self._mech_size = sum(sizes)
+        self._mech_off = [8 * sum(sizes[:k]) for k in range(8)]     # byte offsets of the outputs
         self._lib = lib = ctypes.CDLL(str(path))
         lib.bx_run.restype = ctypes.c_int
         lib.bx_run.argtypes = [_D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_int, _D, _D, _I, _D,
@@ -207,14 +239,15 @@ class CModel:
     def mech(self, x, p, s) -> tuple:
         """(M, G, C, Ct, T, V, gap) of the DAE model at the full state x (as ``Model.mech``)."""
         nq, nc = self.nq, self.nc
-        x, p = _arr(x), _arr(p)
-        M, G = np.empty((nq, nq), order="F"), np.empty((nc, nq), order="F")
-        C, Ct = np.empty((nc, 1)), np.empty((nc, 1))
-        sc = np.empty(4)
-        sc[3] = s
-        a = _p(sc)
-        self._lib.bx_mech(_p(x), _p(p), a + 24, _p(M), _p(G), _p(C), _p(Ct), a, a + 8, a + 16)
-        return M, G, C, Ct, np.float64(sc[0]), np.float64(sc[1]), np.float64(sc[2])
+        buf = np.empty(self._mech_size)
+        buf[-1] = s
+        a = buf.ctypes.data
+        o = self._mech_off
+        self._lib.bx_mech(_p(_arr(x)), _p(_arr(p)), a + o[7], a, a + o[1], a + o[2], a + o[3], a + o[4], a + o[5],
+                          a + o[6])
+        i1, i2 = nq * nq, nq * nq + nc * nq
+        return (buf[:i1].reshape(nq, nq).T, buf[i1:i2].reshape(nq, nc).T, buf[i2:i2 + nc, None],
+                buf[i2 + nc:i2 + 2 * nc, None], buf[-4], buf[-3], buf[-2])
 
     def init(self, phi, dphi, p) -> np.ndarray:
         """The DAE state at s = 0 from joint angles and rates (as ``Model.init``)."""
@@ -282,6 +315,8 @@ class CModel:
 
 
 def _arr(a) -> np.ndarray:
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a.reshape(-1)
     return np.ascontiguousarray(np.asarray(a, dtype=float).ravel())
 
 
@@ -289,10 +324,25 @@ def _p(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
+def _path(spec: ModelSpec) -> Path:
+    return cache_dir() / f"bx-{spec_key(spec)}.so"
+
+
+def _cached(spec: ModelSpec) -> bool:
+    path = _path(spec)
+    return path.exists() and path.with_suffix(".json").exists()
+
+
+def prepare(specs) -> None:
+    """Build (in parallel) the libraries of every spec in ``specs`` not cached yet."""
+    missing = list(dict.fromkeys(sp for sp in specs if not _cached(sp)))
+    if missing:
+        _build_all(missing)
+
+
 @lru_cache(maxsize=64)
 def compiled(spec: ModelSpec) -> CModel:
     """The compiled engine of one mode (built and cached on disk on first use)."""
-    path = cache_dir() / f"bx-{spec_key(spec)}.so"
-    if not (path.exists() and path.with_suffix(".json").exists()):
-        _build(spec, path)
-    return CModel(spec, path)
+    if not _cached(spec):
+        _build_all([spec])
+    return CModel(spec, _path(spec))

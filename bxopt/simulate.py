@@ -653,6 +653,23 @@ def _model_for(scenario: Scenario, phase: Phase, mode: str):
     return build_model(spec)
 
 
+def compiled_specs(scenario: Scenario) -> list[ModelSpec]:
+    """The specs whose compiled engines a scenario uses (every mode of every phase with
+    rigid or no contact)."""
+    return list(dict.fromkeys(model_spec(scenario, ph, m) for ph in scenario.phases
+                              if ph.contact.model != "compliant" for m in phase_modes(ph)))
+
+
+def _prepare_compiled(scenario: Scenario) -> None:
+    """Build the scenario's missing engine libraries up front, in parallel."""
+    from .engine import EngineUnavailable, prepare
+
+    try:
+        prepare(compiled_specs(scenario))
+    except EngineUnavailable as e:
+        raise InputError("solver.formulation", str(e)) from None
+
+
 def _compiled(spec: ModelSpec):
     """The compiled engine of a spec; no compiler is an input error of the formulation."""
     from .engine import EngineUnavailable, compiled
@@ -760,6 +777,8 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
+    if scenario.solver.formulation == "compiled":
+        _prepare_compiled(scenario)
     parts: list[Trajectory] = []
     events: list[dict] = []
     carry = _Carry(slope=scenario.shackle.theta)

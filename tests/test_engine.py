@@ -195,7 +195,7 @@ def test_cached_library_loads_without_building(monkeypatch):
     def no_build(*a, **k):
         raise AssertionError("rebuilt although cached")
 
-    monkeypatch.setattr(engine, "_build", no_build)
+    monkeypatch.setattr(engine, "_build_all", no_build)
     cm = engine.compiled(spec)
     cm2 = pickle.loads(pickle.dumps(cm))
     assert cm2.names == cm.names and cm2.path == cm.path
