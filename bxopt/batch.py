@@ -91,7 +91,11 @@ def _map(jobs, workers, executor, reduce, chunksize) -> Iterator[dict]:
 
     fn = partial(run_one, reduce=reduce)
     if executor is not None:
-        yield from executor.map(fn, jobs)
+        try:
+            it = executor.map(fn, jobs, chunksize=chunksize)
+        except TypeError:                   # an executor whose map takes no chunksize
+            it = executor.map(fn, jobs)
+        yield from it
     elif workers <= 1:
         for job in jobs:
             yield fn(job)

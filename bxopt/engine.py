@@ -38,7 +38,7 @@ HOT_FLAGS = ("-O2", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
-            "engine.py", "csrc/dopri5.c")
+            "engine.py", "csrc/dopri5.c", "csrc/transition.c")
 _RC = {0: "ok", 1: "event", -1: "too many steps", -2: "step size below 1e-14 (the equations may be stiff or "
        "singular here)", -3: "the right-hand side is not finite"}
 
@@ -142,7 +142,8 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
             f"    int i; for (i = 0; i < n; ++i) chan_w(X + (long)i * {nxr}, p, S + i, Y + (long)i * {nch});\n}}",
             _wrapper("bx_full", red.full, ["xr", "p", "s"], ["x", "z"], static=False),
             _wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False),
-            _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False)]
+            _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False),
+            f"#define NQ {nq}\n#define NC {m.nz - m.nq}", '#include "transition.c"']
     (work / "cold.c").write_text("\n\n".join(cold) + "\n")
     return {"spec": repr(spec), "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq,
             "nc": m.nz - m.nq, "nz": m.nz, "names": list(m.names), "channel_names": list(m.channel_names),
@@ -223,6 +224,8 @@ class CModel:
         lib.bx_ind.argtypes = [_D, _D, _D, _D]
         lib.bx_mech.argtypes = [_D] * 10
         lib.bx_init.argtypes = [_D] * 4
+        lib.bx_touchdown.restype = ctypes.c_int
+        lib.bx_touchdown.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D, _D, _D, _D, _I]
 
     def __reduce__(self):
         return (compiled, (self.spec,))
@@ -248,6 +251,23 @@ class CModel:
         i1, i2 = nq * nq, nq * nq + nc * nq
         return (buf[:i1].reshape(nq, nq).T, buf[i1:i2].reshape(nq, nc).T, buf[i2:i2 + nc, None],
                 buf[i2 + nc:i2 + 2 * nc, None], buf[-4], buf[-3], buf[-2])
+
+    def touchdown(self, x, p, s: float, tol: float, maxit: int = 50):
+        """The flattening projection and plastic impact onto this mode's constraints at the
+        full state x (``bxopt.simulate.project`` then ``impact``, in C). Returns (x
+        projected, x after the impact, impulses Lam, (T, V) before, (T, V) after);
+        RuntimeError if the projection does not converge or a KKT matrix is singular."""
+        x, p = _arr(x), _arr(p)
+        xf, xp, lam, tv = np.empty(self.nx), np.empty(self.nx), np.empty(self.nc), np.empty(4)
+        it = ctypes.c_int(0)
+        sv = np.array([float(s)])
+        rc = self._lib.bx_touchdown(_p(x), _p(p), _p(sv), tol, maxit, _p(xf), _p(xp), _p(lam), _p(tv),
+                                    ctypes.addressof(it))
+        if rc == -1:
+            raise RuntimeError(f"flattening projection did not converge in {maxit} iterations")
+        if rc != 0:
+            raise RuntimeError("the impact's KKT matrix is singular")
+        return xf, xp, lam, (tv[0], tv[1]), (tv[2], tv[3])
 
     def init(self, phi, dphi, p) -> np.ndarray:
         """The DAE state at s = 0 from joint angles and rates (as ``Model.init``)."""

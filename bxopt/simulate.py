@@ -39,8 +39,10 @@ PHIE_CHECK_TOL = math.radians(0.5)
 #: Event time tolerance, s (far below any output step), and the refinement's limit.
 EVENT_T_TOL = 1e-10
 EVENT_MAX_ITER = 60
-#: Newton tolerance of the flattening projection, m or rad.
+#: Newton tolerance of the flattening projection (constraint residual and step), m or rad,
+#: and its iteration limit.
 PROJECTION_TOL = 1e-13
+PROJECTION_MAXIT = 100
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 
@@ -249,16 +251,17 @@ def impact(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.nda
 
 def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
     """The configuration nearest to x's on ``model``'s constraint set in the kinetic-energy
-    metric M(q-) (Newton iterations of the KKT system); the velocity is left as is."""
+    metric M(q-) (Newton iterations of the KKT system until both the constraint residual
+    and the step are below PROJECTION_TOL: the iteration converges linearly along the
+    constraint set, so a small residual alone stops short of the nearest point); the
+    velocity is left as is."""
     nq = x.size // 2
     M0 = np.asarray(model.mech(x, p, s)[0])
     y = x.copy()
     K = rhs = None
-    for _ in range(50):
+    for _ in range(PROJECTION_MAXIT):
         _, G, C, *_ = model.mech(y, p, s)
         G, C = np.asarray(G), np.asarray(C).ravel()
-        if np.max(np.abs(C)) < PROJECTION_TOL:
-            return y
         if K is None:
             nc = G.shape[0]
             K = np.zeros((nq + nc, nq + nc))
@@ -268,8 +271,24 @@ def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
         K[nq:, :nq] = G
         rhs[:nq] = M0 @ (x[:nq] - y[:nq])
         rhs[nq:] = -C
-        y[:nq] += np.linalg.solve(K, rhs)[:nq]
+        dq = np.linalg.solve(K, rhs)[:nq]
+        y[:nq] += dq
+        if np.max(np.abs(C)) < PROJECTION_TOL and np.max(np.abs(dq)) < PROJECTION_TOL:
+            return y
     raise RuntimeError(f"flattening projection did not converge (|C| = {np.max(np.abs(C)):.2e})")
+
+
+def flatten_and_impact(model, x: np.ndarray, p: np.ndarray, s: float):
+    """``project`` then ``impact`` at state x: (x projected, x after the impact, impulses,
+    (T, V) before, (T, V) after). The compiled engine's models do it in C (the same
+    iteration and stopping rule), the DAE's in numpy."""
+    if hasattr(model, "touchdown"):
+        return model.touchdown(x, p, s, PROJECTION_TOL, PROJECTION_MAXIT)
+    pre = model.mech(x, p, s)
+    xf = project(model, x, p, s)
+    xp, Lam = impact(model, xf, p, s)
+    post = model.mech(xp, p, s)
+    return xf, xp, Lam, (float(pre[4]), float(pre[5])), (float(post[4]), float(post[5]))
 
 
 @dataclass
@@ -541,12 +560,7 @@ def _touchdown(new, pn: np.ndarray, s: float, x_ev: np.ndarray, phase: Phase, ta
     """Flatten onto the new mode's constraints and apply the plastic impact at state x_ev
     (normalized time s of ``pn``). Returns the post-impact state and the event record."""
     contact = phase.contact
-    mech_pre = [np.asarray(o) for o in new.mech(x_ev, pn, s)]
-    xf = project(new, x_ev, pn, s)
-    xp, Lam = impact(new, xf, pn, s)
-    mech_post = [np.asarray(o) for o in new.mech(xp, pn, s)]
-    Tm, Vm = mech_pre[4].item(), mech_pre[5].item()
-    Tp, Vp = mech_post[4].item(), mech_post[5].item()
+    xf, xp, Lam, (Tm, Vm), (Tp, Vp) = flatten_and_impact(new, x_ev, pn, s)
     nq = new.nq
     ni, mi = new.normal_index, new.moment_index
     imp_n = float(Lam[ni]) if ni is not None else 0.0

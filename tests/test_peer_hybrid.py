@@ -9,7 +9,9 @@ What is compared, and the measured agreement (stated next to each tolerance):
 * the touch-down map (projection and plastic impact) against ``bxopt.simulate.project``
   and ``impact`` at the same state, and its own properties;
 * the whole hybrid run F1 -> SF2a -> SF2b at tight tolerances (peer DOP853 rtol 1e-10,
-  bxopt IDAS reltol 1e-10): event times and joint angles along the trajectory.
+  bxopt IDAS reltol 1e-10): event times and joint angles along the trajectory;
+* the fixed-step RK5 peer (``run_peer_rk5``, thesis eq 3-21) against the scipy peer at tight
+  tolerance, and its convergence in the step.
 """
 
 from __future__ import annotations
@@ -22,16 +24,21 @@ import pytest
 
 from bxopt import kinematics as kin
 from bxopt.config import load_scenario
-from bxopt.reference import ReferenceModel
+from bxopt.reference import ReferenceModel, rk5_thesis
 from bxopt.simulate import build_model, impact, model_spec, pack_params, project
 from studies.bench.peer_hybrid import (
     HYBRID_TOML,
+    RK5_EVENT_XTOL,
     S_INV,
     PlanView,
     SidePlane,
     bxopt_reference,
     compare,
+    output_grid,
+    rk5_lattice,
+    rk5_step,
     run_peer,
+    run_peer_rk5,
     to_chi,
 )
 

@@ -71,11 +71,14 @@ import numpy as np
 import scipy
 
 import bxopt
-from bxopt import fast
+from bxopt import engine, fast
 from bxopt import kinematics as kin
+from bxopt.batch import run_batch
 from bxopt.params import Phase, Scenario
 from bxopt.reference import ReferenceModel, rk5_thesis, solve_scipy
 from bxopt.simulate import build_model, integrate, model_spec, output_grid, pack_params
+
+from . import peer_hybrid
 
 ROOT = Path(__file__).resolve().parents[2]
 F1_TOML = ROOT / "studies" / "scenarios" / "f1_table4-2.toml"
@@ -162,48 +165,152 @@ def make_case(key: str, label: str, scenario: Scenario) -> Case:
     return c
 
 
+def _grid_samples(phases, t_local, phi, durations) -> dict:
+    """{(phase name, output index k): phi (4,)} at the regular output times t = k dt of each
+    phase (event samples and samples that occur twice are left out)."""
+    out, seen = {}, set()
+    for name, t, y in zip(phases, t_local, phi):
+        k = int(round(t / HYBRID_DT))
+        if abs(t - k * HYBRID_DT) > 1e-9 and abs(t - durations[name]) > 1e-9:
+            continue
+        key = (name, k)
+        if key in seen:
+            out.pop(key, None)
+            continue
+        seen.add(key)
+        out[key] = y
+    return out
+
+
+def _traj_samples(tr) -> dict:
+    names = list(tr.phase)
+    starts = {ph.name: ph.t_start for ph in tr.phases}
+    durs = {ph.name: ph.t_end - ph.t_start for ph in tr.phases}
+    t_loc = [t - starts[n] for n, t in zip(names, tr.t)]
+    phi = np.column_stack([tr[f"phi{i}"] for i in range(1, 5)])
+    return _grid_samples(names, t_loc, phi, durs)
+
+
+def _peer_samples(res: dict) -> dict:
+    names, t_loc, phi, durs = [], [], [], {}
+    for ph in res["phases"]:
+        names += [ph["name"]] * len(ph["t"])
+        t_loc += list(ph["t"])
+        phi.append(ph["phi"])
+        durs[ph["name"]] = ph["duration"]
+    return _grid_samples(names, t_loc, np.vstack(phi), durs)
+
+
+def _sample_error(samples: dict, ref: dict) -> tuple[float, float, int]:
+    """(max over the common samples, at the last common sample, count) of |phi - phi_ref|."""
+    keys = [k for k in ref if k in samples]
+    if not keys:
+        return math.inf, math.inf, 0
+    d = np.array([np.max(np.abs(samples[k] - ref[k])) for k in keys])
+    if not np.all(np.isfinite(d)):
+        return math.inf, math.inf, len(keys)
+    return float(d.max()), float(d[-1]), len(keys)
+
+
+HYBRID_DT = 1e-3                    # s, the hybrid scenario's output spacing (checked below)
+HYBRID_METHODS = [
+    # key, label, kind ("bx" simulate with a formulation, "peer" scipy method, "rk5" fixed h)
+    ("cx_sim", "bxopt compiled simulate() (whole, events)", "bx", "compiled"),
+    ("bx_sim", "bxopt DAE simulate() (IDAS, whole, events)", "bx", "dae"),
+    ("lsoda", "scipy LSODA (numpy peer, events)", "peer", "LSODA"),
+    ("dop853", "scipy DOP853 (numpy peer, events)", "peer", "DOP853"),
+    ("radau", "scipy Radau (numpy peer, events)", "peer", "Radau"),
+    ("rk5", "thesis RK5 (numpy peer, fixed h, events)", "rk5", RK5_H),
+]
+
+
 def hybrid(rounds: int, quick: bool) -> dict:
-    """The three-function run of Table 4-2 with contact events (bxopt only: the numpy
-    reference has no contact). Error: max |phi_i - phi_i,ref| over the samples common to
-    the run and a bxopt reference at reltol 1e-11 (event samples sit at slightly different
-    times, so only the regular output times are compared), and at the end."""
+    """The three-function run of Table 4-2 with contact events: bxopt's compiled engine and
+    DAE (the whole ``simulate``) against scipy's ``solve_ivp`` on the numpy peer of
+    ``studies/bench/peer_hybrid.py`` (terminal events, the same transitions) and the
+    thesis's RK5 at 0.4 ms on it. Reference: bxopt DAE at reltol 1e-11, cross-checked
+    against the peer at rtol 1e-11 (independent formulation). Error: max |phi_i -
+    phi_i,ref| (i = 1..4) over the regular output samples (event samples sit at slightly
+    different times and are left out), and at the last one."""
     base = bxopt.load_scenario(HYBRID_TOML)
+    if abs(base.solver.output_dt - HYBRID_DT) > 1e-15:
+        raise ValueError("the hybrid scenario's output_dt changed; update HYBRID_DT")
 
-    def run(rt):
-        sc = replace(base, solver=replace(base.solver, reltol=rt, abstol=rt * ATOL_FACTOR))
-        t0 = time.perf_counter()
-        tr = bxopt.simulate(sc)
-        return tr, time.perf_counter() - t0
+    def run(key: str, v: float):
+        _, _, kind, arg = next(m for m in HYBRID_METHODS if m[0] == key)
+        if kind == "bx":
+            sc = replace(base, solver=replace(base.solver, reltol=v, abstol=v * ATOL_FACTOR, formulation=arg))
+            t0 = time.perf_counter()
+            tr = bxopt.simulate(sc)
+            wall = time.perf_counter() - t0
+            nfev = sum(int(p.stats.get("nfevals", 0)) for p in tr.phases)
+            return _traj_samples(tr), wall, nfev, [e["kind"] for e in tr.events if e["kind"] in CONTACT_KINDS]
+        if kind == "peer":
+            t0 = time.perf_counter()
+            res = peer_hybrid.run_peer(base, arg, v, v * ATOL_FACTOR, HYBRID_DT)
+        else:
+            t0 = time.perf_counter()
+            res = peer_hybrid.run_peer_rk5(base, v, HYBRID_DT)
+        wall = time.perf_counter() - t0
+        return _peer_samples(res), wall, int(res["nfev"]), [e["kind"] for e in res["events"]]
 
-    ref, _ = run(1e-11)
-    keyr = {(ph, round(t, 9)): i for i, (ph, t) in enumerate(zip(ref.phase, ref.t))}
+    ref, _, _, ref_events = run("bx_sim", 1e-11)
+    peer_tight, _, _, peer_events = run("dop853", 1e-11)
+    ref_check = _sample_error(peer_tight, ref)
+    scan_vals = [1e-5, 1e-6, 1e-7, 1e-8, 1e-9] if quick else [10 ** (-k / 2) for k in range(10, 19)]
+    rows = []
+    for key, label, kind, arg in HYBRID_METHODS:
+        if kind == "rk5" and not hasattr(peer_hybrid, "run_peer_rk5"):
+            continue
+        scan, cand, picked = [], None, None
+        if kind == "rk5":
+            smp, w, nf, ev = run(key, arg)
+            e_max, e_end, n = _sample_error(smp, ref)
+            picked = {"setting": arg, "met": e_max <= TARGET, "err_max": e_max, "err_end": e_end, "n": n,
+                      "nfev": nf, "events": ev}
+        else:
+            for v in scan_vals:
+                try:
+                    smp, w, nf, ev = run(key, v)
+                    e_max, e_end, n = _sample_error(smp, ref)
+                except (RuntimeError, bxopt.SolverError) as exc:
+                    print(f"    {label} at {v:.3g}: failed ({str(exc).splitlines()[-1][:80]})")
+                    e_max = e_end = math.inf
+                    n, nf, ev = 0, 0, []
+                rec = {"setting": v, "err_max": e_max, "err_end": e_end, "n": n, "nfev": nf, "events": ev,
+                       "met": e_max <= TARGET and ev == ref_events}
+                scan.append(rec)
+                if cand is not None:
+                    if rec["met"]:
+                        picked = cand
+                        break
+                    cand = None
+                    continue
+                if rec["met"]:
+                    cand = rec
+            if picked is None:
+                picked = cand or dict(min(scan, key=lambda r: r["err_max"]), met=False)
+        rows.append({"key": key, "method": label, "kind": kind, **picked, "scan": scan})
+        print(f"  hybrid {label:44s} setting {picked['setting']:.3g} err {_fmt_e(picked['err_max'])}"
+              f"{'' if picked['met'] else ' (NOT MET)'}")
+    # ---- timed rounds, interleaved
+    times = {r["key"]: [] for r in rows}
+    for k in range(rounds):
+        order = rows[k % len(rows):] + rows[:k % len(rows)]
+        for r in order:
+            times[r["key"]].append(run(r["key"], r["setting"])[1] * 1e3)
+    base_ms = statistics.median(times["cx_sim"])
+    for r in rows:
+        r["ms"] = statistics.median(times[r["key"]])
+        r["ms_min"] = min(times[r["key"]])
+        r["ms_all"] = times[r["key"]]
+        r["ratio"] = r["ms"] / base_ms
+    return {"case": "F1 -> SF2a -> SF2b with contact (Table 4-2)", "rows": rows, "reference_events": ref_events,
+            "peer_events": peer_events, "reference_check": {"max": ref_check[0], "end": ref_check[1],
+                                                           "samples": ref_check[2]}}
 
-    def err(tr):
-        idx = [(i, keyr[(ph, round(t, 9))]) for i, (ph, t) in enumerate(zip(tr.phase, tr.t))
-               if (ph, round(t, 9)) in keyr]
-        a = np.array([i for i, _ in idx])
-        b = np.array([j for _, j in idx])
-        d = np.max([np.abs(tr[f"phi{k}"][a] - ref[f"phi{k}"][b]) for k in (1, 4)], axis=0)
-        return float(np.max(d)), float(d[-1]), len(idx)
 
-    picked, scan = None, []
-    for rt in ([1e-5, 1e-7, 1e-9] if quick else [1e-5, 10 ** -5.5, 1e-6, 10 ** -6.5, 1e-7, 10 ** -7.5, 1e-8]):
-        tr, _ = run(rt)
-        e_max, e_end, n = err(tr)
-        scan.append({"rtol": rt, "err_max": e_max})
-        if e_max <= TARGET and picked is None:
-            picked = (rt, e_max, e_end, n)
-    if picked is None:
-        picked = (scan[-1]["rtol"], scan[-1]["err_max"], float("nan"), 0)
-    rt = picked[0]
-    walls = []
-    for _ in range(rounds):
-        tr, w = run(rt)
-        walls.append(w * 1e3)
-    return {"case": "F1 -> SF2a -> SF2b with contact (Table 4-2)", "rtol": rt, "err_max": picked[1],
-            "err_end": picked[2], "compared_samples": picked[3], "ms": statistics.median(walls), "ms_all": walls,
-            "events": [e["kind"] for e in tr.events], "nsteps": sum(int(p.stats.get("nsteps", 0)) for p in tr.phases),
-            "scan": scan}
+CONTACT_KINDS = ("touchdown", "release")
 
 
 CASE_SLOTS: list[tuple[str, str, Callable[[], Case | None]]] = [
@@ -298,6 +405,36 @@ def run_bx_simulate(c: Case, rtol: float) -> Out:
     return Out(phi, nfev, wall, extra={"nsteps": sum(int(ph.stats.get("nsteps", 0)) for ph in tr.phases)})
 
 
+def run_cx_simulate(c: Case, rtol: float) -> Out:
+    """The whole ``bxopt.simulate`` with ``solver.formulation = "compiled"``."""
+    sc = _scenario_tol(c, rtol)
+    sc = replace(sc, solver=replace(sc.solver, formulation="compiled"))
+    t0 = time.perf_counter()
+    tr = bxopt.simulate(sc)
+    wall = time.perf_counter() - t0
+    if len(tr.t) != len(c.t) or float(np.abs(tr.t - c.t).max()) > 1e-12:
+        raise RuntimeError(f"simulate() output grid differs from the bench's for {c.label}")
+    phi = np.column_stack([tr[f"phi{i}"] for i in range(1, 5)])
+    nfev = sum(int(ph.stats.get("nfevals", 0)) for ph in tr.phases)
+    return Out(phi, nfev, wall, extra={"nsteps": sum(int(ph.stats.get("nsteps", 0)) for ph in tr.phases)})
+
+
+def run_cx_run(c: Case, rtol: float) -> Out:
+    """The compiled engine's integrator call alone (``CModel.run``: Dormand-Prince 5(4),
+    outputs on the case's grid; no contact, so no indicator is active)."""
+    atol = rtol * ATOL_FACTOR
+    cm = engine.compiled(c.model.spec)
+    xr0 = cm.from_full(c.x0)
+    off = np.full(max(cm.nind, 1), np.inf)
+    t0 = time.perf_counter()
+    r = cm.run(xr0, c.p, 0.0, 1.0, c.grid[1:], off, rtol, atol, 20000, 1.0)
+    wall = time.perf_counter() - t0
+    if r["rc"] != 0:
+        raise RuntimeError(f"compiled engine: {r['message']}")
+    phi = np.vstack([xr0[None, :4], r["x"][:, :4]])
+    return Out(phi, r["stats"]["nfevals"], wall, extra={"nsteps": r["stats"]["nsteps"]})
+
+
 def run_scipy(method: str) -> Callable[[Case, float], Out]:
     def run(c: Case, rtol: float) -> Out:
         c.ref.nfev = 0
@@ -337,6 +474,8 @@ class Method:
 
 
 METHODS = [
+    Method("cx_sim", "bxopt compiled simulate() (whole)", run_cx_simulate, "tol"),
+    Method("cx_run", "bxopt compiled engine run() (integration only)", run_cx_run, "tol", same_as="cx_sim"),
     Method("bx_int", "bxopt integrate() (IDAS)", run_bx_integrate, "tol"),
     Method("bx_sim", "bxopt simulate() (whole)", run_bx_simulate, "tol", same_as="bx_int"),
     Method("bx_jit", "bxopt integrate() (IDAS) jit", run_bx_integrate_jit, "tol", same_as="bx_int"),
@@ -353,6 +492,10 @@ METHODS = [
     Method("rk5", "thesis RK5 (fixed h)", run_rk5, "fixed", fixed=RK5_H),
     Method("rk5_m", "thesis RK5 (matched h)", run_rk5, "h"),
 ]
+
+
+#: The row every ratio is taken against: bxopt's fastest whole run.
+BASE_KEY = "cx_sim"
 
 
 def pick(c: Case, m: Method, values) -> tuple[float, bool, list[dict], Out]:
@@ -386,7 +529,7 @@ def pick(c: Case, m: Method, values) -> tuple[float, bool, list[dict], Out]:
 
 def setting_text(m: Method, v: float, met: bool, picked: bool) -> str:
     if m.kind == "tol":
-        s = (f"reltol {v:.2g}, abstol {v * ATOL_FACTOR:.2g}" if m.key.startswith("bx")
+        s = (f"reltol {v:.2g}, abstol {v * ATOL_FACTOR:.2g}" if m.key.startswith(("bx", "cx"))
              else f"rtol {v:.2g}, atol {v * ATOL_FACTOR:.2g}")
     else:
         s = f"h = {v * 1e3:.3g} ms"
@@ -474,6 +617,62 @@ def build_times(repeats: int, rtol: float) -> dict:
         d["process_ms"] = (time.perf_counter() - t0) * 1e3
         runs.append(d)
     return {k: statistics.median(d[k] for d in runs) for k in runs[0]} | {"repeats": repeats}
+
+
+_CX_COLD_CODE = r"""
+import json, os, sys, time
+os.environ["BXOPT_CACHE_DIR"] = sys.argv[1]
+t0 = time.perf_counter()
+import bxopt
+from bxopt import engine
+from bxopt.simulate import compiled_specs
+from dataclasses import replace
+t1 = time.perf_counter()
+s = bxopt.load_scenario(sys.argv[2])
+if len(sys.argv) > 3:
+    s = replace(s, phases=(replace(s.phases[0], duration=float(sys.argv[3])),))
+s = replace(s, solver=replace(s.solver, formulation="compiled"))
+specs = compiled_specs(s)
+cached = all(engine._cached(sp) for sp in specs)
+t2 = time.perf_counter()
+engine.prepare(specs)
+for sp in specs:
+    engine.compiled(sp)
+t3 = time.perf_counter()
+bxopt.simulate(s)
+t4 = time.perf_counter()
+bxopt.simulate(s)
+t5 = time.perf_counter()
+print(json.dumps({"cached": cached, "n_specs": len(specs), "import_ms": (t1 - t0) * 1e3,
+                  "build_ms": (t3 - t2) * 1e3, "first_run_ms": (t4 - t3) * 1e3, "second_run_ms": (t5 - t4) * 1e3}))
+"""
+
+
+def build_times_compiled(repeats: int) -> list[dict]:
+    """The compiled engine's build, cold (a fresh process and an empty cache directory:
+    generation and compilation of every spec the scenario uses) and cached (a fresh
+    process on the filled directory: the libraries are loaded, nothing is built)."""
+    import tempfile
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    out = []
+    for label, args in (("F1 free chain 0.3 s (1 spec)", [str(F1_TOML), repr(F1_DURATION)]),
+                        ("F1 -> SF2a -> SF2b with contact (3 specs)", [str(HYBRID_TOML)])):
+        runs = {"cold": [], "cached": []}
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory(prefix="bxopt-bench-cache-") as d:
+                for mode in ("cold", "cached"):
+                    r = subprocess.run([sys.executable, "-c", _CX_COLD_CODE, d, *args], cwd=ROOT, env=env,
+                                       capture_output=True, text=True, check=True)
+                    rec = json.loads(r.stdout.strip().splitlines()[-1])
+                    if rec["cached"] != (mode == "cached"):
+                        raise RuntimeError(f"compiled build bench: expected a {mode} cache")
+                    runs[mode].append(rec)
+        for mode, recs in runs.items():
+            out.append({"case": label, "mode": mode, "n_specs": recs[0]["n_specs"], "repeats": repeats,
+                        **{k: statistics.median(r[k] for r in recs) for k in
+                           ("import_ms", "build_ms", "first_run_ms", "second_run_ms")}})
+    return out
 
 
 # ---------------------------------------------------------------------------- batch
@@ -647,6 +846,78 @@ def batch_joint_ode(c: Case, rtol_nominal: float, n: int, dae_rtol: float, scan_
             "compared_birds": m}
 
 
+def hybrid_batch_scenarios(n: int, seed: int = BATCH_SEED, rtol: float = 1e-6) -> list[Scenario]:
+    """The hybrid scenario for n birds with masses and lengths x U(0.9, 1.1) (inertias
+    recomputed), compiled formulation at ``rtol``."""
+    base = bxopt.load_scenario(HYBRID_TOML)
+    base = replace(base, solver=replace(base.solver, reltol=rtol, abstol=rtol * ATOL_FACTOR, formulation="compiled"))
+    rng = np.random.default_rng(seed)
+    fm = rng.uniform(0.9, 1.1, (n, 4))
+    fl = rng.uniform(0.9, 1.1, (n, 4))
+    return [replace(base, bird=replace(base.bird, m=tuple(np.asarray(base.bird.m) * fm[i]),
+                                       L=tuple(np.asarray(base.bird.L) * fl[i]), I=())) for i in range(n)]
+
+
+def _warm_compiled(sc) -> None:
+    """Pool initializer: import bxopt and run one scenario (loads the cached libraries)."""
+    bxopt.simulate(sc)
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return float(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
+def batch_compiled(n: int, rtol: float, workers: int = 2) -> dict:
+    """N full hybrid runs (perturbed birds) by ``bxopt.batch.run_batch`` with the compiled
+    formulation, records streamed to JSON lines: in this process (one core), on a spawn
+    pool of ``workers`` (run_batch's own, start-up included) and on an already started
+    ProcessPoolExecutor of ``workers`` (after start-up). Memory: this process's RSS
+    before and after the streamed loop over the n runs and over n/5 of them."""
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+
+    scs = hybrid_batch_scenarios(n, rtol=rtol)
+    bxopt.simulate(scs[0])
+    with tempfile.TemporaryDirectory(prefix="bxopt-bench-batch-") as d:
+        d = Path(d)
+        rss0 = _rss_mb()
+        small = run_batch(scs[:max(1, n // 5)], workers=1, out=d / "small.jsonl")
+        rss_small = _rss_mb()
+        loop = run_batch(scs, workers=1, out=d / "loop.jsonl")
+        rss1 = _rss_mb()
+        pool = run_batch(scs, workers=workers, out=d / "pool.jsonl", chunksize=max(1, n // (8 * workers)))
+        ctx = mp.get_context("spawn")
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_warm_compiled, initargs=(scs[0],)) as ex:
+            while len(set(ex.map(_ping_slow, range(workers)))) < workers:
+                pass
+            t_start = time.perf_counter() - t0
+            warm = run_batch(scs, executor=ex, out=d / "warm.jsonl", chunksize=max(1, n // (8 * workers)))
+        recs = {name: [json.loads(x) for x in (d / f"{name}.jsonl").read_text().splitlines()]
+                for name in ("loop", "pool", "warm")}
+    peak = {name: np.array([r["peaks"]["F_toe"]["value"] if r["status"] == "ok" else np.nan for r in v])
+            for name, v in recs.items()}
+    statuses = [r["status"] for r in recs["loop"]]
+    return {"case": "F1 -> SF2a -> SF2b with contact (Table 4-2), perturbed birds", "n": n, "rtol": rtol,
+            "seed": BATCH_SEED, "workers": workers, "cores": n_cores(),
+            "ok": statuses.count("ok"), "invalid": statuses.count("invalid"), "failed": statuses.count("failed"),
+            "loop_s": loop.wall_s, "loop_runs_per_s": loop.runs_per_s,
+            "pool_s": pool.wall_s, "pool_runs_per_s_with_startup": pool.runs_per_s,
+            "warm_startup_s": t_start, "warm_s": warm.wall_s, "warm_runs_per_s": warm.runs_per_s,
+            "pool_vs_loop_max_abs_diff_N": float(np.nanmax(np.abs(peak["pool"] - peak["loop"]))),
+            "warm_vs_loop_max_abs_diff_N": float(np.nanmax(np.abs(peak["warm"] - peak["loop"]))),
+            "peak_F_toe_range_N": [float(np.nanmin(peak["loop"])), float(np.nanmax(peak["loop"]))],
+            "rss_mb": {"before": rss0, "after_n_over_5": rss_small, "after_n": rss1},
+            "small_n": small.n}
+
+
 # ---------------------------------------------------------------------------- main
 def _fmt_e(x) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.1e}"
@@ -738,7 +1009,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
 
     rows = []
     for c in cases:
-        base = statistics.median(times[(c.key, "bx_int")])
+        base = statistics.median(times[(c.key, BASE_KEY)])
         for m in METHODS:
             d = picked[(c.key, m.key)]
             ms = statistics.median(times[(c.key, m.key)])
@@ -768,11 +1039,16 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
     rt_f1 = picked[("f1", "bx_int")]["setting"]
     print("  cold build in fresh processes ...")
     build = build_times(1 if quick else min(rounds, 5), rt_f1)
+    build_cx = build_times_compiled(1 if quick else min(rounds, 3))
     print(f"  batch of {batch_n} perturbed birds ...")
     bat = batch(f1, rt_f1, batch_n)
     rt_jo = picked[("f1", "jo_int")]["setting"]
     print(f"  batch of {batch_n} perturbed birds, joint-ode + jit ...")
     bat_jo = batch_joint_ode(f1, rt_jo, batch_n, rt_f1, scan_values)
+    n_cx = 5 * batch_n
+    rt_cx = next(r for r in hyb["rows"] if r["key"] == "cx_sim")["setting"]
+    print(f"  batch of {n_cx} full hybrid runs, compiled ...")
+    bat_cx = batch_compiled(n_cx, rt_cx)
 
     # ---- tables
     md = ["# bxopt benchmark", "",
@@ -784,14 +1060,16 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
           f"scipy DOP853 at rtol {REF_RTOL:g}, atol {REF_ATOL:g}. Target of the scans: <= {TARGET:g} rad, "
           f"atol = rtol x {ATOL_FACTOR:g}; the pick is the loosest value meeting it whose next tighter value "
           f"meets it too. Time: median of {rounds} interleaved round(s), ms per run "
-          f"(bxopt integrate(): the IDAS call with the model and integrator built and cached; simulate(): "
-          f"the whole call; joint-ode integrate(): the CVODES call of bxopt.fast's joint-angle ODE on "
-          f"[phi, dphi, W], built and cached, Adams-Moulton with functional iteration; jit rows: the same "
-          f"integrators with their functions compiled (gcc; -O2 IDAS, -O3 joint-ode), at the setting picked by the "
-          f"uncompiled row's scan, compile time listed below). "
-          f"x bxopt = time / bxopt integrate() time of the same case (> 1: slower than bxopt). "
-          f"rhs evals: IDAS residual evaluations for bxopt (Jacobians by AD, not included), CVODES right-hand "
-          f"side evaluations for the joint-ode rows, "
+          f"(bxopt compiled simulate(): the whole call with solver.formulation = \"compiled\", the engine's "
+          f"libraries cached; compiled engine run(): its integrator call alone (our Dormand-Prince 5(4) in C on "
+          f"the joint-angle ODE, outputs on the grid); bxopt integrate(): the IDAS call with the model and integrator "
+          f"built and cached; simulate(): the whole call, DAE; joint-ode integrate(): the CVODES call of "
+          f"bxopt.fast's joint-angle ODE on [phi, dphi, W], built and cached, Adams-Moulton with functional "
+          f"iteration; jit rows: the same integrators with their functions compiled (gcc; -O2 IDAS, -O3 joint-ode), "
+          f"at the setting picked by the uncompiled row's scan, compile time listed below). "
+          f"x bxopt = time / bxopt compiled simulate() time of the same case (> 1: slower than bxopt's whole run). "
+          f"rhs evals: the engine's right-hand side evaluations for the compiled rows, IDAS residual evaluations "
+          f"for the DAE (Jacobians by AD, not included), CVODES right-hand side evaluations for the joint-ode rows, "
           f"ReferenceModel.rhs calls for scipy (finite-difference Jacobians included) and RK5.", "",
           "| case | method | setting | max err (rad) | end err (rad) | median ms | min ms | rhs evals | x bxopt |",
           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -799,10 +1077,13 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
         md.append(f"| {row['case']} | {row['method']} | {row['setting']} | {_fmt_e(row['err_max'])} | "
                   f"{_fmt_e(row['err_end'])} | {_fmt_ms(row['ms'])} | {_fmt_ms(row['ms_min'])} | {row['nfev']} | "
                   f"{row['ratio']:.2f} |")
-    md.append(f"| {hyb['case']} | bxopt simulate() (whole, events) | reltol {hyb['rtol']:.2g} (scan pick) | "
-              f"{_fmt_e(hyb['err_max'])} | {_fmt_e(hyb['err_end'])} | {_fmt_ms(hyb['ms'])} | "
-              f"{_fmt_ms(min(hyb['ms_all']))} | - | 1.00 |")
-    md.append("| (same) | scipy / thesis RK5 | - (the numpy reference has no contact model) | - | - | - | - | - | - |")
+    for r in hyb["rows"]:
+        st = (f"h = {r['setting'] * 1e3:.3g} ms (fixed)" if r["kind"] == "rk5" else
+              f"{'reltol' if r['kind'] == 'bx' else 'rtol'} {r['setting']:.2g}, "
+              f"{'abstol' if r['kind'] == 'bx' else 'atol'} {r['setting'] * ATOL_FACTOR:.2g} "
+              f"({'scan pick' if r['met'] else 'NOT MET: best of scan'})")
+        md.append(f"| {hyb['case']} | {r['method']} | {st} | {_fmt_e(r['err_max'])} | {_fmt_e(r['err_end'])} | "
+                  f"{_fmt_ms(r['ms'])} | {_fmt_ms(r['ms_min'])} | {r['nfev']} | {r['ratio']:.2f} |")
     md += ["", "jit compile (first construction of the compiled integrator at the row's setting; not in the "
            "timed runs) and the compiled runs' largest difference from the uncompiled ones:", "",
            "| case | method | compile ms | max abs diff (rad) |", "| --- | --- | --- | --- |"]
@@ -855,9 +1136,40 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
            f"| spawn Pool (after start-up) | {bj['workers']} | {bj['pool_map_s']:.3f} | {bj['pool_runs_per_s']:.0f} |",
            f"| spawn Pool, incl. start-up {bj['pool_startup_s']:.2f} s | {bj['workers']} | "
            f"{bj['pool_startup_s'] + bj['pool_map_s']:.2f} | {bj['pool_runs_per_s_with_startup']:.0f} |", ""]
-    md += [f"Hybrid run: error against bxopt at reltol 1e-11 over {hyb['compared_samples']} common output "
-           f"samples; events {', '.join(hyb['events'])}; {hyb['nsteps']} IDAS steps; scan (rtol: max err): "
-           + ", ".join(f"{x['rtol']:.2g}: {_fmt_e(x['err_max'])}" for x in hyb["scan"]) + ".", ""]
+    rc = hyb["reference_check"]
+    md += [f"Hybrid run: reference bxopt DAE at reltol 1e-11 (events {', '.join(hyb['reference_events'])}); the "
+           f"numpy peer at rtol 1e-11 (DOP853) agrees with it to {_fmt_e(rc['max'])} rad over {rc['samples']} output "
+           f"samples (events {', '.join(hyb['peer_events'])}). A row meets the target when its error is <= "
+           f"{TARGET:g} rad and its contact events are the reference's. rhs evals: the engine's right-hand side "
+           f"(compiled row), IDAS residuals (DAE row), the peer's rhs calls (scipy's finite-difference Jacobians "
+           f"included) for the others. Scans (setting: max err):", ""]
+    for r in hyb["rows"]:
+        if r["scan"]:
+            md.append(f"- {r['method']}: " + ", ".join(f"{x['setting']:.2g}: {_fmt_e(x['err_max'])}"
+                                                      for x in r["scan"]))
+    md.append("")
+    md += ["Compiled engine build (`solver.formulation = \"compiled\"`; fresh `python -c` processes; cold: an "
+           "empty cache directory, every spec of the scenario generated and compiled, in parallel; cached: a "
+           "fresh process on the filled directory, the libraries loaded; medians):", "",
+           "| case | cache | specs | import ms | build/load ms | first simulate() ms | second simulate() ms |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    for b in build_cx:
+        md.append(f"| {b['case']} | {b['mode']} | {b['n_specs']} | {b['import_ms']:.0f} | {b['build_ms']:.3g} | "
+                  f"{b['first_run_ms']:.3g} | {b['second_run_ms']:.3g} |")
+    bc = bat_cx
+    md += ["", f"Batch, compiled: {bc['n']} full runs of {bc['case']} (masses and lengths x U(0.9, 1.1), seed "
+           f"{bc['seed']}, reltol {bc['rtol']:.2g}) by `bxopt.batch.run_batch`, whole `simulate` + the default "
+           f"summary per run, records streamed to JSON lines: {bc['ok']} ok, {bc['invalid']} invalid input, "
+           f"{bc['failed']} failed; peak toe force {bc['peak_F_toe_range_N'][0]:.1f}..{bc['peak_F_toe_range_N'][1]:.1f}"
+           f" N; pool results equal the loop's to {bc['pool_vs_loop_max_abs_diff_N']:.1e} N. Memory of this "
+           f"process (RSS) before / after {bc['small_n']} / after {bc['n']} streamed runs: "
+           f"{bc['rss_mb']['before']:.0f} / {bc['rss_mb']['after_n_over_5']:.0f} / {bc['rss_mb']['after_n']:.0f} MB.",
+           "", "| mode | workers | wall s | runs/s |", "| --- | --- | --- | --- |",
+           f"| one core, loop | 1 | {bc['loop_s']:.2f} | {bc['loop_runs_per_s']:.0f} |",
+           f"| spawn pool of run_batch, incl. start-up | {bc['workers']} | {bc['pool_s']:.2f} | "
+           f"{bc['pool_runs_per_s_with_startup']:.0f} |",
+           f"| started ProcessPoolExecutor (start-up {bc['warm_startup_s']:.2f} s not included) | {bc['workers']} | "
+           f"{bc['warm_s']:.2f} | {bc['warm_runs_per_s']:.0f} |", ""]
     wall = time.perf_counter() - t_all
     md.append(f"Benchmark wall time {wall:.1f} s.")
     text = "\n".join(md) + "\n"
@@ -865,7 +1177,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
     print(text)
 
     res = {"rows": rows, "skipped": skipped, "hybrid": hyb, "reference": ref_info, "build": build, "batch": bat,
-           "batch_joint_ode": bat_jo,
+           "batch_joint_ode": bat_jo, "build_compiled": build_cx, "batch_compiled": bat_cx,
            "meta": {"rounds": rounds, "batch": batch_n, "quick": quick, "target_rad": TARGET,
                     "atol_factor": ATOL_FACTOR, "ref": {"method": "DOP853", "rtol": REF_RTOL, "atol": REF_ATOL},
                     "machine": platform.machine(), "cores": n_cores(), "python": platform.python_version(),

@@ -85,6 +85,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -410,6 +411,12 @@ class PlanView:
 
 
 # =========================================================================== driver
+#: A phase integrator: solve(fun, t0, y0, t1, grid, stops=(), event=None) -> (times, states,
+#: t_event or None, y_event or the state at t1); the times are the grid points in (t0, t1]
+#: passed before the event, ``event`` a terminal indicator crossing zero downwards.
+Solve = Callable[..., tuple]
+
+
 def _solve(fun, t0: float, y0: np.ndarray, t1: float, grid: np.ndarray, method: str, rtol: float,
            atol: float, stops=(), event=None):
     """Integrate from t0 to t1, restarting at ``stops`` (kinks of the load), recording the grid
@@ -438,8 +445,14 @@ def _solve(fun, t0: float, y0: np.ndarray, t1: float, grid: np.ndarray, method: 
     return np.concatenate(ts), np.concatenate(ys), None, y
 
 
-def _run_side(scenario: Scenario, phase: Phase, theta0: float, T: float, grid: np.ndarray, method: str,
-              rtol: float, atol: float, t_glob: float, events: list, metric: str, momentum: str):
+def _scipy_solver(method: str, rtol: float, atol: float) -> Solve:
+    def solve(fun, t0, y0, t1, grid, stops=(), event=None):
+        return _solve(fun, t0, y0, t1, grid, method, rtol, atol, stops, event)
+    return solve
+
+
+def _run_side(scenario: Scenario, phase: Phase, theta0: float, T: float, grid: np.ndarray, solve: Solve,
+              t_glob: float, events: list, metric: str, momentum: str):
     model = SidePlane(scenario, phase, theta0)
     contact = phase.contact
     if contact.model not in ("none", "rigid"):
@@ -453,16 +466,16 @@ def _run_side(scenario: Scenario, phase: Phase, theta0: float, T: float, grid: n
     gap_ev = (lambda tt, yy: model.gap(tt, yy)) if contact.model == "rigid" else None
     while t < T:
         if mode == "free":
-            tg, yg, t_ev, y_ev = _solve(model.rhs_free, t, y, T, grid, method, rtol, atol, stops, gap_ev)
+            tg, yg, t_ev, y_ev = solve(model.rhs_free, t, y, T, grid, stops, gap_ev)
             kind = "touchdown"
         else:
             if n_touch >= contact.max_contacts:
-                tg, yg, t_ev, y_ev = _solve(model.rhs_slide, t, y, T, grid, method, rtol, atol, stops)
+                tg, yg, t_ev, y_ev = solve(model.rhs_slide, t, y, T, grid, stops)
             else:
                 t_ev = None
                 if release_after > t:             # the dwell: no release check
                     td = min(release_after, T)
-                    tg, yg, _, y = _solve(model.rhs_slide, t, y, td, grid, method, rtol, atol, stops)
+                    tg, yg, _, y = solve(model.rhs_slide, t, y, td, grid, stops)
                     ts.append(tg)
                     ys.append(yg)
                     t = td
@@ -473,7 +486,7 @@ def _run_side(scenario: Scenario, phase: Phase, theta0: float, T: float, grid: n
                 if t_ev is None:
                     def n_ev(tt, yy):
                         return model.normal_force(tt, yy)
-                    tg, yg, t_ev, y_ev = _solve(model.rhs_slide, t, y, T, grid, method, rtol, atol, stops, n_ev)
+                    tg, yg, t_ev, y_ev = solve(model.rhs_slide, t, y, T, grid, stops, n_ev)
             kind = "release"
         ts.append(tg)
         ys.append(yg)
@@ -503,11 +516,11 @@ def _run_side(scenario: Scenario, phase: Phase, theta0: float, T: float, grid: n
     return np.concatenate(ts), Y[:, :4], model.nfev, model.nkkt_events, mode
 
 
-def _run_plan(scenario, phase, theta0, slope, lengths, T, grid, method, rtol, atol):
+def _run_plan(scenario, phase, theta0, slope, lengths, T, grid, solve: Solve):
     model = PlanView(scenario, phase, theta0, slope, lengths)
     ini = phase.initial
     y0 = np.array([ini.phi[0], ini.phi[3], ini.dphi[0], ini.dphi[3]], float)
-    tg, yg, _, _ = _solve(model.rhs, 0.0, y0, T, grid, method, rtol, atol)
+    tg, yg, _, _ = solve(model.rhs, 0.0, y0, T, grid)
     t = np.r_[0.0, tg]
     Y = np.vstack([y0, yg])
     phi = np.zeros((len(t), 4))
@@ -515,21 +528,10 @@ def _run_plan(scenario, phase, theta0, slope, lengths, T, grid, method, rtol, at
     return t, phi, model.nfev
 
 
-def run_peer(scenario: Scenario, method: str = "DOP853", rtol: float = 1e-8, atol: float = 1e-10,
-             t_eval_dt: float = 1e-3, *, metric: str = "bxopt", momentum: str = "bxopt") -> dict:
-    """Run every phase of ``scenario`` (each from its ``initial`` state) with scipy's
-    ``solve_ivp`` (``method``, ``rtol``, ``atol``) on the numpy peer.
-
-    Returns {"phases": [{"name", "kind", "t_start" (global, s), "duration" (s), "t" (phase-local,
-    s: the output grid plus each event time twice, pre and post), "phi" ((n, 4) rad; SF2a:
-    beta1, 0, 0, beta4)}], "events": [{"kind", "phase", "t" (global), "t_local", ...}],
-    "nfev" (right-hand-side calls, the implicit methods' finite-difference Jacobians
-    included), "nkkt_events" (extra KKT solves of the release indicator), "wall_s"}.
-    ``metric`` and ``momentum`` choose the touch-down map ("bxopt" or "joint", see the
-    module docstring)."""
+def _run_phases(scenario: Scenario, t_eval_dt: float, solve: Solve, metric: str, momentum: str):
+    """Every phase of ``scenario`` with the phase integrator ``solve``: (phases, events, nfev, nkkt)."""
     if momentum not in ("bxopt", "joint"):
         raise ValueError(f"momentum must be 'bxopt' or 'joint', not {momentum!r}")
-    w0 = time.perf_counter()
     slope, yaw, t_glob = float(scenario.shackle.theta), 0.0, 0.0
     plan_lengths = None
     out, events = [], []
@@ -546,14 +548,13 @@ def run_peer(scenario: Scenario, method: str = "DOP853", rtol: float = 1e-8, ato
                        pal.L_b if pal.L_b is not None else
                        (plan_lengths[1] if plan_lengths else scenario.bird.L[3] * cp))
             grid = output_grid(T, t_eval_dt)
-            t, phi, nf = _run_plan(scenario, phase, yaw, slope, lengths, T, grid, method, rtol, atol)
+            t, phi, nf = _run_plan(scenario, phase, yaw, slope, lengths, T, grid, solve)
             nfev += nf
             yaw += phase.omega * T
         else:
             T = phase_duration(phase, slope)
             grid = output_grid(T, t_eval_dt)
-            t, phi, nf, nk, _ = _run_side(scenario, phase, slope, T, grid, method, rtol, atol, t_glob, events,
-                                          metric, momentum)
+            t, phi, nf, nk, _ = _run_side(scenario, phase, slope, T, grid, solve, t_glob, events, metric, momentum)
             nfev += nf
             nkkt += nk
             ref = ReferenceModel(scenario, phase, slope)
@@ -563,8 +564,129 @@ def run_peer(scenario: Scenario, method: str = "DOP853", rtol: float = 1e-8, ato
         out.append({"name": phase.name, "kind": phase.kind, "t_start": t_glob, "duration": T, "t": t,
                     "phi": phi})
         t_glob += T
+    return out, events, nfev, nkkt
+
+
+def run_peer(scenario: Scenario, method: str = "DOP853", rtol: float = 1e-8, atol: float = 1e-10,
+             t_eval_dt: float = 1e-3, *, metric: str = "bxopt", momentum: str = "bxopt") -> dict:
+    """Run every phase of ``scenario`` (each from its ``initial`` state) with scipy's
+    ``solve_ivp`` (``method``, ``rtol``, ``atol``) on the numpy peer.
+
+    Returns {"phases": [{"name", "kind", "t_start" (global, s), "duration" (s), "t" (phase-local,
+    s: the output grid plus each event time twice, pre and post), "phi" ((n, 4) rad; SF2a:
+    beta1, 0, 0, beta4)}], "events": [{"kind", "phase", "t" (global), "t_local", ...}],
+    "nfev" (right-hand-side calls, the implicit methods' finite-difference Jacobians
+    included), "nkkt_events" (extra KKT solves of the release indicator), "wall_s"}.
+    ``metric`` and ``momentum`` choose the touch-down map ("bxopt" or "joint", see the
+    module docstring)."""
+    w0 = time.perf_counter()
+    out, events, nfev, nkkt = _run_phases(scenario, t_eval_dt, _scipy_solver(method, rtol, atol), metric,
+                                          momentum)
     return {"phases": out, "events": events, "nfev": nfev, "nkkt_events": nkkt, "method": method,
             "rtol": rtol, "atol": atol, "dt": t_eval_dt, "wall_s": time.perf_counter() - w0}
+
+
+# =========================================================================== fixed-step RK5
+#: Event location: the bisection stops when the bracket is this short, s.
+RK5_EVENT_XTOL = 1e-10
+#: Step ends closer than this to a previous one (or to the start) are merged, s.
+RK5_TIME_TOL = 1e-12
+
+
+def rk5_step(f, t: float, y: np.ndarray, hh: float, a1: np.ndarray | None = None) -> np.ndarray:
+    """One step of length hh of ``bxopt.reference.rk5_thesis`` (Butcher's fifth-order
+    Runge-Kutta, thesis eq 3-21): the same stage formula, term for term, so the same floating
+    point result (``test_rk5_step_is_rk5_thesis``). ``a1`` = f(t, y) when already known."""
+    if a1 is None:
+        a1 = f(t, y)
+    a2 = f(t + hh / 4, y + hh * a1 / 4)
+    a3 = f(t + hh / 4, y + hh * a1 / 8 + hh * a2 / 8)
+    a4 = f(t + hh / 2, y - hh * a2 / 2 + hh * a3)
+    a5 = f(t + 3 * hh / 4, y + 3 * hh * a1 / 16 + 9 * hh * a4 / 16)
+    a6 = f(t + hh, y + hh * (-3 * a1 + 2 * a2 + 12 * a3 - 12 * a4 + 8 * a5) / 7)
+    return y + hh / 90 * (7 * a1 + 32 * a3 + 12 * a4 + 32 * a5 + 7 * a6)
+
+
+def rk5_lattice(grid: np.ndarray, h: float) -> tuple[np.ndarray, float]:
+    """The RK5 step ends of a phase: each output interval of ``grid`` cut into
+    m = ceil(dt / h) equal steps, so every output time is a step end. Returns (step ends incl.
+    grid[0], the step h' = dt / m actually taken, s); h' <= h (1/3 ms for h = 0.4 ms and the
+    1 ms grid, 0.2 ms for h = 0.2 ms)."""
+    d = np.diff(grid)
+    dt = float(d.max())
+    m = max(1, int(math.ceil(dt / h - 1e-9)))
+    lat = (grid[:-1, None] + d[:, None] * (np.arange(m) / m)).ravel()
+    return np.append(lat, grid[-1]), dt / m
+
+
+def _solve_rk5(fun, t0: float, y0: np.ndarray, t1: float, grid: np.ndarray, h: float, stops=(), event=None):
+    """``_solve``'s contract with fixed RK5 steps: the step ends are ``rk5_lattice`` points in
+    (t0, t1), the load's kinks ``stops`` and t1 (so the first step after an event, which starts
+    at the event time, is shorter and lands back on the lattice). ``event`` (terminal, downward,
+    scipy's rule g- >= 0 >= g+) is checked at each step end; on a sign change its time is
+    located by bisection with RK5 steps of the trial length from that step's start, to a
+    bracket of ``RK5_EVENT_XTOL``; the event is the bracket's late end (indicator <= 0)."""
+    tol = RK5_TIME_TOL
+    lat = rk5_lattice(grid, h)[0]
+    ends = lat[(lat > t0 + tol) & (lat < t1 - tol)]
+    kinks = [s for s in stops if t0 + tol < s < t1 - tol and np.min(np.abs(ends - s), initial=np.inf) > tol]
+    ends = np.sort(np.r_[ends, kinks, t1])
+    record = np.isin(ends, grid[grid > t0 + tol])
+    ts, ys = [], []
+    t, y = float(t0), np.asarray(y0, float)
+    a1 = fun(t, y) if ends.size else None
+    g = event(t, y) if event is not None else 0.0
+    for i, e in enumerate(ends.tolist()):
+        hh = e - t
+        y_new = rk5_step(fun, t, y, hh, a1)
+        last = i == ends.size - 1
+        a1_new = None if last else fun(e, y_new)     # first: the release indicator reuses this KKT solve
+        if event is not None:
+            g_new = event(e, y_new)
+            if g >= 0.0 >= g_new:
+                lo, hi, y_hi = 0.0, hh, y_new
+                while hi - lo > RK5_EVENT_XTOL:
+                    mid = 0.5 * (lo + hi)
+                    y_mid = rk5_step(fun, t, y, mid, a1)
+                    if event(t + mid, y_mid) <= 0.0:
+                        hi, y_hi = mid, y_mid
+                    else:
+                        lo = mid
+                t_ev = e if hi == hh else t + hi
+                return (np.array(ts, float), np.array(ys, float).reshape(-1, y.size), t_ev, y_hi.copy())
+            g = g_new
+        t, y, a1 = e, y_new, a1_new
+        if record[i]:
+            ts.append(t)
+            ys.append(y)
+    return np.array(ts, float), np.array(ys, float).reshape(-1, y.size), None, y
+
+
+def _rk5_solver(h: float) -> Solve:
+    def solve(fun, t0, y0, t1, grid, stops=(), event=None):
+        return _solve_rk5(fun, t0, y0, t1, grid, h, stops, event)
+    return solve
+
+
+def run_peer_rk5(scenario: Scenario, h: float = 4e-4, t_eval_dt: float = 1e-3, *, metric: str = "bxopt",
+                 momentum: str = "bxopt") -> dict:
+    """``run_peer`` (the same models, mode switches, touch-down map, dwell, contact limit and
+    restarts at the load's kinks) integrated by the thesis's fixed-step RK5 (``rk5_step``).
+
+    The steps: each output interval is cut into ceil(t_eval_dt / h) equal steps, h' <= h (the
+    samples are step ends, no interpolation; ``rk5_lattice``); the load's kinks and the dwell
+    ends are step ends too. Events are checked at each step end and located by bisection to
+    1e-10 s (``_solve_rk5``); integration resumes at the event time, its first step shortened
+    to the next lattice point. Returns ``run_peer``'s dict ("nfev": every right-hand-side call,
+    the event bisection's included; "nkkt_events": the release indicator's extra KKT solves),
+    with "method" "RK5", "h" (requested) and "h_steps" (h' per phase), s."""
+    if not h > 0:
+        raise ValueError(f"h must be > 0, got {h!r}")
+    w0 = time.perf_counter()
+    out, events, nfev, nkkt = _run_phases(scenario, t_eval_dt, _rk5_solver(h), metric, momentum)
+    h_steps = [rk5_lattice(output_grid(ph["duration"], t_eval_dt), h)[1] for ph in out]
+    return {"phases": out, "events": events, "nfev": nfev, "nkkt_events": nkkt, "method": "RK5", "h": h,
+            "h_steps": h_steps, "dt": t_eval_dt, "wall_s": time.perf_counter() - w0}
 
 
 # =========================================================================== check
