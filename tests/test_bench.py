@@ -26,10 +26,24 @@ def test_bench_quick_writes_complete_table(tmp_path):
         # the joint-ode formulation meets the accuracy target with error control
         jo = next(r for r in data["rows"] if r["case"] == case and r["key"] == "jo_int")
         assert jo["met"] and jo["err_max"] <= bench.TARGET
-    assert "| F1 -> SF2a -> SF2b with contact (Table 4-2) | bxopt simulate() (whole, events) |" in md
     h = data["hybrid"]
-    assert math.isfinite(h["ms"]) and h["ms"] > 0 and math.isfinite(h["err_max"])
-    assert "touchdown" in h["events"]
+    keys = [r["key"] for r in h["rows"]]
+    assert keys[:5] == ["cx_sim", "bx_sim", "lsoda", "dop853", "radau"]
+    for r in h["rows"]:
+        assert f"| F1 -> SF2a -> SF2b with contact (Table 4-2) | {r['method']} |" in md
+        assert math.isfinite(r["ms"]) and r["ms"] > 0 and math.isfinite(r["err_max"]) and r["nfev"] > 0
+    assert next(r for r in h["rows"] if r["key"] == "cx_sim")["met"]
+    assert "touchdown" in h["reference_events"] and h["peer_events"] == h["reference_events"]
+    # the independent numpy peer and bxopt's DAE agree far below the target
+    assert h["reference_check"]["max"] < 1e-2 * bench.TARGET
+    for b in data["build_compiled"]:
+        assert b["build_ms"] > 0 and b["first_run_ms"] > 0
+    cold = [b for b in data["build_compiled"] if b["mode"] == "cold"]
+    cached = [b for b in data["build_compiled"] if b["mode"] == "cached"]
+    assert len(cold) == len(cached) == 2
+    bc = data["batch_compiled"]
+    assert bc["failed"] == 0 and bc["pool_vs_loop_max_abs_diff_N"] == 0.0 and bc["warm_vs_loop_max_abs_diff_N"] == 0.0
+    assert bc["ok"] + bc["invalid"] == bc["n"] and bc["ok"] > 0
     assert len(res["rows"]) == len(cases) * len(bench.METHODS)
     assert all(ri["agree"] for ri in data["reference"])
     b = data["batch"]

@@ -270,3 +270,97 @@ def test_hybrid_detects_model_change(scenario, bx_traj):
     sc = dataclasses.replace(scenario, bird=dataclasses.replace(b, m=(b.m[0] * 1.001, *b.m[1:]), I=b.I))
     r = compare(run_peer(sc, "DOP853", 1e-10, 1e-12), bx_traj)
     assert r["dphi_max"] > 3 * PHI_TOL and r["dt_event_max"] > 30 * EVENT_T_TOL
+
+
+# ------------------------------------------------------------------------- (d) the fixed-step RK5 peer
+#: run_peer_rk5 at h = 0.4 ms (h' = 1/3 ms on the 1 ms grid) against the scipy peer at DOP853
+#: rtol 1e-10 (fixture ``peer``). Event times: measured 1.3e-11, 1.4e-11, 1.4e-12 s (7.7e-11 s
+#: at h = 0.2 ms). They are set by the bisection, which stops at a 1e-10 s bracket and takes its
+#: late end: with the bracket shrunk to 1e-14 s the difference is 5e-15..2.3e-13 s (RK5's own
+#: error in the event time, DOP853's included), so the bound is the bracket; 2x it here.
+RK5_EVENT_T_TOL = 2 * RK5_EVENT_XTOL
+#: Angles per phase. F1: measured 4.51e-7 rad (4.8e-8 at h = 0.2 ms), made after t = 0.10 s
+#: where the sliding velocity reverses and the friction tanh(v / eps_v), eps_v = 1 mm/s,
+#: switches within about 0.35 ms, one step; before that 1e-10. SF2a: 2.7e-11 (DOP853's own
+#: error, the same against rtol 1e-13; RK5 is at 3e-14). SF2b: 6.7e-11 (3.8e-10 at h = 0.2 ms):
+#: the event samples and the post-event states, moved by where the event time fell in the
+#: 1e-10 s bracket times rates of a few rad/s (2e-12 with a 1e-14 s bracket).
+RK5_PHI_TOL = {"F1": 1e-6, "SF2a": 1e-10, "SF2b": 1e-9}
+
+
+@pytest.fixture(scope="module")
+def rk5(scenario):
+    return run_peer_rk5(scenario, 4e-4, scenario.solver.output_dt)
+
+
+def test_rk5_step_is_rk5_thesis(scenario):
+    """``rk5_step`` is one step of ``bxopt.reference.rk5_thesis``, bit for bit (a1 given or not)."""
+    ph = scenario.phases[0]
+    rng = np.random.default_rng(4)
+    for t, y in _random_states(ph, rng, 5):
+        for h in (4e-4, 1.234e-5):
+            pe = SidePlane(scenario, ph)
+            ts, Y = rk5_thesis(pe.rhs_free, t, y, t + h, h)
+            assert len(ts) == 2
+            hh = min(h, (t + h) - t)          # the step rk5_thesis takes
+            assert np.array_equal(rk5_step(pe.rhs_free, t, y, hh), Y[-1])
+            assert np.array_equal(rk5_step(pe.rhs_free, t, y, hh, pe.rhs_free(t, y)), Y[-1])
+
+
+def test_rk5_lattice_hits_the_output_grid():
+    grid = output_grid(0.22, 1e-3)
+    lat, h_step = rk5_lattice(grid, 4e-4)
+    assert h_step == pytest.approx(1e-3 / 3, rel=1e-12)
+    assert np.array_equal(lat[::3], grid) and len(lat) == 3 * 220 + 1
+    assert np.max(np.diff(lat)) <= 4e-4
+    assert rk5_lattice(grid, 2e-4)[1] == pytest.approx(2e-4, rel=1e-12)
+    assert rk5_lattice(grid, 5e-3)[1] == pytest.approx(1e-3, rel=1e-12)     # at most the grid step
+
+
+def test_rk5_matches_tight_peer(rk5, peer):
+    assert [e["kind"] for e in rk5["events"]] == [e["kind"] for e in peer["events"]]
+    assert [e["kind"] for e in rk5["events"]] == ["touchdown", "touchdown", "release"]
+    assert [e["phase"] for e in rk5["events"]] == [e["phase"] for e in peer["events"]]
+    dt_ev = max(abs(a["t"] - b["t"]) for a, b in zip(rk5["events"], peer["events"]))
+    assert dt_ev < RK5_EVENT_T_TOL
+    for a, b in zip(rk5["phases"], peer["phases"]):
+        assert a.keys() == b.keys() and (a["name"], a["duration"], a["t_start"]) == (b["name"], b["duration"],
+                                                                                 b["t_start"])
+        assert a["t"].shape == b["t"].shape and a["phi"].shape == b["phi"].shape
+        assert np.max(np.abs(a["t"] - b["t"])) < RK5_EVENT_T_TOL        # the grid exact, event samples twice
+        assert np.max(np.abs(a["phi"] - b["phi"])) < RK5_PHI_TOL[a["name"]], a["name"]
+    assert rk5["h_steps"] == pytest.approx([1e-3 / 3] * 3, rel=1e-12)
+    # six calls a lattice step (1530 of them); on top, measured 363: the event bisections
+    # (5 calls a halving, a1 reused), the steps split at events and dwell ends, first stages
+    n_steps = sum(round(ph["duration"] / hs) for ph, hs in zip(rk5["phases"], rk5["h_steps"]))
+    assert 6 * n_steps <= rk5["nfev"] <= 6 * n_steps + 1000
+
+
+def test_rk5_events_are_located(rk5, scenario):
+    """The pre-event state is the bisection bracket's late end: the indicator just crossed."""
+    by_name = {ph.name: ph for ph in scenario.phases}
+    for ev in rk5["events"]:
+        pe = SidePlane(scenario, by_name[ev["phase"]], scenario.shackle.theta)    # F1 does not turn
+        t, y = ev["t_local"], ev["y_before"]
+        if ev["kind"] == "touchdown":          # gap rate ~0.1 m/s: measured -6.8e-12, -2.7e-12 m
+            assert -1e-10 < pe.gap(t, y) <= 0.0
+        else:                                  # measured -3.9e-10 N
+            assert -1e-8 < pe.contact_forces(t, y)[0] <= 0.0
+
+
+def test_rk5_converges(scenario):
+    """Halving h (0.4 -> 0.2 ms, on a 2 ms grid so h' = h): the angle error against DOP853 rtol
+    1e-10 shrinks by a factor 22 (1.06e-6 -> 4.8e-8 rad, both F1's; order 5 asymptotically gives
+    32, the friction reversal is still resolved by only one or two steps; 0.2 -> 0.1 ms: 57)."""
+    dt = 2e-3
+    ref = run_peer(scenario, "DOP853", 1e-10, 1e-12, dt)
+
+    def err(h):
+        r = run_peer_rk5(scenario, h, dt)
+        assert r["h_steps"] == pytest.approx([h] * 3, rel=1e-12)
+        assert [e["kind"] for e in r["events"]] == [e["kind"] for e in ref["events"]]
+        return max(float(np.max(np.abs(a["phi"] - b["phi"]))) for a, b in zip(r["phases"], ref["phases"]))
+
+    e1, e2 = err(4e-4), err(2e-4)
+    assert e1 < 3e-6
+    assert e1 / e2 > 8

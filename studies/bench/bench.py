@@ -847,13 +847,16 @@ def batch_joint_ode(c: Case, rtol_nominal: float, n: int, dae_rtol: float, scan_
 
 
 def hybrid_batch_scenarios(n: int, seed: int = BATCH_SEED, rtol: float = 1e-6) -> list[Scenario]:
-    """The hybrid scenario for n birds with masses and lengths x U(0.9, 1.1) (inertias
-    recomputed), compiled formulation at ``rtol``."""
+    """The hybrid scenario for n birds with masses x U(0.9, 1.1) and lengths x U(0.98, 1.02)
+    (inertias recomputed), compiled formulation at ``rtol``. The lengths vary less than in
+    the F1 batch: Table 4-2's SF-2b start angles leave the body only ~1 mm above the
+    shackle, and longer legs put it inside (an invalid input: 45 of 200 birds at +-10 %,
+    1 of 200 at +-3 %)."""
     base = bxopt.load_scenario(HYBRID_TOML)
     base = replace(base, solver=replace(base.solver, reltol=rtol, abstol=rtol * ATOL_FACTOR, formulation="compiled"))
     rng = np.random.default_rng(seed)
     fm = rng.uniform(0.9, 1.1, (n, 4))
-    fl = rng.uniform(0.9, 1.1, (n, 4))
+    fl = rng.uniform(0.98, 1.02, (n, 4))
     return [replace(base, bird=replace(base.bird, m=tuple(np.asarray(base.bird.m) * fm[i]),
                                        L=tuple(np.asarray(base.bird.L) * fl[i]), I=())) for i in range(n)]
 
@@ -1157,7 +1160,8 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
         md.append(f"| {b['case']} | {b['mode']} | {b['n_specs']} | {b['import_ms']:.0f} | {b['build_ms']:.3g} | "
                   f"{b['first_run_ms']:.3g} | {b['second_run_ms']:.3g} |")
     bc = bat_cx
-    md += ["", f"Batch, compiled: {bc['n']} full runs of {bc['case']} (masses and lengths x U(0.9, 1.1), seed "
+    md += ["", f"Batch, compiled: {bc['n']} full runs of {bc['case']} (masses x U(0.9, 1.1), lengths "
+           f"x U(0.98, 1.02), seed "
            f"{bc['seed']}, reltol {bc['rtol']:.2g}) by `bxopt.batch.run_batch`, whole `simulate` + the default "
            f"summary per run, records streamed to JSON lines: {bc['ok']} ok, {bc['invalid']} invalid input, "
            f"{bc['failed']} failed; peak toe force {bc['peak_F_toe_range_N'][0]:.1f}..{bc['peak_F_toe_range_N'][1]:.1f}"

@@ -5,7 +5,8 @@ Command (from the repository root)::
     python -m studies.bench.peer_hybrid [--scenario TOML] [--rounds 3]
 
 It checks the peer against ``bxopt.simulate`` at tight tolerances and times one peer run
-per scipy method (LSODA, DOP853, Radau) at rtol 1e-8.
+per scipy method (LSODA, DOP853, Radau) at rtol 1e-8, and the thesis's fixed-step RK5 on the
+same peer (``run_peer_rk5``, h = 0.4 ms).
 
 The formulation is written by hand here (no CasADi, no automatic or finite differences)
 and is independent of ``bxopt.dynamics``: bxopt differentiates energies of a 9-coordinate
@@ -73,6 +74,12 @@ u(theta_y)), ms1 = sum_i m_i s_i:
   M12 = -m4 (L_t L_b cos b4 + L_b^2) - I4p, M22 = m4 L_b^2 + I4p;
 * f1 = kappa (ms1 sin b1 + m4 (L_t sin b1 + L_b sin(b1 - b4))) + m4 L_t L_b (w1^2 - w_e^2) sin b4
   - k1 (b1 - r1) - c1 b1', f2 = -m4 L_b (kappa sin(b1 - b4) + L_t w1^2 sin b4) - k4 (b4 - r4) - c4 b4'.
+
+Fixed-step RK5 (``run_peer_rk5``): the same phases, transitions and event rules with
+``bxopt.reference.rk5_thesis``'s stage formula (``rk5_step``). Each output interval is cut into
+ceil(dt / h) equal steps (h' = 1/3 ms for h = 0.4 ms on the 1 ms grid; no interpolation), the
+load's kinks and dwell ends are step ends; the indicators are checked at each step end and a
+sign change is located by bisection with RK5 steps from the step's start, to 1e-10 s.
 
 Times: phase-local; a phase's samples are bxopt's output grid (``output_grid``:
 T k / n, n = ceil(T / dt)), each event time twice (pre- and post-event state), and the phase
@@ -786,6 +793,14 @@ def _main(argv=None) -> None:
                   for p, q in zip(r["phases"], ref["phases"]))
         print(f"  {m:7s}: {np.median(walls) * 1e3:8.1f} ms, {r['nfev']:6d} rhs calls, "
               f"{r['nkkt_events']:4d} event KKT solves, max |dphi| vs DOP853 1e-12: {err:.1e} rad")
+    walls = []
+    for _ in range(a.rounds):
+        r = run_peer_rk5(sc, 4e-4, sc.solver.output_dt)
+        walls.append(r["wall_s"])
+    err = max(float(np.max(np.abs(p["phi"] - q["phi"]))) if p["phi"].shape == q["phi"].shape else math.nan
+              for p, q in zip(r["phases"], ref["phases"]))
+    print(f"  RK5 0.4 ms: {np.median(walls) * 1e3:5.1f} ms, {r['nfev']:6d} rhs calls, "
+          f"{r['nkkt_events']:4d} event KKT solves, max |dphi| vs DOP853 1e-12: {err:.1e} rad")
 
 
 if __name__ == "__main__":
