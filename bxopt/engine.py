@@ -228,7 +228,10 @@ class CModel:
         lib.bx_touchdown.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D, _D, _D, _D, _I]
 
     def __reduce__(self):
-        return (compiled, (self.spec,))
+        # the library travels with the object: a worker without it (another machine, an
+        # empty cache) writes it to its cache under the same name instead of compiling
+        return (_shipped, (self.spec, self.path.name, self.path.read_bytes(),
+                           self.path.with_suffix(".json").read_text()))
 
     @property
     def nx(self) -> int:
@@ -358,6 +361,26 @@ def prepare(specs) -> None:
     missing = list(dict.fromkeys(sp for sp in specs if not _cached(sp)))
     if missing:
         _build_all(missing)
+
+
+def _shipped(spec: ModelSpec, name: str, lib: bytes, meta: str) -> CModel:
+    """Unpickle a CModel: its library from the local cache, else from the shipped bytes
+    (written to the cache under the sender's name: the sender's sources built it)."""
+    path = cache_dir() / name
+    if not (path.exists() and path.with_suffix(".json").exists()):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tag = f".{os.getpid()}.tmp"
+        tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
+        tmp_so.write_bytes(lib)
+        tmp_meta.write_text(meta)
+        os.replace(tmp_meta, path.with_suffix(".json"))
+        os.replace(tmp_so, path)
+    return compiled(spec) if name == _path(spec).name else _loaded(spec, path)
+
+
+@lru_cache(maxsize=64)
+def _loaded(spec: ModelSpec, path: Path) -> CModel:
+    return CModel(spec, path)
 
 
 @lru_cache(maxsize=64)

@@ -237,3 +237,29 @@ def test_compliant_contact_keeps_the_dae():
 def test_source_digest_covers_the_driver():
     assert "csrc/dopri5.c" in engine._SOURCES
     assert (Path(engine.__file__).parent / "csrc" / "dopri5.c").exists()
+
+
+def test_shipped_model_runs_where_nothing_is_cached(tmp_path):
+    """A pickled CModel carries its library: a process with an empty cache and no
+    permission to build (the build function replaced) runs it and gets the same numbers."""
+    sc = f1()
+    spec = model_spec(sc, sc.phases[0])
+    cm = engine.compiled(spec)
+    ph = sc.phases[0]
+    p = pack_params(cm, sc, ph, sc.shackle.theta, ph.duration)
+    xr0 = cm.from_full(cm.init(ph.initial.phi, ph.initial.dphi, p))
+    grid = np.linspace(0, 1, 11)[1:]
+    off = np.full(cm.nind, np.inf)
+    here = cm.run(xr0, p, 0.0, 1.0, grid, off, 1e-8, 1e-10, 10000, 1.0)["x"]
+    code = ("import os, pickle, sys\n"
+            f"os.environ['BXOPT_CACHE_DIR'] = {str(tmp_path)!r}\n"
+            "from bxopt import engine\n"
+            "def no(*a, **k): raise AssertionError('compiled in the worker')\n"
+            "engine._build_all = no\n"
+            "cm, xr0, p, grid, off = pickle.loads(sys.stdin.buffer.read())\n"
+            "x = cm.run(xr0, p, 0.0, 1.0, grid, off, 1e-8, 1e-10, 10000, 1.0)['x']\n"
+            "sys.stdout.buffer.write(pickle.dumps(x))\n")
+    r = subprocess.run([sys.executable, "-c", code], input=pickle.dumps((cm, xr0, p, grid, off)),
+                       capture_output=True, check=True)
+    assert np.array_equal(pickle.loads(r.stdout), here)
+    assert list(tmp_path.glob("bx-*.so"))
