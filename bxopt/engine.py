@@ -38,7 +38,7 @@ HOT_FLAGS = ("-O2", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
-            "engine.py", "csrc/dopri5.c", "csrc/transition.c")
+            "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c")
 _RC = {0: "ok", 1: "event", -1: "too many steps", -2: "step size below 1e-14 (the equations may be stiff or "
        "singular here)", -3: "the right-hand side is not finite"}
 
@@ -357,10 +357,17 @@ def _cached(spec: ModelSpec) -> bool:
 
 
 def prepare(specs) -> None:
-    """Build (in parallel) the libraries of every spec in ``specs`` not cached yet."""
-    missing = list(dict.fromkeys(sp for sp in specs if not _cached(sp)))
+    """Build (in parallel) the libraries of every spec in ``specs`` not cached yet (those
+    this process has loaded count as cached: no file system check)."""
+    here = str(cache_dir())
+    loaded = {sp for sp, d in _LOADED if d == here}
+    missing = list(dict.fromkeys(sp for sp in specs if sp not in loaded and not _cached(sp)))
     if missing:
         _build_all(missing)
+
+
+#: (spec, cache directory) of the libraries this process has loaded.
+_LOADED: set = set()
 
 
 def _shipped(spec: ModelSpec, name: str, lib: bytes, meta: str) -> CModel:
@@ -388,4 +395,42 @@ def compiled(spec: ModelSpec) -> CModel:
     """The compiled engine of one mode (built and cached on disk on first use)."""
     if not _cached(spec):
         _build_all([spec])
-    return CModel(spec, _path(spec))
+    cm = CModel(spec, _path(spec))
+    _LOADED.add((spec, str(cache_dir())))
+    return cm
+
+
+class _Util:
+    """The compiled utilities of ``csrc/util.c`` (loaded through ctypes)."""
+
+    def __init__(self, path: Path) -> None:
+        self._lib = lib = ctypes.CDLL(str(path))
+        lib.bx_linrec2.restype = None
+        lib.bx_linrec2.argtypes = [ctypes.c_int] + [_D] * 6 + [ctypes.c_double, ctypes.c_double, _D, _D]
+
+    def linrec2(self, a11, a12, a21, a22, u0, u1, g0: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
+        """x_{i+1} = A_i x_i + u_i for the 2-state x = (g, v); returns g, v at i = 0..n."""
+        arrs = [_arr(a) for a in (a11, a12, a21, a22, u0, u1)]
+        n = arrs[0].size
+        g, v = np.empty(n + 1), np.empty(n + 1)
+        self._lib.bx_linrec2(n, *[_p(a) for a in arrs], float(g0), float(v0), _p(g), _p(v))
+        return g, v
+
+
+@lru_cache(maxsize=1)
+def util() -> _Util | None:
+    """The compiled utilities (built once into the cache), or None without a C compiler
+    (callers then use their Python loops)."""
+    path = cache_dir() / f"bx-util-{_source_digest()[:24]}.so"
+    if not path.exists():
+        cc = compiler()
+        if cc is None:
+            return None
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.so")
+        src = Path(__file__).parent / "csrc" / "util.c"
+        r = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-o", str(tmp), str(src)], capture_output=True, text=True)
+        if r.returncode != 0:
+            return None
+        os.replace(tmp, path)
+    return _Util(path)

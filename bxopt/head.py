@@ -182,6 +182,12 @@ def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float |
     hu = hu * h.max()
     Phi = _expm(M[None, :, :] * hu[:, None, None])[inv]          # (N-1, 4, 4)
     u = np.einsum("nij,nj->ni", Phi[:, :2, 2:], np.stack([bb[:-1], slope], axis=1))
+    from .engine import util
+
+    lib = util()
+    if lib is not None:           # the same recurrence, compiled (bxopt/csrc/util.c)
+        return lib.linrec2(Phi[:, 0, 0], Phi[:, 0, 1], Phi[:, 1, 0], Phi[:, 1, 1], u[:, 0], u[:, 1],
+                           float(g0), float(v0))
     a11, a12, a21, a22 = (Phi[:, i, j].tolist() for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
     u0, u1 = u[:, 0].tolist(), u[:, 1].tolist()
     gam = [float(g0)]

@@ -167,6 +167,8 @@ def concat(parts: list[Trajectory]) -> Trajectory:
     """Join phase trajectories in order."""
     if not parts:
         raise ValueError("nothing to join")
+    if len(parts) == 1:
+        return parts[0]
     first = parts[0]
     return Trajectory(
         t=np.concatenate([p.t for p in parts]),

@@ -41,6 +41,10 @@ def test_bench_quick_writes_complete_table(tmp_path):
     cold = [b for b in data["build_compiled"] if b["mode"] == "cold"]
     cached = [b for b in data["build_compiled"] if b["mode"] == "cached"]
     assert len(cold) == len(cached) == 2
+    for key in ("batch_compiled", "batch_compiled_f1"):
+        bc = data[key]
+        assert bc["failed"] == 0 and bc["pool_vs_loop_max_abs_diff_N"] == 0.0, key
+        assert bc["ok"] + bc["invalid"] == bc["n"] and bc["ok"] > 0, key
     bc = data["batch_compiled"]
     assert bc["failed"] == 0 and bc["pool_vs_loop_max_abs_diff_N"] == 0.0 and bc["warm_vs_loop_max_abs_diff_N"] == 0.0
     assert bc["ok"] + bc["invalid"] == bc["n"] and bc["ok"] > 0

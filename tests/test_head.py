@@ -154,3 +154,18 @@ def test_head_position_geometry():
         head_position([1.0, 2.0, 3.0, 4.0], 0.0, 0.0, a=0.1)
     with pytest.raises(InputError):
         head_position([1.0, 2.0], 0.0, 0.0, a=-0.1)
+
+
+def test_compiled_recurrence_equals_the_python_loop(monkeypatch):
+    """The head recurrence runs compiled when a C compiler is there (bxopt/csrc/util.c) and
+    as a Python loop otherwise: the same arithmetic, equal to round-off."""
+    from bxopt import engine
+
+    if engine.util() is None:
+        pytest.skip("no C compiler")
+    t = np.linspace(0.0, 0.5, 501)
+    beta = 0.8 * np.sin(9.0 * t) + 0.3 * t
+    g_c, v_c = head_response(t, beta, NECK)
+    monkeypatch.setattr(engine, "util", lambda: None)
+    g_p, v_p = head_response(t, beta, NECK)
+    assert np.allclose(g_c, g_p, rtol=0, atol=1e-14) and np.allclose(v_c, v_p, rtol=0, atol=1e-12)

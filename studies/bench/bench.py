@@ -1,4 +1,4 @@
-"""Benchmark: bxopt (CasADi DAE + IDAS) against peers at matched accuracy.
+"""Benchmark: bxopt against peers at matched accuracy.
 
 Command (from the repository root)::
 
@@ -8,43 +8,57 @@ What is measured, in one process:
 
 * Cases: "F1 free chain 0.3 s" (Table 4-2's F-1 scenario, duration 0.3 s), "SF2b"
   (the shackle turning at 8.73 rad/s from 30 deg to vertical, from the F-1 start angles),
-  and the full Table 4-2 run "F1 -> SF2a -> SF2b with contact" (``hybrid``; bxopt only,
-  against a bxopt reference at reltol 1e-11, since the numpy reference has no contact).
-* Reference: the independent numpy model of ``bxopt.reference`` integrated by scipy DOP853
-  at rtol 1e-12, atol 1e-13 on the case's output grid (1 ms). bxopt's ``integrate`` at
-  reltol 1e-12 / abstol 1e-14 is run against it and the difference printed (both must agree
-  far below the 1e-6 rad target, else a warning is printed).
+  and the full Table 4-2 run "F1 -> SF2a -> SF2b with contact" (``hybrid``).
+* Reference of the single-phase cases: the independent numpy model of ``bxopt.reference``
+  integrated by scipy DOP853 at rtol 1e-12, atol 1e-13 on the case's output grid (1 ms).
+  bxopt's ``integrate`` at reltol 1e-12 / abstol 1e-14 is run against it and the
+  difference printed (both must agree far below the 1e-6 rad target, else a warning).
+* Reference of the hybrid run: bxopt's DAE at reltol 1e-11, cross-checked against the
+  independent numpy peer of ``studies/bench/peer_hybrid.py`` (joint angles, hand-written
+  contact modes, scipy DOP853 at rtol 1e-11; the difference is printed).
 * Error of a run: the largest absolute joint-angle error (phi1..phi4, rad) over the whole
-  output trajectory, and the one at the end, against the reference.
-* Methods: bxopt ``integrate(...)`` (the IDAS call only; the model and the integrator are
-  built and cached before timing) and the whole ``bxopt.simulate(scenario)``, both at the
+  output trajectory, and the one at the end, against the reference (hybrid: over the
+  regular output samples; a run must also produce the reference's contact events).
+* Methods: bxopt's compiled engine (``solver.formulation = "compiled"``: the whole
+  ``simulate`` with its libraries cached, and its integrator call alone); bxopt
+  ``integrate(...)`` (the IDAS call only; the model and the integrator are built and
+  cached before timing) and the whole ``bxopt.simulate(scenario)`` on the DAE, at the
   loosest reltol (abstol = reltol * 1e-2) of a scan that meets <= 1e-6 rad; the same
   ``integrate`` with ``jit=True`` at that reltol; the joint-angle ODE of ``bxopt.fast``
   (the CVODES call on [phi, dphi, W] only, built and cached) with its own scan, and the
-  same compiled (jit) at its pick. A compiled integrator computes what the uncompiled
-  one does (the table lists the largest difference) so it takes the uncompiled row's
-  pick instead of a scan of compiles (~1 s each); the compile time is listed apart; scipy
-  ``solve_ivp`` LSODA, DOP853 and Radau on the reference model's numpy right-hand side,
-  each at the loosest rtol (atol = rtol * 1e-2) of the same scan meeting 1e-6 rad; the
-  thesis's fixed-step RK5 at h = 0.4 ms (its error is what it is), and for information
-  at the largest h of a scan that meets 1e-6 rad. "Loosest" means: the first value, going
-  from loose to tight, that meets the target and whose next tighter value meets it too.
+  same compiled (jit) at its pick; CasADi's ``erk`` (rk45) on the same ODE, for
+  comparison. A compiled integrator computes what the uncompiled one does (the table
+  lists the largest difference) so it takes the uncompiled row's pick instead of a scan
+  of compiles (~1 s each); the compile time is listed apart; scipy ``solve_ivp`` LSODA,
+  DOP853 and Radau on the reference model's numpy right-hand side (hybrid: on the peer,
+  with terminal events), each at the loosest rtol (atol = rtol * 1e-2) of the same scan
+  meeting 1e-6 rad; the thesis's fixed-step RK5 at h = 0.4 ms (its error is what it is;
+  hybrid: on the peer with bisection-located events), and for information at the largest
+  h of a scan that meets 1e-6 rad. "Loosest" means: the first value, going from loose to
+  tight, that meets the target and whose next tighter value meets it too.
 * Timing: interleaved rounds; in every round every method runs once per case (the order of
   the methods rotates from round to round); the table gives the median wall time. The
-  scan runs are the warm-up and are not timed into the table.
-* Right-hand-side evaluations: IDAS residual evaluations (``nfevals``; IDAS's Jacobians come
-  from CasADi AD and are counted separately, ``njev`` in the JSON) for bxopt;
-  ``ReferenceModel.rhs`` calls for the peers (scipy's finite-difference Jacobians of LSODA
-  and Radau included).
-* Model build: cold in a fresh ``python -c`` process (import, ``build_model``, first
-  integrator construction, first and second run) and cached (second calls in that process).
+  scan runs are the warm-up and are not timed into the table. Ratios are to bxopt's
+  compiled whole ``simulate`` of the same case.
+* Right-hand-side evaluations: the engine's right-hand side for the compiled rows; IDAS
+  residual evaluations (``nfevals``; IDAS's Jacobians come from CasADi AD and are counted
+  separately, ``njev`` in the JSON) for the DAE; ``ReferenceModel.rhs`` / the peer's rhs
+  calls for the peers (scipy's finite-difference Jacobians of LSODA and Radau included).
+* Model build: the DAE's cold in a fresh ``python -c`` process (import, ``build_model``,
+  first integrator construction, first and second run) and cached (second calls in that
+  process); the compiled engine's cold (fresh process, empty cache directory) and cached
+  (fresh process, filled directory) for the F1 case (1 spec) and the hybrid run (3 specs).
 * Batch: N birds with masses and lengths perturbed by a uniform +-10 % (fixed seed; the
   rod and body inertias recomputed from them), F1 case, bxopt ``init`` + ``integrate`` per
   run, on one core (a loop) and on all cores (a spawn ``multiprocessing.Pool`` whose
   initializer receives the built model once per worker). The same birds by the joint-ode
   + jit path (one CVODES call per run from the joint state), on one core and on a pool
   of 2 workers, each receiving the built JointODE once and compiling its integrator in
-  the initializer; runs/s with and without the pool's start-up.
+  the initializer; runs/s with and without the pool's start-up. Then 5 N full runs by
+  ``bxopt.batch.run_batch`` on the compiled engine (whole ``simulate`` + the default
+  summary, streamed to JSON lines), of the hybrid run and of the F1 case: one core, the
+  batch's own spawn pool (start-up included) and an already started executor; this
+  process's memory before and after.
 
 Honesty rules: the numbers are what the machine gave; if bxopt is slower than a peer the
 ratio column shows it. Nothing here asserts a timing.
@@ -877,8 +891,20 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-def batch_compiled(n: int, rtol: float, workers: int = 2) -> dict:
-    """N full hybrid runs (perturbed birds) by ``bxopt.batch.run_batch`` with the compiled
+def f1_batch_scenarios(n: int, seed: int = BATCH_SEED, rtol: float = 1e-7) -> list[Scenario]:
+    """The F1 free-chain case for n birds, masses and lengths x U(0.9, 1.1) (as the DAE
+    batch), compiled formulation at ``rtol``."""
+    base = scenario_f1(F1_DURATION)
+    base = replace(base, solver=replace(base.solver, reltol=rtol, abstol=rtol * ATOL_FACTOR, formulation="compiled"))
+    rng = np.random.default_rng(seed)
+    fm = rng.uniform(0.9, 1.1, (n, 4))
+    fl = rng.uniform(0.9, 1.1, (n, 4))
+    return [replace(base, bird=replace(base.bird, m=tuple(np.asarray(base.bird.m) * fm[i]),
+                                       L=tuple(np.asarray(base.bird.L) * fl[i]), I=())) for i in range(n)]
+
+
+def batch_compiled(n: int, rtol: float, workers: int = 2, kind: str = "hybrid") -> dict:
+    """N full runs (perturbed birds; ``kind`` "hybrid" or "f1") by ``bxopt.batch.run_batch`` with the compiled
     formulation, records streamed to JSON lines: in this process (one core), on a spawn
     pool of ``workers`` (run_batch's own, start-up included) and on an already started
     ProcessPoolExecutor of ``workers`` (after start-up). Memory: this process's RSS
@@ -886,7 +912,7 @@ def batch_compiled(n: int, rtol: float, workers: int = 2) -> dict:
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
 
-    scs = hybrid_batch_scenarios(n, rtol=rtol)
+    scs = hybrid_batch_scenarios(n, rtol=rtol) if kind == "hybrid" else f1_batch_scenarios(n, rtol=rtol)
     bxopt.simulate(scs[0])
     with tempfile.TemporaryDirectory(prefix="bxopt-bench-batch-") as d:
         d = Path(d)
@@ -908,7 +934,11 @@ def batch_compiled(n: int, rtol: float, workers: int = 2) -> dict:
     peak = {name: np.array([r["peaks"]["F_toe"]["value"] if r["status"] == "ok" else np.nan for r in v])
             for name, v in recs.items()}
     statuses = [r["status"] for r in recs["loop"]]
-    return {"case": "F1 -> SF2a -> SF2b with contact (Table 4-2), perturbed birds", "n": n, "rtol": rtol,
+    case = ("F1 -> SF2a -> SF2b with contact (Table 4-2)" if kind == "hybrid" else
+            "F1 free chain 0.3 s")
+    spread = ("masses x U(0.9, 1.1), lengths x U(0.98, 1.02)" if kind == "hybrid" else
+              "masses and lengths x U(0.9, 1.1)")
+    return {"case": case, "perturbation": spread, "n": n, "rtol": rtol,
             "seed": BATCH_SEED, "workers": workers, "cores": n_cores(),
             "ok": statuses.count("ok"), "invalid": statuses.count("invalid"), "failed": statuses.count("failed"),
             "loop_s": loop.wall_s, "loop_runs_per_s": loop.runs_per_s,
@@ -1052,6 +1082,9 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
     rt_cx = next(r for r in hyb["rows"] if r["key"] == "cx_sim")["setting"]
     print(f"  batch of {n_cx} full hybrid runs, compiled ...")
     bat_cx = batch_compiled(n_cx, rt_cx)
+    rt_cx1 = picked[("f1", "cx_sim")]["setting"]
+    print(f"  batch of {n_cx} F1 free-chain runs, compiled ...")
+    bat_cx1 = batch_compiled(n_cx, rt_cx1, kind="f1")
 
     # ---- tables
     md = ["# bxopt benchmark", "",
@@ -1159,21 +1192,21 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
     for b in build_cx:
         md.append(f"| {b['case']} | {b['mode']} | {b['n_specs']} | {b['import_ms']:.0f} | {b['build_ms']:.3g} | "
                   f"{b['first_run_ms']:.3g} | {b['second_run_ms']:.3g} |")
-    bc = bat_cx
-    md += ["", f"Batch, compiled: {bc['n']} full runs of {bc['case']} (masses x U(0.9, 1.1), lengths "
-           f"x U(0.98, 1.02), seed "
-           f"{bc['seed']}, reltol {bc['rtol']:.2g}) by `bxopt.batch.run_batch`, whole `simulate` + the default "
-           f"summary per run, records streamed to JSON lines: {bc['ok']} ok, {bc['invalid']} invalid input, "
-           f"{bc['failed']} failed; peak toe force {bc['peak_F_toe_range_N'][0]:.1f}..{bc['peak_F_toe_range_N'][1]:.1f}"
-           f" N; pool results equal the loop's to {bc['pool_vs_loop_max_abs_diff_N']:.1e} N. Memory of this "
-           f"process (RSS) before / after {bc['small_n']} / after {bc['n']} streamed runs: "
-           f"{bc['rss_mb']['before']:.0f} / {bc['rss_mb']['after_n_over_5']:.0f} / {bc['rss_mb']['after_n']:.0f} MB.",
-           "", "| mode | workers | wall s | runs/s |", "| --- | --- | --- | --- |",
-           f"| one core, loop | 1 | {bc['loop_s']:.2f} | {bc['loop_runs_per_s']:.0f} |",
-           f"| spawn pool of run_batch, incl. start-up | {bc['workers']} | {bc['pool_s']:.2f} | "
-           f"{bc['pool_runs_per_s_with_startup']:.0f} |",
-           f"| started ProcessPoolExecutor (start-up {bc['warm_startup_s']:.2f} s not included) | {bc['workers']} | "
-           f"{bc['warm_s']:.2f} | {bc['warm_runs_per_s']:.0f} |", ""]
+    for bc in (bat_cx, bat_cx1):
+        md += ["", f"Batch, compiled: {bc['n']} full runs of {bc['case']} ({bc['perturbation']}, seed "
+               f"{bc['seed']}, reltol {bc['rtol']:.2g}) by `bxopt.batch.run_batch`, whole `simulate` + the default "
+               f"summary per run, records streamed to JSON lines: {bc['ok']} ok, {bc['invalid']} invalid input, "
+               f"{bc['failed']} failed; peak toe force {bc['peak_F_toe_range_N'][0]:.1f}.."
+               f"{bc['peak_F_toe_range_N'][1]:.1f} N; pool results equal the loop's to "
+               f"{bc['pool_vs_loop_max_abs_diff_N']:.1e} N. Memory of this process (RSS) before / after "
+               f"{bc['small_n']} / after {bc['n']} streamed runs: {bc['rss_mb']['before']:.0f} / "
+               f"{bc['rss_mb']['after_n_over_5']:.0f} / {bc['rss_mb']['after_n']:.0f} MB.",
+               "", "| mode | workers | wall s | runs/s |", "| --- | --- | --- | --- |",
+               f"| one core, loop | 1 | {bc['loop_s']:.2f} | {bc['loop_runs_per_s']:.0f} |",
+               f"| spawn pool of run_batch, incl. start-up | {bc['workers']} | {bc['pool_s']:.2f} | "
+               f"{bc['pool_runs_per_s_with_startup']:.0f} |",
+               f"| started ProcessPoolExecutor (start-up {bc['warm_startup_s']:.2f} s not included) | "
+               f"{bc['workers']} | {bc['warm_s']:.2f} | {bc['warm_runs_per_s']:.0f} |", ""]
     wall = time.perf_counter() - t_all
     md.append(f"Benchmark wall time {wall:.1f} s.")
     text = "\n".join(md) + "\n"
@@ -1182,6 +1215,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
 
     res = {"rows": rows, "skipped": skipped, "hybrid": hyb, "reference": ref_info, "build": build, "batch": bat,
            "batch_joint_ode": bat_jo, "build_compiled": build_cx, "batch_compiled": bat_cx,
+           "batch_compiled_f1": bat_cx1,
            "meta": {"rounds": rounds, "batch": batch_n, "quick": quick, "target_rad": TARGET,
                     "atol_factor": ATOL_FACTOR, "ref": {"method": "DOP853", "rtol": REF_RTOL, "atol": REF_ATOL},
                     "machine": platform.machine(), "cores": n_cores(), "python": platform.python_version(),
