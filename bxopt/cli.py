@@ -36,6 +36,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .simulate import simulate
 
     scenario = load_scenario(args.scenario)
+    if args.formulation is not None:
+        from dataclasses import replace
+
+        from .params import Solver
+
+        scenario = replace(scenario, solver=Solver(**{**scenario.solver.__dict__, "formulation": args.formulation}))
     out = Path(args.out)
     log = (lambda s: print(s, file=sys.stderr)) if not args.quiet else None
     try:
@@ -85,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-plots", action="store_true", help="skip the figures")
     s.add_argument("--animate", action="store_true", help="also write motion.gif, an animation of the 3D motion")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.add_argument("--formulation", default=None, help="override solver.formulation: dae, compiled, joint-ode")
     s.set_defaults(func=cmd_simulate)
     p = sub.add_parser("presets", help="list the bird presets with their sources")
     p.set_defaults(func=cmd_presets)

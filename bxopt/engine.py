@@ -364,6 +364,7 @@ def prepare(specs) -> None:
     missing = list(dict.fromkeys(sp for sp in specs if sp not in loaded and not _cached(sp)))
     if missing:
         _build_all(missing)
+        util()                       # the small utilities (the head recurrence) too
 
 
 #: (spec, cache directory) of the libraries this process has loaded.

@@ -66,6 +66,8 @@ from . import kinematics as kin
 from .dynamics import ModelSpec, build_model, param_names
 from .lagrange import Sym, in_jit_directory
 from .laws import SHACKLE_LAWS
+from .reduced import _ldl
+from .reduced import _ldl_solve as _ldl_vec
 
 __all__ = ["DEFAULT_METHOD", "FALLBACK_METHOD", "METHODS", "JointODE", "build_joint_ode", "integrate",
            "solver_stats", "supports"]
@@ -140,20 +142,8 @@ class JointODE:
 
 def _ldl_solve(A, b):
     """x = A^-1 b for a small symmetric positive definite SX matrix A, by LDL^T."""
-    n = A.shape[0]
-    Lm = [[None] * n for _ in range(n)]
-    D = [None] * n
-    for i in range(n):
-        for j in range(i):
-            Lm[i][j] = (A[i, j] - sum(Lm[i][k] * Lm[j][k] * D[k] for k in range(j))) / D[j]
-        D[i] = A[i, i] - sum(Lm[i][k] ** 2 * D[k] for k in range(i))
-    y = [None] * n
-    for i in range(n):
-        y[i] = b[i] - sum(Lm[i][k] * y[k] for k in range(i))
-    x = [None] * n
-    for i in reversed(range(n)):
-        x[i] = y[i] / D[i] - sum(Lm[k][i] * x[k] for k in range(i + 1, n))
-    return ca.vertcat(*x)
+    L, D = _ldl(A)
+    return _ldl_vec(L, D, b)
 
 
 @lru_cache(maxsize=32)

@@ -205,6 +205,20 @@ class ReferenceModel:
         return T, V
 
 
+def rk5_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, y: np.ndarray, hh: float,
+             a1: np.ndarray | None = None) -> np.ndarray:
+    """One step of length hh (s) of Butcher's fifth-order Runge-Kutta (thesis eq 3-21);
+    ``a1`` = f(t, y) when already known."""
+    if a1 is None:
+        a1 = f(t, y)
+    a2 = f(t + hh / 4, y + hh * a1 / 4)
+    a3 = f(t + hh / 4, y + hh * a1 / 8 + hh * a2 / 8)
+    a4 = f(t + hh / 2, y - hh * a2 / 2 + hh * a3)
+    a5 = f(t + 3 * hh / 4, y + 3 * hh * a1 / 16 + 9 * hh * a4 / 16)
+    a6 = f(t + hh, y + hh * (-3 * a1 + 2 * a2 + 12 * a3 - 12 * a4 + 8 * a5) / 7)
+    return y + hh / 90 * (7 * a1 + 32 * a3 + 12 * a4 + 32 * a5 + 7 * a6)
+
+
 def rk5_thesis(f: Callable[[float, np.ndarray], np.ndarray], t0: float, y0, t_end: float,
                h: float) -> tuple[np.ndarray, np.ndarray]:
     """Butcher's fifth-order Runge-Kutta with fixed step h (s), thesis eq (3-21).
@@ -220,13 +234,7 @@ def rk5_thesis(f: Callable[[float, np.ndarray], np.ndarray], t0: float, y0, t_en
     tol = 1e-12 * max(1.0, abs(t_end))
     while t_end - t > tol:
         hh = min(h, t_end - t)
-        a1 = f(t, y)
-        a2 = f(t + hh / 4, y + hh * a1 / 4)
-        a3 = f(t + hh / 4, y + hh * a1 / 8 + hh * a2 / 8)
-        a4 = f(t + hh / 2, y - hh * a2 / 2 + hh * a3)
-        a5 = f(t + 3 * hh / 4, y + 3 * hh * a1 / 16 + 9 * hh * a4 / 16)
-        a6 = f(t + hh, y + hh * (-3 * a1 + 2 * a2 + 12 * a3 - 12 * a4 + 8 * a5) / 7)
-        y = y + hh / 90 * (7 * a1 + 32 * a3 + 12 * a4 + 32 * a5 + 7 * a6)
+        y = rk5_step(f, t, y, hh)
         t = t_end if t_end - (t + hh) <= tol else t + hh
         ts.append(t)
         ys.append(y.copy())

@@ -390,9 +390,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
     out_t = T_end * output_grid(T_end, sol.output_dt)
     segs: list[_Segment] = []
     t_cur, x = 0.0, x0
-    n_touch = 0
-    release_after = 0.0
-    pending_loss = 0.0
+    book = _Book(phase, t_global0)
     contact = phase.contact
     while True:
         model = build_model(model_spec(scenario, phase, mode))
@@ -418,7 +416,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
             n = res["x"].shape[0]
             ch = channels(model, p, grid[:n], res["x"], res["W"])
-            segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, pending_loss))
+            segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, book.pending_loss))
             raise _PhaseFailure(segs, t_global0 + t_cur + Tseg * sa, t_global0 + t_cur + Tseg * sb,
                                 _idas_reason(str(e)), mode) from None
         tt = t_cur + Tseg * grid
@@ -433,14 +431,14 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                     continue
                 e = E[i].copy()
                 if kind == "release":
-                    if n_touch >= contact.max_contacts:
+                    if book.n_touch >= contact.max_contacts:
                         continue
-                    e[tt < release_after] = 1.0
+                    e[tt < book.release_after] = 1.0
                 neg = np.nonzero(e[1:] < 0)[0]
                 if neg.size and (k_ev is None or neg[0] + 1 < k_ev):
                     k_ev, i_ev = int(neg[0]) + 1, i
         if k_ev is None:
-            segs.append(_Segment(mode, tt, ch, res["x"][-1], res["stats"], pending_loss))
+            segs.append(_Segment(mode, tt, ch, res["x"][-1], res["stats"], book.pending_loss))
             break
         # ---- refine, keep the samples before the event and the pre-event state
         k0 = k_ev - 1
@@ -449,7 +447,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             if kind == "release" and E[i_ev, k0] < 0:
                 # the normal force went negative during the dwell after a touch-down: the
                 # release is due when the dwell ends (no root to refine in the bracket)
-                t_ev = min(max(release_after, tt[k0]), tt[k_ev])
+                t_ev = min(max(book.release_after, tt[k0]), tt[k_ev])
                 pe0 = with_interval(model, p, tt[k0], t_ev - tt[k0])
                 x_ev = _advance(model, pe0, res["x"][k0], t_ev - tt[k0], sol)
             else:
@@ -459,28 +457,19 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
         except RuntimeError as e:
             segs.append(_Segment(mode, tt[:k_ev], {n: ch[n][:k_ev] for n in ch}, res["x"][k0], res["stats"],
-                                 pending_loss))
+                                 book.pending_loss))
             raise _PhaseFailure(segs, t_global0 + tt[k0], t_global0 + tt[k_ev],
                                 "locating the " + kind + " event: " + _idas_reason(str(e)), mode) from None
         ch_ev = channels(model, pe, np.array([1.0]), x_ev[None, :], W_ev[None, :])
         seg_ch = {n: np.concatenate([ch[n][:k_ev], ch_ev[n]]) for n in ch}
-        segs.append(_Segment(mode, np.concatenate([tt[:k_ev], [t_ev]]), seg_ch, x_ev, res["stats"], pending_loss))
+        segs.append(_Segment(mode, np.concatenate([tt[:k_ev], [t_ev]]), seg_ch, x_ev, res["stats"], book.pending_loss))
         # ---- the transition
-        if kind == "touchdown":
+        def touch_model(target=target, t_ev=t_ev):
             new = build_model(model_spec(scenario, phase, target))
-            pn = pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope, plan=plan)
-            x, rec = _touchdown(new, pn, 0.0, x_ev, phase, target, t_global0 + t_ev, float(ch_ev["gap"][0]))
-            events.append(rec)
-            mode = target
-            n_touch += 1
-            pending_loss = rec["energy_removed_J"]
-            release_after = t_ev + contact.min_dwell
-            if n_touch >= contact.max_contacts:
-                events.append(_zeno_record(phase, t_global0 + t_ev, n_touch))
-        else:
-            events.append(_release_record(phase, target, t_global0 + t_ev))
-            x, mode = x_ev, target
-            pending_loss = 0.0
+            return new, pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope,
+                                    plan=plan), 0.0
+
+        x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
         t_cur = t_ev
     return segs, mode
 
@@ -502,9 +491,7 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     contact = phase.contact
     segs: list[_Segment] = []
     s_cur, x = 0.0, x0
-    n_touch = 0
-    release_after = 0.0
-    pending_loss = 0.0
+    book = _Book(phase, t_global0)
     s_tol = EVENT_T_TOL / T_end
     while True:
         cm = _compiled(model_spec(scenario, phase, mode))
@@ -513,7 +500,7 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
             break
         p = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
         active = np.array([math.inf if target not in modes
-                           else (math.inf if n_touch >= contact.max_contacts else release_after / T_end)
+                           else (math.inf if book.n_touch >= contact.max_contacts else book.release_after / T_end)
                            if kind == "release" else 0.0 for kind, target in cm.events])
         xr = cm.from_full(x)
         r = cm.run(xr, p, s_cur, 1.0, later, active, sol.reltol, sol.abstol, sol.max_steps, 1.0, 0.0, s_tol)
@@ -527,32 +514,54 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
         x_end, _ = cm.full(X[-1], p, S[-1])
         stats = dict(r["stats"], formulation="compiled")
         if r["rc"] < 0:
-            segs.append(_Segment(mode, T_end * S, ch, x_end, dict(stats, error=r["message"]), pending_loss, Y))
+            segs.append(_Segment(mode, T_end * S, ch, x_end, dict(stats, error=r["message"]), book.pending_loss, Y))
             t_fail = t_global0 + T_end * r["s_event"]
             raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"], mode)
-        segs.append(_Segment(mode, T_end * S, ch, x_end, stats, pending_loss, Y))
+        segs.append(_Segment(mode, T_end * S, ch, x_end, stats, book.pending_loss, Y))
         if r["rc"] == 0:
             break
         s_ev = r["s_event"]
         kind, target = cm.events[r["i_event"]]
         t_ev = T_end * s_ev
-        if kind == "touchdown":
+        def touch_model(target=target, s_ev=s_ev):
             new = _compiled(model_spec(scenario, phase, target))
-            pn = pack_params(new, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
-            x, rec = _touchdown(new, pn, s_ev, x_end, phase, target, t_global0 + t_ev, float(ch["gap"][-1]))
-            events.append(rec)
-            mode = target
-            n_touch += 1
-            pending_loss = rec["energy_removed_J"]
-            release_after = t_ev + contact.min_dwell
-            if n_touch >= contact.max_contacts:
-                events.append(_zeno_record(phase, t_global0 + t_ev, n_touch))
-        else:
-            events.append(_release_record(phase, target, t_global0 + t_ev))
-            x, mode = x_end, target
-            pending_loss = 0.0
+            return new, pack_params(new, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan), s_ev
+
+        x, mode = book.transition(kind, target, x_end, t_ev, float(ch["gap"][-1]), touch_model, events)
         s_cur = s_ev
     return segs, mode
+
+
+@dataclass
+class _Book:
+    """A phase's event bookkeeping, shared by the DAE and the compiled loops: touch-downs
+    so far, the release's dwell, the energy the last event removed (J)."""
+
+    phase: Phase
+    t_global0: float
+    n_touch: int = 0
+    release_after: float = 0.0
+    pending_loss: float = 0.0
+
+    def transition(self, kind: str, target: str, x_ev: np.ndarray, t_ev: float, gap_ev: float,
+                   touch_model: Callable, events: list) -> tuple[np.ndarray, str]:
+        """Apply an event at phase-local t_ev; returns the new state and mode.
+        ``touch_model()`` gives (model of the new mode, its p, normalized time)."""
+        contact = self.phase.contact
+        tg = self.t_global0 + t_ev
+        if kind == "touchdown":
+            new, pn, s = touch_model()
+            x, rec = _touchdown(new, pn, s, x_ev, self.phase, target, tg, gap_ev)
+            events.append(rec)
+            self.n_touch += 1
+            self.pending_loss = rec["energy_removed_J"]
+            self.release_after = t_ev + contact.min_dwell
+            if self.n_touch >= contact.max_contacts:
+                events.append(_zeno_record(self.phase, tg, self.n_touch))
+            return x, target
+        events.append(_release_record(self.phase, target, tg))
+        self.pending_loss = 0.0
+        return x_ev, target
 
 
 def _touchdown(new, pn: np.ndarray, s: float, x_ev: np.ndarray, phase: Phase, target: str, t_global: float,

@@ -154,17 +154,20 @@ def test_sidewalls_compiled():
         assert np.max(np.abs(comp[n] - dae[n])) < AMPLIFICATION * RTOL * 10
 
 
+def _f1_engine():
+    """The F1 case's compiled engine, its p, initial reduced state and no active events."""
+    sc = f1()
+    ph = sc.phases[0]
+    cm = engine.compiled(model_spec(sc, ph))
+    p = pack_params(cm, sc, ph, sc.shackle.theta, ph.duration)
+    return cm, p, cm.from_full(cm.init(ph.initial.phi, ph.initial.dphi, p)), np.full(cm.nind, np.inf)
+
+
 def test_dense_output_matches_step_ends():
     """Outputs between steps come from the 4th-order interpolant: they agree with a run
     that ends exactly at the output point to within the local error (~rtol)."""
-    sc = f1()
-    spec = model_spec(sc, sc.phases[0])
-    cm = engine.compiled(spec)
-    ph = sc.phases[0]
-    p = pack_params(cm, sc, ph, sc.shackle.theta, ph.duration)
-    xr0 = cm.from_full(cm.init(ph.initial.phi, ph.initial.dphi, p))
+    cm, p, xr0, off = _f1_engine()
     grid = np.linspace(0, 1, 41)[1:]
-    off = np.full(cm.nind, np.inf)
     rt = 1e-7
     r = cm.run(xr0, p, 0.0, 1.0, grid, off, rt, rt * 1e-2, 10000, 1.0)
     assert r["rc"] == 0 and r["x"].shape == (40, cm.nxr)
@@ -242,14 +245,8 @@ def test_source_digest_covers_the_driver():
 def test_shipped_model_runs_where_nothing_is_cached(tmp_path):
     """A pickled CModel carries its library: a process with an empty cache and no
     permission to build (the build function replaced) runs it and gets the same numbers."""
-    sc = f1()
-    spec = model_spec(sc, sc.phases[0])
-    cm = engine.compiled(spec)
-    ph = sc.phases[0]
-    p = pack_params(cm, sc, ph, sc.shackle.theta, ph.duration)
-    xr0 = cm.from_full(cm.init(ph.initial.phi, ph.initial.dphi, p))
+    cm, p, xr0, off = _f1_engine()
     grid = np.linspace(0, 1, 11)[1:]
-    off = np.full(cm.nind, np.inf)
     here = cm.run(xr0, p, 0.0, 1.0, grid, off, 1e-8, 1e-10, 10000, 1.0)["x"]
     code = ("import os, pickle, sys\n"
             f"os.environ['BXOPT_CACHE_DIR'] = {str(tmp_path)!r}\n"

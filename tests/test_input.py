@@ -88,3 +88,18 @@ def test_sf2b_at_vertical_is_refused():
                 phases=(Phase(kind="SF2b", duration=0.1, omega=8.0, initial=Initial(phi=PHI_F1)),))
     with pytest.raises(InputError, match="below vertical"):
         bxopt.simulate(s)
+
+
+def test_cli_formulation_override(tmp_path, capsys):
+    """--formulation overrides the scenario's solver.formulation; a bad value is one line
+    naming the field, exit 2."""
+    from bxopt import engine
+    from bxopt.cli import main
+
+    if engine.compiler() is not None:
+        assert main(["simulate", str(F1_TOML), "--out", str(tmp_path), "--no-plots", "--quiet",
+                     "--formulation", "compiled"]) == 0
+        assert "peak shackle force" in capsys.readouterr().out
+    assert main(["simulate", str(F1_TOML), "--out", str(tmp_path), "--formulation", "fast"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "solver.formulation" in err[0]

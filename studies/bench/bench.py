@@ -407,8 +407,10 @@ def _scenario_tol(c: Case, rtol: float) -> Scenario:
     return replace(c.scenario, solver=replace(c.scenario.solver, reltol=rtol, abstol=rtol * ATOL_FACTOR))
 
 
-def run_bx_simulate(c: Case, rtol: float) -> Out:
+def _run_simulate(c: Case, rtol: float, formulation: str) -> Out:
+    """The whole ``bxopt.simulate`` of a case with the given ``solver.formulation``."""
     sc = _scenario_tol(c, rtol)
+    sc = replace(sc, solver=replace(sc.solver, formulation=formulation))
     t0 = time.perf_counter()
     tr = bxopt.simulate(sc)
     wall = time.perf_counter() - t0
@@ -417,20 +419,16 @@ def run_bx_simulate(c: Case, rtol: float) -> Out:
     phi = np.column_stack([tr[f"phi{i}"] for i in range(1, 5)])
     nfev = sum(int(ph.stats.get("nfevals", 0)) for ph in tr.phases)
     return Out(phi, nfev, wall, extra={"nsteps": sum(int(ph.stats.get("nsteps", 0)) for ph in tr.phases)})
+
+
+def run_bx_simulate(c: Case, rtol: float) -> Out:
+    """The whole ``bxopt.simulate`` on the DAE (IDAS)."""
+    return _run_simulate(c, rtol, "dae")
 
 
 def run_cx_simulate(c: Case, rtol: float) -> Out:
     """The whole ``bxopt.simulate`` with ``solver.formulation = "compiled"``."""
-    sc = _scenario_tol(c, rtol)
-    sc = replace(sc, solver=replace(sc.solver, formulation="compiled"))
-    t0 = time.perf_counter()
-    tr = bxopt.simulate(sc)
-    wall = time.perf_counter() - t0
-    if len(tr.t) != len(c.t) or float(np.abs(tr.t - c.t).max()) > 1e-12:
-        raise RuntimeError(f"simulate() output grid differs from the bench's for {c.label}")
-    phi = np.column_stack([tr[f"phi{i}"] for i in range(1, 5)])
-    nfev = sum(int(ph.stats.get("nfevals", 0)) for ph in tr.phases)
-    return Out(phi, nfev, wall, extra={"nsteps": sum(int(ph.stats.get("nsteps", 0)) for ph in tr.phases)})
+    return _run_simulate(c, rtol, "compiled")
 
 
 def run_cx_run(c: Case, rtol: float) -> Out:
@@ -866,13 +864,7 @@ def hybrid_batch_scenarios(n: int, seed: int = BATCH_SEED, rtol: float = 1e-6) -
     the F1 batch: Table 4-2's SF-2b start angles leave the body only ~1 mm above the
     shackle, and longer legs put it inside (an invalid input: 45 of 200 birds at +-10 %,
     1 of 200 at +-3 %)."""
-    base = bxopt.load_scenario(HYBRID_TOML)
-    base = replace(base, solver=replace(base.solver, reltol=rtol, abstol=rtol * ATOL_FACTOR, formulation="compiled"))
-    rng = np.random.default_rng(seed)
-    fm = rng.uniform(0.9, 1.1, (n, 4))
-    fl = rng.uniform(0.98, 1.02, (n, 4))
-    return [replace(base, bird=replace(base.bird, m=tuple(np.asarray(base.bird.m) * fm[i]),
-                                       L=tuple(np.asarray(base.bird.L) * fl[i]), I=())) for i in range(n)]
+    return _perturbed(bxopt.load_scenario(HYBRID_TOML), n, seed, rtol, 0.02)
 
 
 def _warm_compiled(sc) -> None:
@@ -894,11 +886,16 @@ def _rss_mb() -> float:
 def f1_batch_scenarios(n: int, seed: int = BATCH_SEED, rtol: float = 1e-7) -> list[Scenario]:
     """The F1 free-chain case for n birds, masses and lengths x U(0.9, 1.1) (as the DAE
     batch), compiled formulation at ``rtol``."""
-    base = scenario_f1(F1_DURATION)
+    return _perturbed(scenario_f1(F1_DURATION), n, seed, rtol, 0.1)
+
+
+def _perturbed(base: Scenario, n: int, seed: int, rtol: float, dl: float) -> list[Scenario]:
+    """n copies of ``base`` on the compiled engine at ``rtol``, masses x U(0.9, 1.1),
+    lengths x U(1 - dl, 1 + dl), inertias recomputed."""
     base = replace(base, solver=replace(base.solver, reltol=rtol, abstol=rtol * ATOL_FACTOR, formulation="compiled"))
     rng = np.random.default_rng(seed)
     fm = rng.uniform(0.9, 1.1, (n, 4))
-    fl = rng.uniform(0.9, 1.1, (n, 4))
+    fl = rng.uniform(1 - dl, 1 + dl, (n, 4))
     return [replace(base, bird=replace(base.bird, m=tuple(np.asarray(base.bird.m) * fm[i]),
                                        L=tuple(np.asarray(base.bird.L) * fl[i]), I=())) for i in range(n)]
 

@@ -102,6 +102,7 @@ from scipy.linalg.lapack import dgesv, dposv
 
 from bxopt.params import Phase, Scenario
 from bxopt.reference import C5, SIGN, ReferenceModel, W
+from bxopt.reference import rk5_step as _ref_rk5_step
 
 ROOT = Path(__file__).resolve().parents[2]
 HYBRID_TOML = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
@@ -602,16 +603,9 @@ RK5_TIME_TOL = 1e-12
 
 def rk5_step(f, t: float, y: np.ndarray, hh: float, a1: np.ndarray | None = None) -> np.ndarray:
     """One step of length hh of ``bxopt.reference.rk5_thesis`` (Butcher's fifth-order
-    Runge-Kutta, thesis eq 3-21): the same stage formula, term for term, so the same floating
-    point result (``test_rk5_step_is_rk5_thesis``). ``a1`` = f(t, y) when already known."""
-    if a1 is None:
-        a1 = f(t, y)
-    a2 = f(t + hh / 4, y + hh * a1 / 4)
-    a3 = f(t + hh / 4, y + hh * a1 / 8 + hh * a2 / 8)
-    a4 = f(t + hh / 2, y - hh * a2 / 2 + hh * a3)
-    a5 = f(t + 3 * hh / 4, y + 3 * hh * a1 / 16 + 9 * hh * a4 / 16)
-    a6 = f(t + hh, y + hh * (-3 * a1 + 2 * a2 + 12 * a3 - 12 * a4 + 8 * a5) / 7)
-    return y + hh / 90 * (7 * a1 + 32 * a3 + 12 * a4 + 32 * a5 + 7 * a6)
+    Runge-Kutta, thesis eq 3-21): ``bxopt.reference.rk5_step``, the step rk5_thesis takes
+    (``test_rk5_step_is_rk5_thesis``). ``a1`` = f(t, y) when already known."""
+    return _ref_rk5_step(f, t, y, hh, a1)
 
 
 def rk5_lattice(grid: np.ndarray, h: float) -> tuple[np.ndarray, float]:
