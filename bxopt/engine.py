@@ -2,7 +2,8 @@
 Dormand-Prince 5(4) driver (``bxopt/csrc/dopri5.c``), compiled once and cached on disk.
 
 ``compiled(spec)`` returns a ``CModel``: the mode's integrator with event location
-(``run``), its channels (``chan``), the map to the DAE's state (``full``) and the DAE
+(``run``), its channels (``chan``), the map to the DAE's state (``full``), the touch-down
+map (``touchdown``) and the DAE
 model's impact/projection Functions (``mech``, ``init``), all C functions called through
 ctypes. It quacks like ``bxopt.lagrange.Model`` where ``bxopt.simulate`` needs it (names,
 spec, nq, events, mech, init), so the hybrid loop runs on either.
@@ -31,10 +32,10 @@ import numpy as np
 
 from .dynamics import ModelSpec
 
-#: Compiler flags (stated, measured): the hot unit (right-hand side, indicators, driver)
-#: at -O2; the cold one (channels, mech, init: per sample or per event) at -O1, which
-#: compiles in ~0.6x the time. -fno-math-errno lets gcc inline sqrt.
-HOT_FLAGS = ("-O2", "-fno-math-errno")
+#: Compiler flags (stated, measured in this session): -O1 for both units; -O2 ran the
+#: F1 case's integration in the same 0.334 ms and compiled ~10 % longer, -O0 halves the
+#: compile time but slows the channels ~3x. -fno-math-errno lets gcc inline sqrt.
+HOT_FLAGS = ("-O1", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
@@ -133,14 +134,16 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
     hot.append('#include "dopri5.c"')
     (work / "hot.c").write_text("\n\n".join(hot) + "\n")
     # ---- cold: per-sample and per-event functions
+    xr = ca.SX.sym("xr", nxr)
+    to_full = ca.Function("to_full", [xr, p, s], [red.full(xr, p, s)[0]])     # x only: z is not needed
     cg = ca.CodeGenerator("cold_gen.c", opts)
-    for f in (red.chan, red.full, mech, init):
+    for f in (red.chan, to_full, mech, init):
         cg.add(f)
     cg.generate(str(work) + os.sep)
     cold = ['#include "cold_gen.c"', _wrapper("chan_w", red.chan, ["x", "p", "s"], ["y"]),
             f"void bx_chan(int n, const double* X, const double* p, const double* S, double* Y) {{\n"
             f"    int i; for (i = 0; i < n; ++i) chan_w(X + (long)i * {nxr}, p, S + i, Y + (long)i * {nch});\n}}",
-            _wrapper("bx_full", red.full, ["xr", "p", "s"], ["x", "z"], static=False),
+            _wrapper("bx_full", to_full, ["xr", "p", "s"], ["x"], static=False),
             _wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False),
             _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False),
             f"#define NQ {nq}\n#define NC {m.nz - m.nq}", '#include "transition.c"']
@@ -152,27 +155,29 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
 
 
 def _build_all(specs: list[ModelSpec]) -> None:
-    """Generate and compile the libraries of ``specs`` (missing ones), the compiler jobs of
-    all of them at once (one per CPU), then link each and move it into the cache."""
+    """Generate and compile the libraries of ``specs``: each spec's compiler jobs start as
+    soon as its sources are written (so gcc runs while the next spec is generated), one
+    job per CPU at a time; then link each and move it into the cache."""
     cc = compiler()
     if cc is None:
         raise EngineUnavailable("solver.formulation 'compiled' needs a C compiler (cc or gcc on PATH, or $CC); "
                                 "use formulation 'dae'")
     csrc = str(Path(__file__).parent / "csrc")
     with tempfile.TemporaryDirectory(prefix="bxopt-build-") as tmp:
-        jobs, units = [], []
+        jobs = _Jobs(max(1, os.cpu_count() or 1))
+        units = []
         for k, spec in enumerate(specs):
             work = Path(tmp) / str(k)
             work.mkdir()
             meta = _generate(spec, work)
             units.append((spec, work, meta))
-            for name, flags in (("hot", HOT_FLAGS), ("cold", COLD_FLAGS)):
-                jobs.append([cc, *flags, "-fPIC", "-c", "-I", csrc, "-o", str(work / f"{name}.o"),
+            for name, flags in (("cold", COLD_FLAGS), ("hot", HOT_FLAGS)):
+                jobs.submit([cc, *flags, "-fPIC", "-c", "-I", csrc, "-o", str(work / f"{name}.o"),
                              str(work / f"{name}.c")])
-        _run_jobs(jobs)
-        links = [[cc, "-shared", "-o", str(work / "lib.so"), str(work / "hot.o"), str(work / "cold.o"), "-lm"]
-                 for _, work, _ in units]
-        _run_jobs(links)
+        jobs.wait()
+        for _, work, _ in units:
+            jobs.submit([cc, "-shared", "-o", str(work / "lib.so"), str(work / "hot.o"), str(work / "cold.o"), "-lm"])
+        jobs.wait()
         for spec, work, meta in units:
             path = _path(spec)
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -184,16 +189,38 @@ def _build_all(specs: list[ModelSpec]) -> None:
             os.replace(tmp_so, path)
 
 
-def _run_jobs(cmds: list[list[str]]) -> None:
-    """Run compiler commands, os.cpu_count() at a time; a failure raises EngineUnavailable."""
-    n = max(1, os.cpu_count() or 1)
-    for i in range(0, len(cmds), n):
-        procs = [(c, subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
-                 for c in cmds[i:i + n]]
-        for c, pr in procs:
-            _, err = pr.communicate()
-            if pr.returncode != 0:
-                raise EngineUnavailable(f"compiling the engine failed ({' '.join(c[-1:])}): {err.strip()[:400]}")
+class _Jobs:
+    """Compiler processes, at most n at a time; a failure raises EngineUnavailable."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.queue, self.running = n, [], []
+
+    def submit(self, cmd: list[str]) -> None:
+        self.queue.append(cmd)
+        self._pump()
+
+    def _pump(self) -> None:
+        for c, pr in list(self.running):
+            if pr.poll() is not None:
+                self.running.remove((c, pr))
+                self._check(c, pr)
+        while self.queue and len(self.running) < self.n:
+            c = self.queue.pop(0)
+            self.running.append((c, subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)))
+
+    def wait(self) -> None:
+        while self.queue or self.running:
+            if self.running:
+                c, pr = self.running.pop(0)
+                pr.wait()
+                self._check(c, pr)
+            self._pump()
+
+    @staticmethod
+    def _check(c: list[str], pr: subprocess.Popen) -> None:
+        _, err = pr.communicate()
+        if pr.returncode != 0:
+            raise EngineUnavailable(f"compiling the engine failed ({c[-1]}): {err.strip()[:400]}")
 
 
 class CModel:
@@ -220,7 +247,7 @@ class CModel:
                                ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_double,
                                ctypes.c_double, _D, _D, _I, _L, _D]
         lib.bx_chan.argtypes = [ctypes.c_int, _D, _D, _D, _D]
-        lib.bx_full.argtypes = [_D, _D, _D, _D, _D]
+        lib.bx_full.argtypes = [_D, _D, _D, _D]
         lib.bx_ind.argtypes = [_D, _D, _D, _D]
         lib.bx_mech.argtypes = [_D] * 10
         lib.bx_init.argtypes = [_D] * 4
@@ -288,12 +315,12 @@ class CModel:
         w = np.zeros(2) if W is None else np.asarray(W, dtype=float).ravel()
         return np.concatenate([x[idx], x[nq:][idx], w])
 
-    def full(self, xr, p, s) -> tuple[np.ndarray, np.ndarray]:
-        """(x, z) of the DAE model at the reduced state xr."""
+    def full(self, xr, p, s) -> np.ndarray:
+        """The DAE model's state x = [q, v] at the reduced state xr (on its manifold)."""
         xr, p = _arr(xr), _arr(p)
-        x, z = np.empty(self.nx), np.empty(self.nz)
-        self._lib.bx_full(_p(xr), _p(p), _p(np.array([float(s)])), _p(x), _p(z))
-        return x, z
+        x = np.empty(self.nx)
+        self._lib.bx_full(_p(xr), _p(p), _p(np.array([float(s)])), _p(x))
+        return x
 
     def indicators(self, xr, p, s) -> np.ndarray:
         """The mode's event indicators at xr."""

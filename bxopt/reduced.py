@@ -188,7 +188,7 @@ def build_reduced(spec: ModelSpec) -> Reduced:
     rows = ca.vertcat(*[rows[i] for i in dep])
     Ab = ca.jacobian(rows, lam_b)
     bb = ca.substitute(rows, lam_b, ca.SX.zeros(N_BASE))
-    lam_b_sol = ca.solve(Ab, -bb)
+    lam_b_sol = ca.solve(Ab, -bb)          # constant in the side plane: CasADi folds it
     z = ca.vertcat(a_sol, lam_b_sol, lam_sol)
     # ---- outputs through the DAE model's own Functions
     y = model.out(xf, z, P.vec, s, W)

@@ -511,7 +511,7 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
             X = np.vstack([X, r["x_event"][None, :]])
         Y = np.ascontiguousarray(cm.chan(X, p, S).T)
         ch = dict(zip(cm.channel_names, Y))
-        x_end, _ = cm.full(X[-1], p, S[-1])
+        x_end = cm.full(X[-1], p, S[-1])
         stats = dict(r["stats"], formulation="compiled")
         if r["rc"] < 0:
             segs.append(_Segment(mode, T_end * S, ch, x_end, dict(stats, error=r["message"]), book.pending_loss, Y))
