@@ -39,7 +39,7 @@ HOT_FLAGS = ("-O1", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
-            "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c")
+            "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c", "csrc/hybrid.c")
 _RC = {0: "ok", 1: "event", -1: "too many steps", -2: "step size below 1e-14 (the equations may be stiff or "
        "singular here)", -3: "the right-hand side is not finite"}
 
@@ -264,6 +264,10 @@ class CModel:
     def nx(self) -> int:
         return 2 * self.nq
 
+    def _fn(self, name: str) -> int:
+        """Address of one of the library's C functions (for the compiled phase loop)."""
+        return ctypes.cast(getattr(self._lib, name), ctypes.c_void_p).value
+
     def index(self, name: str) -> int:
         """Position of parameter ``name`` in p."""
         return self.names.index(name)
@@ -435,6 +439,11 @@ class _Util:
         self._lib = lib = ctypes.CDLL(str(path))
         lib.bx_linrec2.restype = None
         lib.bx_linrec2.argtypes = [ctypes.c_int] + [_D] * 6 + [ctypes.c_double, ctypes.c_double, _D, _D]
+        lib.bx_phase.restype = ctypes.c_int
+        lib.bx_phase.argtypes = ([_D, ctypes.c_int, _D, ctypes.c_double, ctypes.c_int, _D, ctypes.c_double,
+                                  ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_int, ctypes.c_double,
+                                  ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int]
+                                 + [_D] * 16)
 
     def linrec2(self, a11, a12, a21, a22, u0, u1, g0: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
         """x_{i+1} = A_i x_i + u_i for the 2-state x = (g, v); returns g, v at i = 0..n."""
@@ -447,8 +456,9 @@ class _Util:
 
 @lru_cache(maxsize=1)
 def util() -> _Util | None:
-    """The compiled utilities (built once into the cache), or None without a C compiler
-    (callers then use their Python loops)."""
+    """The compiled utilities and the phase loop (``csrc/util.c``, ``csrc/hybrid.c``;
+    built once into the cache), or None without a C compiler (callers then use their
+    Python loops)."""
     path = cache_dir() / f"bx-util-{_source_digest()[:24]}.so"
     if not path.exists():
         cc = compiler()
@@ -456,9 +466,100 @@ def util() -> _Util | None:
             return None
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp.so")
-        src = Path(__file__).parent / "csrc" / "util.c"
-        r = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-o", str(tmp), str(src)], capture_output=True, text=True)
+        csrc = Path(__file__).parent / "csrc"
+        r = subprocess.run([cc, *HOT_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"),
+                            str(csrc / "hybrid.c"), "-lm"], capture_output=True, text=True)
         if r.returncode != 0:
             return None
         os.replace(tmp, path)
     return _Util(path)
+
+
+#: Sizes fixed in csrc/hybrid.c.
+_MAXX, _MAXC, _MAXI = 32, 16, 4
+_EVD = 1 + 3 * _MAXX + _MAXC + 4
+
+
+class _Mode(ctypes.Structure):
+    _fields_ = [("run", ctypes.c_void_p), ("chan", ctypes.c_void_p), ("full", ctypes.c_void_p),
+                ("touchdown", ctypes.c_void_p), ("p", ctypes.c_void_p),
+                ("nxr", ctypes.c_int), ("nch", ctypes.c_int), ("nq", ctypes.c_int), ("nc", ctypes.c_int),
+                ("nind", ctypes.c_int), ("nidx", ctypes.c_int), ("i_gap", ctypes.c_int),
+                ("idx", ctypes.c_int * 8), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI)]
+
+
+#: bx_phase's failure codes beyond bx_run's.
+_PHASE_RC = {-10: "too many events in one phase", -11: "the flattening projection did not converge",
+             -12: "the impact's KKT matrix is singular"}
+
+
+_TABLES: dict = {}
+
+
+def _mode_table(models: tuple) -> ctypes.Array:
+    """The C table of a phase's modes (function addresses, sizes, events), built once."""
+    key = tuple(id(m) for m in models)
+    if key in _TABLES:
+        return _TABLES[key][1]
+    arr = (_Mode * len(models))()
+    names = [m.spec.mode for m in models]
+    for md, cm in zip(arr, models):
+        md.run, md.chan = cm._fn("bx_run"), cm._fn("bx_chan")
+        md.full, md.touchdown = cm._fn("bx_full"), cm._fn("bx_touchdown")
+        md.nxr, md.nch, md.nq, md.nc, md.nind, md.nidx = cm.nxr, cm.nch, cm.nq, cm.nc, cm.nind, len(cm.idx)
+        md.i_gap = cm.channel_names.index("gap")
+        for i, q in enumerate(cm.idx):
+            md.idx[i] = q
+        for i, (kind, target) in enumerate(cm.events):
+            md.ev_kind[i] = 0 if kind == "touchdown" else 1
+            md.ev_target[i] = names.index(target) if target in names else -1
+    _TABLES[key] = (models, arr)             # the models are kept alive with their ids
+    return arr
+
+
+def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: float, s_grid: np.ndarray, rtol: float,
+              atol: float, max_steps: int, s_tol: float, max_contacts: int, min_dwell: float, proj_tol: float,
+              proj_maxit: int) -> dict:
+    """One phase of a hybrid run on the compiled phase loop (``csrc/hybrid.c``): the modes'
+    integrators, channels and touch-down maps called from C, no Python per segment.
+    ``models`` are the phase's modes in ``phase_modes`` order, ``ps`` their parameter
+    vectors (t_off = 0, T = the phase's duration), s_grid the normalized output grid.
+    Returns the samples (S, Y by rows), the segments, the events and the end state."""
+    lib = util()
+    if lib is None:
+        raise EngineUnavailable("the compiled phase loop needs a C compiler")
+    arr = _mode_table(tuple(models))
+    keep = [_arr(p) for p in ps]
+    for md, pa in zip(arr, keep):
+        md.p = _p(pa)
+    nch = models[0].nch
+    s_grid = _arr(s_grid)
+    max_seg = 2 * max_contacts + 4
+    max_ev = 2 * max_contacts + 4
+    max_rows = s_grid.size + 2 * max_seg + 2
+    work = np.empty(max_rows * _MAXX)
+    S, Y = np.empty(max_rows), np.empty((max_rows, nch))
+    seg_start = np.empty(max_seg + 1, dtype=np.intc)
+    seg_mode = np.empty(max_seg, dtype=np.intc)
+    seg_loss = np.empty(max_seg)
+    seg_stats = np.empty(4 * max_seg, dtype=np.int_)
+    ev_kind, ev_from, ev_to = (np.empty(max_ev, dtype=np.intc) for _ in range(3))
+    ev_s, ev_data = np.empty(max_ev), np.empty((max_ev, _EVD))
+    counts = np.zeros(3, dtype=np.intc)
+    x_end = np.empty(_MAXX)
+    mode_end = ctypes.c_int(0)
+    s_fail = ctypes.c_double(0.0)
+    x0 = _arr(x0)
+    rc = lib._lib.bx_phase(ctypes.addressof(arr), mode0, _p(x0), s_tol, s_grid.size, _p(s_grid), rtol, atol,
+                           int(max_steps), T, int(max_contacts), min_dwell, proj_tol, int(proj_maxit), max_rows,
+                           max_seg, max_ev, nch, _p(work), _p(S), _p(Y), _p(seg_start), _p(seg_mode), _p(seg_loss),
+                           _p(seg_stats), _p(ev_kind), _p(ev_from), _p(ev_to), _p(ev_s), _p(ev_data), _p(counts),
+                           _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
+    nr, ns, ne = (int(c) for c in counts)
+    m_end = models[mode_end.value]
+    return {"rc": rc, "message": _PHASE_RC.get(rc, _RC.get(rc, f"code {rc}")), "S": S[:nr], "Y": Y[:nr],
+            "seg_start": seg_start[:ns + 1].copy(), "seg_mode": seg_mode[:ns].copy(), "seg_loss": seg_loss[:ns].copy(),
+            "seg_stats": seg_stats[:4 * ns].reshape(ns, 4).copy(), "ev_kind": ev_kind[:ne].copy(),
+            "ev_from": ev_from[:ne].copy(), "ev_to": ev_to[:ne].copy(), "ev_s": ev_s[:ne].copy(),
+            "ev_data": ev_data[:ne].copy(), "x_end": x_end[:m_end.nx].copy(), "mode_end": mode_end.value,
+            "s_fail": s_fail.value}

@@ -479,58 +479,64 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
                         plan: tuple[float, float] | None = None) -> tuple[list[_Segment], str]:
     """``_run_phase`` on the compiled engine (``solver.formulation = "compiled"``).
 
-    One parameter vector covers the whole phase (t_off = 0, T = the phase's duration);
-    each segment between events is one call of the mode's compiled integrator from the
-    segment's start s to 1, which returns at the first event located on its dense output
-    (the same indicators, dwell and Zeno rules as the DAE path), so no step is taken in
-    Python. Transitions (flattening, plastic impact) are the DAE path's, on the DAE
-    model's mech Function compiled into the same library."""
+    One parameter vector per mode covers the whole phase (t_off = 0, T = the phase's
+    duration). The whole loop over segments runs in C (``bxopt/csrc/hybrid.c``): each
+    segment is one call of the mode's compiled integrator from the segment's start to the
+    phase's end, which returns at the first event located on its dense output (the same
+    indicators, dwell and Zeno rules as the DAE path), then its channels and the event's
+    transition (flattening and plastic impact on the DAE model's mech, compiled). Python
+    only unpacks the samples and writes the event records."""
+    from .engine import EngineUnavailable, run_phase
+
     sol = scenario.solver
-    s_grid = output_grid(T_end, sol.output_dt)
     modes = phase_modes(phase)
-    contact = phase.contact
+    cms = [_compiled(model_spec(scenario, phase, m)) for m in modes]
+    packed: dict = {}
+    for cm in cms:              # the modes of a plane share their parameter names
+        if cm.names not in packed:
+            packed[cm.names] = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
+    ps = [packed[cm.names] for cm in cms]
+    try:
+        r = run_phase(cms, ps, modes.index(mode), x0, T_end, output_grid(T_end, sol.output_dt), sol.reltol, sol.abstol,
+                      sol.max_steps, EVENT_T_TOL / T_end, phase.contact.max_contacts, phase.contact.min_dwell,
+                      PROJECTION_TOL, PROJECTION_MAXIT)
+    except EngineUnavailable as e:
+        raise InputError("solver.formulation", str(e)) from None
+    names = cms[0].channel_names
+    S, Y = r["S"], r["Y"]
     segs: list[_Segment] = []
-    s_cur, x = 0.0, x0
-    book = _Book(phase, t_global0)
-    s_tol = EVENT_T_TOL / T_end
-    while True:
-        cm = _compiled(model_spec(scenario, phase, mode))
-        later = s_grid[s_grid > s_cur + s_tol]
-        if later.size == 0:
-            break
-        p = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
-        active = np.array([math.inf if target not in modes
-                           else (math.inf if book.n_touch >= contact.max_contacts else book.release_after / T_end)
-                           if kind == "release" else 0.0 for kind, target in cm.events])
-        xr = cm.from_full(x)
-        r = cm.run(xr, p, s_cur, 1.0, later, active, sol.reltol, sol.abstol, sol.max_steps, 1.0, 0.0, s_tol)
-        S = np.concatenate([[s_cur], later[:r["x"].shape[0]]])
-        X = np.vstack([xr[None, :], r["x"]])
-        if r["rc"] == 1:
-            S = np.append(S, r["s_event"])
-            X = np.vstack([X, r["x_event"][None, :]])
-        Y = np.ascontiguousarray(cm.chan(X, p, S).T)
-        ch = dict(zip(cm.channel_names, Y))
-        x_end = cm.full(X[-1], p, S[-1])
-        stats = dict(r["stats"], formulation="compiled")
-        if r["rc"] < 0:
-            segs.append(_Segment(mode, T_end * S, ch, x_end, dict(stats, error=r["message"]), book.pending_loss, Y))
-            t_fail = t_global0 + T_end * r["s_event"]
-            raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"], mode)
-        segs.append(_Segment(mode, T_end * S, ch, x_end, stats, book.pending_loss, Y))
-        if r["rc"] == 0:
-            break
-        s_ev = r["s_event"]
-        kind, target = cm.events[r["i_event"]]
-        t_ev = T_end * s_ev
-        def touch_model(target=target, s_ev=s_ev):
-            new = _compiled(model_spec(scenario, phase, target))
-            return new, pack_params(new, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan), s_ev
-
-        x, mode = book.transition(kind, target, x_end, t_ev, float(ch["gap"][-1]), touch_model, events)
-        s_cur = s_ev
-    return segs, mode
-
+    ns = len(r["seg_mode"])
+    for k in range(ns):
+        a, b = int(r["seg_start"][k]), int(r["seg_start"][k + 1])
+        Yk = np.ascontiguousarray(Y[a:b].T)
+        stats = {"nsteps": int(r["seg_stats"][k, 0]), "netfails": int(r["seg_stats"][k, 1]),
+                 "nfevals": int(r["seg_stats"][k, 2]), "nind": int(r["seg_stats"][k, 3]), "formulation": "compiled"}
+        if k == ns - 1 and r["rc"] < 0:
+            stats["error"] = r["message"]
+        segs.append(_Segment(modes[int(r["seg_mode"][k])], T_end * S[a:b], dict(zip(names, Yk)), r["x_end"], stats,
+                             float(r["seg_loss"][k]), Yk))
+    for kind, fr, to, s_ev, d in zip(r["ev_kind"], r["ev_from"], r["ev_to"], r["ev_s"], r["ev_data"]):
+        tg = t_global0 + T_end * float(s_ev)
+        if kind == 2:
+            events.append(_zeno_record(phase, tg, phase.contact.max_contacts))
+        elif kind == 1:
+            events.append(_release_record(phase, modes[int(to)], tg))
+        else:
+            new = cms[int(to)]
+            nx = new.nx
+            mx, mc = 32, 16                                     # the record layout of hybrid.c
+            x_ev, xf, xp = d[1:1 + nx], d[1 + mx:1 + mx + nx], d[1 + 2 * mx:1 + 2 * mx + nx]
+            lam = d[1 + 3 * mx:1 + 3 * mx + new.nc]
+            tv = d[1 + 3 * mx + mc:1 + 3 * mx + mc + 4]
+            if r["rc"] in (-11, -12) and s_ev == r["ev_s"][-1] and fr == r["ev_from"][-1]:
+                break                                           # the failed transition: no record
+            events.append(_touchdown_record(new, x_ev, xf, xp, lam, (tv[0], tv[1]), (tv[2], tv[3]), phase,
+                                            modes[int(to)], tg, float(d[0])))
+    if r["rc"] < 0:
+        t_fail = t_global0 + T_end * r["s_fail"]
+        raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"],
+                            modes[int(r["seg_mode"][-1])])
+    return segs, modes[r["mode_end"]]
 
 @dataclass
 class _Book:
@@ -568,13 +574,21 @@ def _touchdown(new, pn: np.ndarray, s: float, x_ev: np.ndarray, phase: Phase, ta
                gap_ev: float) -> tuple[np.ndarray, dict]:
     """Flatten onto the new mode's constraints and apply the plastic impact at state x_ev
     (normalized time s of ``pn``). Returns the post-impact state and the event record."""
+    xf, xp, Lam, pre, post = flatten_and_impact(new, x_ev, pn, s)
+    return xp, _touchdown_record(new, x_ev, xf, xp, Lam, pre, post, phase, target, t_global, gap_ev)
+
+
+def _touchdown_record(new, x_ev, xf, xp, Lam, pre, post, phase: Phase, target: str, t_global: float,
+                      gap_ev: float) -> dict:
+    """The touch-down's event record from the states before, flattened and after (full
+    DAE states), the impulses and (T, V) before and after."""
     contact = phase.contact
-    xf, xp, Lam, (Tm, Vm), (Tp, Vp) = flatten_and_impact(new, x_ev, pn, s)
+    (Tm, Vm), (Tp, Vp) = (float(pre[0]), float(pre[1])), (float(post[0]), float(post[1]))
     nq = new.nq
     ni, mi = new.normal_index, new.moment_index
     imp_n = float(Lam[ni]) if ni is not None else 0.0
     io = kin.PHIE_IDX if new.spec.plane == "XY" else IDX_BE     # the body orientation in q
-    return xp, {
+    return {
         "kind": "touchdown", "phase": phase.name, "mode": target, "t": t_global,
         "gap_at_event_m": gap_ev,
         "centre_before_m": [float(x_ev[2]), float(x_ev[3])],

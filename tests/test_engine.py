@@ -260,3 +260,17 @@ def test_shipped_model_runs_where_nothing_is_cached(tmp_path):
                        capture_output=True, check=True)
     assert np.array_equal(pickle.loads(r.stdout), here)
     assert list(tmp_path.glob("bx-*.so"))
+
+
+def test_zeno_guard_compiled():
+    """max_contacts = 1 in the lift-and-land case: the DAE path's records (a touch-down,
+    the guard, no release) from the compiled phase loop too, at the same time."""
+    sc = lift_and_land()
+    sc = replace(sc, phases=(replace(sc.phases[0], contact=replace(sc.phases[0].contact, max_contacts=1)),))
+    dae = bxopt.simulate(_tol(sc, 1e-10, "dae"))
+    comp = bxopt.simulate(_tol(sc, RTOL, "compiled"))
+    kinds = [e["kind"] for e in comp.events]
+    assert kinds == [e["kind"] for e in dae.events] == ["touchdown", "zeno_guard"]
+    assert abs(comp.events[0]["t"] - dae.events[0]["t"]) < 1e-7
+    for k in ("impulse_normal_Ns", "kinetic_energy_lost_J", "flattening_rotation_rad"):
+        assert abs(comp.events[0][k] - dae.events[0][k]) < 1e-5 * max(1.0, abs(dae.events[0][k])), k
