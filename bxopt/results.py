@@ -170,10 +170,16 @@ def concat(parts: list[Trajectory]) -> Trajectory:
     if len(parts) == 1:
         return parts[0]
     first = parts[0]
+    names = list(first.channels)
+    if all(list(p.channels) == names for p in parts):      # one stacked copy, channels as its rows
+        M = np.hstack([np.array([p.channels[n] for n in names], dtype=float) for p in parts])
+        channels = dict(zip(names, M))
+    else:
+        channels = {n: np.concatenate([p.channels[n] for p in parts]) for n in names}
     return Trajectory(
         t=np.concatenate([p.t for p in parts]),
         phase=np.concatenate([p.phase for p in parts]),
-        channels={n: np.concatenate([p.channels[n] for p in parts]) for n in first.channels},
+        channels=channels,
         units=first.units,
         phases=[ph for p in parts for ph in p.phases],
         status=parts[-1].status, message=parts[-1].message, scenario=first.scenario,
