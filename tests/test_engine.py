@@ -274,3 +274,19 @@ def test_zeno_guard_compiled():
     assert abs(comp.events[0]["t"] - dae.events[0]["t"]) < 1e-7
     for k in ("impulse_normal_Ns", "kinetic_energy_lost_J", "flattening_rotation_rad"):
         assert abs(comp.events[0][k] - dae.events[0][k]) < 1e-5 * max(1.0, abs(dae.events[0][k])), k
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "studies" / "scenarios").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_scenario_file_agrees(path):
+    """Every shipped scenario on both formulations at its own tolerances: the same samples
+    and contact events (times within 1e-6 s), angles within the derived bound."""
+    sc = load_scenario(path)
+    dae = bxopt.simulate(replace(sc, solver=replace(sc.solver, formulation="dae")))
+    comp = bxopt.simulate(replace(sc, solver=replace(sc.solver, formulation="compiled")))
+    ev_d, ev_c = _contact_events(dae), _contact_events(comp)
+    assert [e[:2] for e in ev_c] == [e[:2] for e in ev_d]
+    assert all(abs(a[2] - b[2]) < 1e-6 for a, b in zip(ev_c, ev_d))
+    assert len(comp.t) == len(dae.t)
+    bound = AMPLIFICATION * max(sc.solver.reltol, 1e-9) * max(1.0, max(np.max(np.abs(dae[n])) for n in ANGLES))
+    for n in ANGLES:
+        assert np.max(np.abs(comp[n] - dae[n])) < bound, n
