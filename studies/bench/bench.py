@@ -1063,7 +1063,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
             rows.append(row)
 
     print("  hybrid three-function run ...")
-    hyb = hybrid(rounds, quick)
+    hyb = hybrid(rounds if quick else 3 * rounds, quick)     # a short case: more rounds for its median
     # ---- build times and batch
     f1 = next(c for c in cases if c.key == "f1")
     rt_f1 = picked[("f1", "bx_int")]["setting"]
@@ -1175,7 +1175,8 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
            f"samples (events {', '.join(hyb['peer_events'])}). A row meets the target when its error is <= "
            f"{TARGET:g} rad and its contact events are the reference's. rhs evals: the engine's right-hand side "
            f"(compiled row), IDAS residuals (DAE row), the peer's rhs calls (scipy's finite-difference Jacobians "
-           f"included) for the others. Scans (setting: max err):", ""]
+           f"included) for the others. Its rows' times: median of {len(hyb['rows'][0]['ms_all'])} interleaved "
+           f"rounds. Scans (setting: max err):", ""]
     for r in hyb["rows"]:
         if r["scan"]:
             md.append(f"- {r['method']}: " + ", ".join(f"{x['setting']:.2g}: {_fmt_e(x['err_max'])}"
