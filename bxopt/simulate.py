@@ -450,6 +450,17 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                 t_ev = min(max(book.release_after, tt[k0]), tt[k_ev])
                 pe0 = with_interval(model, p, tt[k0], t_ev - tt[k0])
                 x_ev = _advance(model, pe0, res["x"][k0], t_ev - tt[k0], sol)
+            elif kind == "release" and tt[k0] < book.release_after < tt[k_ev]:
+                # the dwell ends inside the bracket: the indicator counts from its end on
+                t_d = book.release_after
+                pd = with_interval(model, p, tt[k0], t_d - tt[k0])
+                x_d = _advance(model, pd, res["x"][k0], t_d - tt[k0], sol)
+                f_d = _indicator(model, i_ev, x_d, pd, 1.0)
+                if f_d < 0:
+                    t_ev, x_ev = t_d, x_d
+                else:
+                    t_ev, x_ev = _refine(model, i_ev, p, x_d, t_d, tt[k_ev], f_d, float(E[i_ev, k_ev]), sol,
+                                         fallback=(x, t_cur))
             else:
                 t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
                                      float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))

@@ -215,3 +215,23 @@ def test_release_during_dwell_waits_for_the_dwell():
         td = next(e for e in tr.events if e["kind"] == "touchdown")
         rel = next(e for e in tr.events if e["kind"] == "release")
         assert rel["t"] >= td["t"] + s.phases[0].contact.min_dwell - 1e-12
+
+
+@pytest.mark.parametrize("formulation", ["dae", "compiled"])
+def test_release_waits_for_the_dwell_inside_an_output_interval(formulation):
+    """The normal force crosses zero 0.3 ms before the dwell ends, both inside one 1 ms
+    output interval: the release is due at the dwell's end (it released at the crossing,
+    before the dwell was over, when the DAE path refined the unmasked root)."""
+    from bxopt import engine
+
+    if formulation == "compiled" and engine.compiler() is None:
+        pytest.skip("no C compiler")
+    sc = lift_and_land()
+    free = bxopt.simulate(sc)
+    td, rel = (e["t"] for e in free.events[:2])
+    dwell = rel - td + 3e-4
+    sc = replace(sc, phases=(replace(sc.phases[0], contact=replace(sc.phases[0].contact, min_dwell=dwell)),),
+                 solver=replace(sc.solver, formulation=formulation))
+    ev = [e for e in bxopt.simulate(sc).events if e["kind"] in ("touchdown", "release")]
+    assert [e["kind"] for e in ev[:2]] == ["touchdown", "release"]
+    assert abs(ev[1]["t"] - (ev[0]["t"] + dwell)) < 1e-9
