@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -151,6 +152,19 @@ def _expm(A: np.ndarray) -> np.ndarray:
     return E
 
 
+@lru_cache(maxsize=64)
+def _transition(kJ: float, bJ: float, steps: tuple[float, ...]) -> np.ndarray:
+    """exp(M h) for each step h of the head's augmented system [gamma, gamma', beta, beta']
+    with the input beta linear in between (read-only: shared by the cache)."""
+    M = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [-kJ, -bJ, kJ, bJ],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [0.0, 0.0, 0.0, 0.0]])
+    out = _expm(M[None, :, :] * np.asarray(steps)[:, None, None])
+    out.flags.writeable = False
+    return out
+
+
 def _check_series(t, beta_e) -> tuple[np.ndarray, np.ndarray]:
     return check_series(t, beta_e, "beta_e", min_n=2)
 
@@ -172,15 +186,11 @@ def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float |
     g0 = bb[0] if gamma0 is None else check_range("gamma0", gamma0)
     v0 = slope[0] if dgamma0 is None else check_range("dgamma0", dgamma0)
     kJ, bJ = neck.k / neck.J, neck.b / neck.J
-    M = np.array([[0.0, 1.0, 0.0, 0.0],
-                  [-kJ, -bJ, kJ, bJ],
-                  [0.0, 0.0, 0.0, 1.0],
-                  [0.0, 0.0, 0.0, 0.0]])
     # one transition matrix per distinct step (steps equal to 1e-12 relative share one:
-    # a uniform grid's steps differ in their last bits; the error is ~1e-12 of Phi - I)
+    # a uniform grid's steps differ in their last bits; the error is ~1e-12 of Phi - I);
+    # the matrices of a step set are cached (a batch reuses its output grid)
     hu, inv = np.unique(np.round(h / h.max(), 12), return_inverse=True)
-    hu = hu * h.max()
-    Phi = _expm(M[None, :, :] * hu[:, None, None])[inv]          # (N-1, 4, 4)
+    Phi = _transition(kJ, bJ, tuple((hu * h.max()).tolist()))[inv]          # (N-1, 4, 4)
     u = np.einsum("nij,nj->ni", Phi[:, :2, 2:], np.stack([bb[:-1], slope], axis=1))
     from .engine import util
 
