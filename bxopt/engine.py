@@ -3,10 +3,12 @@ Dormand-Prince 5(4) driver (``bxopt/csrc/dopri5.c``), compiled once and cached o
 
 ``compiled(spec)`` returns a ``CModel``: the mode's integrator with event location
 (``run``), its channels (``chan``), the map to the DAE's state (``full``), the touch-down
-map (``touchdown``) and the DAE
-model's impact/projection Functions (``mech``, ``init``), all C functions called through
-ctypes. It quacks like ``bxopt.lagrange.Model`` where ``bxopt.simulate`` needs it (names,
-spec, nq, events, mech, init), so the hybrid loop runs on either.
+map (``touchdown``, ``csrc/transition.c``) and the DAE model's ``mech`` and ``init``, all C
+functions called through ctypes. It quacks like ``bxopt.lagrange.Model`` where
+``bxopt.simulate`` needs it (names, spec, nq, events, mech, init). ``run_phase`` runs a
+whole phase over its modes in one C call (``csrc/hybrid.c``, in the small ``util()``
+library with the head recurrence of ``csrc/util.c``), calling the modes' functions by
+pointer.
 
 Cache (stated): one shared library per ModelSpec under ``$BXOPT_CACHE_DIR`` (default
 ``~/.cache/bxopt``), named by a SHA-256 of the spec, the source of every module that
