@@ -160,10 +160,19 @@ def _build_all(specs: list[ModelSpec]) -> None:
     """Generate and compile the libraries of ``specs``: each spec's compiler jobs start as
     soon as its sources are written (so gcc runs while the next spec is generated), one
     job per CPU at a time; then link each and move it into the cache."""
+    try:
+        _build_all_in(specs)
+    except OSError as e:
+        raise EngineUnavailable(f"cannot write the engine's cache in {cache_dir()} ({e.strerror or e}); "
+                                "set BXOPT_CACHE_DIR to a writable directory") from None
+
+
+def _build_all_in(specs: list[ModelSpec]) -> None:
     cc = compiler()
     if cc is None:
         raise EngineUnavailable("solver.formulation 'compiled' needs a C compiler (cc or gcc on PATH, or $CC); "
                                 "use formulation 'dae'")
+    cache_dir().mkdir(parents=True, exist_ok=True)      # before any work: an unwritable cache fails fast
     csrc = str(Path(__file__).parent / "csrc")
     with tempfile.TemporaryDirectory(prefix="bxopt-build-") as tmp:
         jobs = _Jobs(max(1, os.cpu_count() or 1))
@@ -466,7 +475,10 @@ def util() -> _Util | None:
         cc = compiler()
         if cc is None:
             return None
-        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            return None
         tmp = path.with_suffix(f".{os.getpid()}.tmp.so")
         csrc = Path(__file__).parent / "csrc"
         r = subprocess.run([cc, *HOT_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"),

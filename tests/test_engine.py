@@ -290,3 +290,19 @@ def test_every_scenario_file_agrees(path):
     bound = AMPLIFICATION * max(sc.solver.reltol, 1e-9) * max(1.0, max(np.max(np.abs(dae[n])) for n in ANGLES))
     for n in ANGLES:
         assert np.max(np.abs(comp[n] - dae[n])) < bound, n
+
+
+def test_unwritable_cache_is_a_clear_input_error(monkeypatch, tmp_path):
+    """A cache directory that cannot be created: one line naming solver.formulation and
+    BXOPT_CACHE_DIR, no traceback."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("BXOPT_CACHE_DIR", str(blocker / "cache"))
+    engine.compiled.cache_clear()
+    try:
+        with pytest.raises(InputError) as e:
+            bxopt.simulate(_tol(f1(), 1e-6, "compiled"))
+        assert "solver.formulation" in str(e.value) and "BXOPT_CACHE_DIR" in str(e.value)
+        assert "\n" not in str(e.value)
+    finally:
+        engine.compiled.cache_clear()
