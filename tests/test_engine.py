@@ -306,3 +306,25 @@ def test_unwritable_cache_is_a_clear_input_error(monkeypatch, tmp_path):
         assert "\n" not in str(e.value)
     finally:
         engine.compiled.cache_clear()
+
+
+def test_compiled_touchdown_map_equals_the_numpy_one():
+    """csrc/transition.c (projection + plastic impact) against bxopt.simulate's numpy
+    project/impact on the same compiled mech function, at a pre-touch-down state off the
+    sliding constraints: equal to round-off (1e-12)."""
+    from bxopt.simulate import PROJECTION_MAXIT, PROJECTION_TOL, impact, project
+
+    sc = f1_rigid()
+    ph = sc.phases[0]
+    free = engine.compiled(model_spec(sc, ph, "free"))
+    slide = engine.compiled(model_spec(sc, ph, "slide"))
+    p = pack_params(slide, sc, ph, sc.shackle.theta, ph.duration)
+    x0 = free.init(ph.initial.phi, ph.initial.dphi, p)
+    x0[slide.nq:] += 0.05                                  # some velocity to be mapped
+    xf, xp, lam, pre, post = slide.touchdown(x0, p, 0.3, PROJECTION_TOL, PROJECTION_MAXIT)
+    xf_np = project(slide, x0, p, 0.3)
+    xp_np, lam_np = impact(slide, xf_np, p, 0.3)
+    assert np.max(np.abs(xf - xf_np)) < 1e-12 and np.max(np.abs(xp - xp_np)) < 1e-12
+    assert np.max(np.abs(lam - lam_np)) < 1e-12 * max(1.0, np.max(np.abs(lam_np)))
+    C = slide.mech(xp, p, 0.3)[2]
+    assert np.max(np.abs(C)) < 1e-12 and pre[0] > post[0]
