@@ -538,7 +538,8 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     integrators, channels and touch-down maps called from C, no Python per segment.
     ``models`` are the phase's modes in ``phase_modes`` order, ``ps`` their parameter
     vectors (t_off = 0, T = the phase's duration), s_grid the normalized output grid.
-    Returns the samples (S, Y by rows), the segments, the events and the end state."""
+    Returns the samples (S; Y, channels x samples), the segments, the events and the end
+    state."""
     lib = util()
     if lib is None:
         raise EngineUnavailable("the compiled phase loop needs a C compiler")
@@ -571,7 +572,8 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
                            _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
     nr, ns, ne = (int(c) for c in counts)
     m_end = models[mode_end.value]
-    return {"rc": rc, "message": _PHASE_RC.get(rc, _RC.get(rc, f"code {rc}")), "S": S[:nr], "Y": Y[:nr],
+    return {"rc": rc, "message": _PHASE_RC.get(rc, _RC.get(rc, f"code {rc}")), "S": S[:nr],
+            "Y": np.ascontiguousarray(Y[:nr].T),
             "seg_start": seg_start[:ns + 1].copy(), "seg_mode": seg_mode[:ns].copy(), "seg_loss": seg_loss[:ns].copy(),
             "seg_stats": seg_stats[:4 * ns].reshape(ns, 4).copy(), "ev_kind": ev_kind[:ne].copy(),
             "ev_from": ev_from[:ne].copy(), "ev_to": ev_to[:ne].copy(), "ev_s": ev_s[:ne].copy(),

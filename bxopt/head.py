@@ -185,24 +185,32 @@ def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float |
     slope = np.diff(bb) / h
     g0 = bb[0] if gamma0 is None else check_range("gamma0", gamma0)
     v0 = slope[0] if dgamma0 is None else check_range("dgamma0", dgamma0)
-    kJ, bJ = neck.k / neck.J, neck.b / neck.J
+    return _response(h, bb, slope, neck.k / neck.J, neck.b / neck.J, float(g0), float(v0))
+
+
+def _response(h: np.ndarray, bb: np.ndarray, slope: np.ndarray, kJ: float, bJ: float, g0: float,
+              v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact recurrence of ``head_response`` for validated steps h, samples bb and
+    their slopes (no checks: also called by ``bxopt.simulate`` on its own grid)."""
     # one transition matrix per distinct step (steps equal to 1e-12 relative share one:
     # a uniform grid's steps differ in their last bits; the error is ~1e-12 of Phi - I);
     # the matrices of a step set are cached (a batch reuses its output grid)
-    hu, inv = np.unique(np.round(h / h.max(), 12), return_inverse=True)
-    Phi = _transition(kJ, bJ, tuple((hu * h.max()).tolist()))[inv]          # (N-1, 4, 4)
-    u = np.einsum("nij,nj->ni", Phi[:, :2, 2:], np.stack([bb[:-1], slope], axis=1))
+    hmax = h.max()
+    hu, inv = np.unique(np.round(h / hmax, 12), return_inverse=True)
+    P = _transition(kJ, bJ, tuple((hu * hmax).tolist()))                    # (U, 4, 4)
+    a11, a12, a21, a22 = P[inv, 0, 0], P[inv, 0, 1], P[inv, 1, 0], P[inv, 1, 1]
+    b0 = bb[:-1]
+    u0 = P[inv, 0, 2] * b0 + P[inv, 0, 3] * slope
+    u1 = P[inv, 1, 2] * b0 + P[inv, 1, 3] * slope
     from .engine import util
 
     lib = util()
     if lib is not None:           # the same recurrence, compiled (bxopt/csrc/util.c)
-        return lib.linrec2(Phi[:, 0, 0], Phi[:, 0, 1], Phi[:, 1, 0], Phi[:, 1, 1], u[:, 0], u[:, 1],
-                           float(g0), float(v0))
-    a11, a12, a21, a22 = (Phi[:, i, j].tolist() for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
-    u0, u1 = u[:, 0].tolist(), u[:, 1].tolist()
-    gam = [float(g0)]
-    dgam = [float(v0)]
-    g, v = gam[0], dgam[0]
+        return lib.linrec2(a11, a12, a21, a22, u0, u1, g0, v0)
+    a11, a12, a21, a22, u0, u1 = (x.tolist() for x in (a11, a12, a21, a22, u0, u1))
+    gam = [g0]
+    dgam = [v0]
+    g, v = g0, v0
     for i in range(h.size):
         g, v = a11[i] * g + a12[i] * v + u0[i], a21[i] * g + a22[i] * v + u1[i]
         gam.append(g)

@@ -171,7 +171,10 @@ def concat(parts: list[Trajectory]) -> Trajectory:
         return parts[0]
     first = parts[0]
     names = list(first.channels)
-    if all(list(p.channels) == names for p in parts):      # one stacked copy, channels as its rows
+    rows = [getattr(p, "_rows", None) for p in parts]       # (names, matrix) kept by simulate
+    if all(r is not None and r[0] == names for r in rows):
+        channels = dict(zip(names, np.hstack([r[1] for r in rows])))
+    elif all(list(p.channels) == names for p in parts):      # one stacked copy, channels as its rows
         M = np.hstack([np.array([p.channels[n] for n in names], dtype=float) for p in parts])
         channels = dict(zip(names, M))
     else:

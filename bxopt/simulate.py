@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -45,6 +46,7 @@ PROJECTION_TOL = 1e-13
 PROJECTION_MAXIT = 100
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
+_UNITS = dict(CHANNELS, **EXTRA_UNITS)
 
 
 def model_spec(scenario: Scenario, phase: Phase, mode: str = "free") -> ModelSpec:
@@ -485,6 +487,22 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
     return segs, mode
 
 
+@lru_cache(maxsize=256)
+def _phase_setup(scenario: Scenario, phase: Phase, theta0: float, T_end: float, yaw: float, slope, plan):
+    """The compiled models of a phase's modes, their parameter vectors and the output
+    grid (cached: a batch or an optimizer repeats them; the arrays are read-only)."""
+    cms = [_compiled(model_spec(scenario, phase, m)) for m in phase_modes(phase)]
+    packed: dict = {}
+    for cm in cms:              # the modes of a plane share their parameter names
+        if cm.names not in packed:
+            pk = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
+            pk.flags.writeable = False
+            packed[cm.names] = pk
+    grid = output_grid(T_end, scenario.solver.output_dt)
+    grid.flags.writeable = False
+    return cms, [packed[cm.names] for cm in cms], grid
+
+
 def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
                         events: list, t_global0: float, yaw: float = 0.0, slope: float | None = None,
                         plan: tuple[float, float] | None = None) -> tuple[list[_Segment], str]:
@@ -501,14 +519,9 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
 
     sol = scenario.solver
     modes = phase_modes(phase)
-    cms = [_compiled(model_spec(scenario, phase, m)) for m in modes]
-    packed: dict = {}
-    for cm in cms:              # the modes of a plane share their parameter names
-        if cm.names not in packed:
-            packed[cm.names] = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
-    ps = [packed[cm.names] for cm in cms]
+    cms, ps, grid = _phase_setup(scenario, phase, theta0, T_end, yaw, slope, plan)
     try:
-        r = run_phase(cms, ps, modes.index(mode), x0, T_end, output_grid(T_end, sol.output_dt), sol.reltol, sol.abstol,
+        r = run_phase(cms, ps, modes.index(mode), x0, T_end, grid, sol.reltol, sol.abstol,
                       sol.max_steps, EVENT_T_TOL / T_end, phase.contact.max_contacts, phase.contact.min_dwell,
                       PROJECTION_TOL, PROJECTION_MAXIT)
     except EngineUnavailable as e:
@@ -519,7 +532,7 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     ns = len(r["seg_mode"])
     for k in range(ns):
         a, b = int(r["seg_start"][k]), int(r["seg_start"][k + 1])
-        Yk = np.ascontiguousarray(Y[a:b].T)
+        Yk = Y[:, a:b]                                          # channels x samples (rows contiguous)
         stats = {"nsteps": int(r["seg_stats"][k, 0]), "netfails": int(r["seg_stats"][k, 1]),
                  "nfevals": int(r["seg_stats"][k, 2]), "nind": int(r["seg_stats"][k, 3]), "formulation": "compiled"}
         if k == ns - 1 and r["rc"] < 0:
@@ -640,7 +653,10 @@ def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float
     names = list(segs[0].ch)
     mats = [sg.mat if sg.mat is not None else np.array([sg.ch[n] for n in names]) for sg in segs]
     lens = [m.shape[1] for m in mats]
-    Y = np.hstack(mats)                                  # (channels, samples)
+    nc = len(names)
+    M = np.empty((nc + 2, sum(lens)))                    # the channels, then W_events and E_res
+    np.concatenate(mats, axis=1, out=M[:nc])
+    Y = M[:nc]
     iw = [names.index("W_diss"), names.index("W_in")]
     offs = np.empty((2, len(segs)))
     w_ev = np.empty(len(segs))
@@ -654,14 +670,17 @@ def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float
         acc = acc + m[iw, -1]
     Y[iw] += np.repeat(offs, lens, axis=1)
     ch = dict(zip(names, Y))
-    ch["W_events"] = np.repeat(w_ev, lens)
+    M[nc] = np.repeat(w_ev, lens)
+    ch["W_events"] = M[nc]
     E = ch["T"] + ch["V"]
-    ch["E_res"] = E - E[0] + (ch["W_diss"] - ch["W_diss"][0]) - (ch["W_in"] - ch["W_in"][0]) \
+    M[nc + 1] = E - E[0] + (ch["W_diss"] - ch["W_diss"][0]) - (ch["W_in"] - ch["W_in"][0]) \
         + (ch["W_events"] - ch["W_events"][0])
+    ch["E_res"] = M[nc + 1]
     t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
-    units = dict(CHANNELS, **EXTRA_UNITS)
-    return Trajectory(t, np.full(len(t), phase.name), ch, units, [info], scenario=sdict)
+    traj = Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], scenario=sdict)
+    traj._rows = (names + ["W_events", "E_res"], M)     # lets concat stack the phases in one copy
+    return traj
 
 
 @dataclass
@@ -728,6 +747,18 @@ def _compiled(spec: ModelSpec):
         raise InputError("solver.formulation", str(e)) from None
 
 
+def _model_and_params(scenario: Scenario, phase: Phase, mode: str, theta0: float, T: float, yaw: float,
+                      slope: float, lengths) -> tuple:
+    """A phase's model in a mode and its parameter vector (the compiled ones from the
+    phase's cached set-up, which the phase's run uses too)."""
+    if scenario.solver.formulation == "compiled" and phase.contact.model != "compliant":
+        cms, ps, _ = _phase_setup(scenario, phase, theta0, T, yaw, slope, lengths)
+        k = phase_modes(phase).index(mode)
+        return cms[k], ps[k].copy()
+    model = _model_for(scenario, phase, mode)
+    return model, pack_params(model, scenario, phase, theta0, T, yaw=yaw, slope=slope, plan=lengths)
+
+
 def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     """(model, mode, x0, theta0, plan lengths) at the start of a phase.
 
@@ -752,8 +783,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
     if phase.initial is not None:
         mode = modes[0]
-        model = _model_for(scenario, phase, mode)
-        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, p)).ravel()
         if not xz:
             _check_initial(phase, idx, x0)
@@ -769,8 +799,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     extra = {}
     if xz and carry.plane == "XY":
         mode = modes[0]
-        model = _model_for(scenario, phase, mode)
-        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
         nq = model.nq
         xs, nqs = carry.x, carry.x.size // 2
@@ -786,8 +815,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                                 "consider giving L_t and L_b in the SF2a phase"}
     elif not xz and carry.plane == "XZ":
         mode = carry.mode_side if carry.mode_side in modes else modes[0]
-        model = _model_for(scenario, phase, mode)
-        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope)
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         nqs = carry.x_side.size // 2
         x0 = _corotate(np.concatenate([carry.x_side[:nqs], np.zeros(nqs)]), phase.omega)
         xp = carry.x
@@ -797,8 +825,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                 "its rotation, " + note)
     else:
         mode = carry.mode if carry.mode in modes else modes[0]
-        model = _model_for(scenario, phase, mode)
-        p = pack_params(model, scenario, phase, theta0, T, yaw=carry.yaw, slope=carry.slope, plan=lengths)
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         x0 = carry.x
         if not xz:
             x0 = _corotate(x0, phase.omega - carry.omega)
@@ -884,29 +911,41 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
     J5 - a u(beta_e) - l u(gamma), at the body centre's height."""
-    from .head import head_position, head_response
+    from .head import _response
 
     neck = scenario.head
-    xz = np.isin(traj.phase, [p.name for p in traj.phases if p.kind == "SF2a"])
-    beta = np.where(xz, traj["phi_e"], 0.0)
+    n = len(traj.t)
+    names = traj.phase
+    cuts = np.flatnonzero(names[1:] != names[:-1]) + 1      # phases are contiguous blocks
+    kinds = {p.name: p.kind for p in traj.phases}
+    phi_e, theta = traj["phi_e"], traj["theta"]
+    beta = np.empty(n)
     yaw = 0.0
-    for ph in traj.phases:                       # the pallet's turn during each XY phase
-        k = traj.phase == ph.name
-        if ph.kind == "SF2a":
-            yaw = float(traj["theta"][k][-1])
-        else:
-            beta[k] = yaw
+    for a, b in zip(np.r_[0, cuts].tolist(), np.r_[cuts, n].tolist()):
+        if kinds[names[a]] == "SF2a":
+            beta[a:b] = phi_e[a:b]
+            yaw = float(theta[b - 1])
+        else:                                   # the pallet's turn during each XY phase
+            beta[a:b] = yaw
     t = traj.t.copy()
     t[1:] = np.maximum.accumulate(t[1:])
-    keep = np.concatenate([[True], np.diff(t) > 0])   # drop duplicated event/boundary samples
-    g_u, _ = head_response(t[keep], beta[keep], neck)
-    gamma = np.interp(t, t[keep], g_u)
+    keep = np.empty(n, dtype=bool)
+    keep[0] = True
+    np.greater(t[1:], t[:-1], out=keep[1:])             # drop duplicated event/boundary samples
+    tk, bk = t[keep], beta[keep]
+    h = np.diff(tk)
+    slope = np.diff(bk) / h
+    g_u, _ = _response(h, bk, slope, neck.k / neck.J, neck.b / neck.J, float(bk[0]), float(slope[0]))
+    gamma = np.interp(t, tk, g_u)
     # the hip lies along +u(beta) from the centre (J5 = J4 - L_b u(beta_e)), so the front
-    # of the body, where the neck sits, is along u(beta + pi), and so is the neck at rest
-    centre = np.column_stack([traj["J5X"], traj["J5Y"], traj["J5Z"]])
-    head = head_position(centre, beta + np.pi, gamma + np.pi, scenario.bird.a, neck.l)
-    traj.channels.update(head_beta=beta, head_gamma=gamma, head_X=head[:, 0], head_Y=head[:, 1],
-                         head_Z=head[:, 2])
+    # of the body, where the neck sits, is along u(beta + pi), and so is the neck at rest;
+    # in plan (X, Z) the head is centre + a u(beta + pi) + l u(gamma + pi), at the centre's Y
+    # (bxopt.head.head_position, here without its input checks)
+    be, ga = beta + np.pi, gamma + np.pi
+    a_b, l_n = scenario.bird.a, neck.l
+    traj.channels.update(head_beta=beta, head_gamma=gamma,
+                         head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
+                         head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga))
     traj.units.update(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m")
 
 
