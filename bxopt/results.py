@@ -68,14 +68,18 @@ class Trajectory:
     def peak(self, name: str) -> tuple[float, float]:
         """(max |channel|, time of it), in the channel's unit and s."""
         y = np.abs(self[name])
-        j = int(np.nanargmax(y))
+        j = int(np.argmax(y))
+        if y[j] != y[j]:                    # argmax stops at a NaN: take the largest number
+            j = int(np.nanargmax(y))
         return float(y[j]), float(self.t[j])
 
     def peaks(self) -> dict:
         """Peak magnitudes of the force channels with their times."""
         out = {}
         mag = np.hypot(self["F_toe_x"], self["F_toe_y"])
-        j = int(np.nanargmax(mag))
+        j = int(np.argmax(mag))
+        if mag[j] != mag[j]:
+            j = int(np.nanargmax(mag))
         out["F_toe"] = {"value": float(mag[j]), "t": float(self.t[j]), "unit": "N"}
         for n in ("F_toe_t", "F_toe_n", "F_body_x", "F_body_y", "M_body",
                   "tau1", "tau2", "tau3", "tau4"):
