@@ -728,13 +728,28 @@ def compiled_specs(scenario: Scenario) -> list[ModelSpec]:
 
 
 def _prepare_compiled(scenario: Scenario) -> None:
-    """Build the scenario's missing engine libraries up front, in parallel."""
-    from .engine import EngineUnavailable, prepare
+    """Build the scenario's missing engine libraries up front, in parallel (once per
+    scenario structure and cache directory in a process)."""
+    from .engine import EngineUnavailable, cache_dir, prepare
 
+    specs = _specs_of(scenario)
+    key = (specs, str(cache_dir()))
+    if key in _PREPARED:
+        return
     try:
-        prepare(compiled_specs(scenario))
+        prepare(specs)
     except EngineUnavailable as e:
         raise InputError("solver.formulation", str(e)) from None
+    _PREPARED.add(key)
+
+
+#: (specs, cache directory) already prepared in this process.
+_PREPARED: set = set()
+
+
+@lru_cache(maxsize=256)
+def _specs_of(scenario: Scenario) -> tuple[ModelSpec, ...]:
+    return tuple(compiled_specs(scenario))
 
 
 def _compiled(spec: ModelSpec):
