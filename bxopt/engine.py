@@ -577,5 +577,16 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
             "seg_start": seg_start[:ns + 1].copy(), "seg_mode": seg_mode[:ns].copy(), "seg_loss": seg_loss[:ns].copy(),
             "seg_stats": seg_stats[:4 * ns].reshape(ns, 4).copy(), "ev_kind": ev_kind[:ne].copy(),
             "ev_from": ev_from[:ne].copy(), "ev_to": ev_to[:ne].copy(), "ev_s": ev_s[:ne].copy(),
-            "ev_data": ev_data[:ne].copy(), "x_end": x_end[:m_end.nx].copy(), "mode_end": mode_end.value,
-            "s_fail": s_fail.value}
+            "ev_records": [_event_record(models[int(to)], d) if k == 0 else None
+                           for k, to, d in zip(ev_kind[:ne], ev_to[:ne], ev_data[:ne])],
+            "x_end": x_end[:m_end.nx].copy(), "mode_end": mode_end.value, "s_fail": s_fail.value}
+
+
+def _event_record(new: CModel, d: np.ndarray) -> dict:
+    """A touch-down's data in csrc/hybrid.c's layout [gap, x_ev, x_flat, x_after, Lam,
+    T-, V-, T+, V+] (full DAE states of the new mode)."""
+    nx, mx = new.nx, _MAXX
+    tv = d[1 + 3 * mx + _MAXC:1 + 3 * mx + _MAXC + 4]
+    return {"gap": float(d[0]), "x_ev": d[1:1 + nx].copy(), "x_flat": d[1 + mx:1 + mx + nx].copy(),
+            "x_after": d[1 + 2 * mx:1 + 2 * mx + nx].copy(), "lam": d[1 + 3 * mx:1 + 3 * mx + new.nc].copy(),
+            "pre": (float(tv[0]), float(tv[1])), "post": (float(tv[2]), float(tv[3]))}

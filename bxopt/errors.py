@@ -29,3 +29,12 @@ class SolverError(RuntimeError):
         self.hint = hint
         self.partial = partial
         super().__init__(f"phase {phase} failed near t = {t:.6g} s: {reason}. Try: {hint}")
+
+
+def solver_reason(msg: str, known: tuple[tuple[str, str], ...], unknown: str) -> tuple[str, bool]:
+    """One line from a SUNDIALS error message: the text of the first ``known`` (flag, text)
+    whose flag occurs in it, else its last line (or ``unknown``); and whether it was known."""
+    for key, text in known:
+        if key in msg:
+            return text, True
+    return (msg.strip().splitlines()[-1][:200] if msg.strip() else unknown), False

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
-import numpy as np
 
 from . import kinematics as kin
 from .dynamics import ModelSpec, build_model
@@ -130,14 +129,6 @@ class Reduced:
     @property
     def nxr(self) -> int:
         return 2 * len(self.idx) + 2
-
-    def from_full(self, x: np.ndarray, W: np.ndarray | None = None) -> np.ndarray:
-        """xr of a DAE state x = [q, v] (and works W, default 0)."""
-        x = np.asarray(x, dtype=float).ravel()
-        nq = x.size // 2
-        idx = list(self.idx)
-        w = np.zeros(2) if W is None else np.asarray(W, dtype=float).ravel()
-        return np.concatenate([x[idx], x[nq:][idx], w])
 
 
 @lru_cache(maxsize=32)

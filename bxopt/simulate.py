@@ -27,7 +27,7 @@ import numpy as np
 from . import fast
 from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
-from .errors import InputError, SolverError
+from .errors import InputError, SolverError, solver_reason
 from .lagrange import Model
 from .params import Phase, Scenario
 from .plan import IDX_BE
@@ -282,10 +282,8 @@ def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
 
 def flatten_and_impact(model, x: np.ndarray, p: np.ndarray, s: float):
     """``project`` then ``impact`` at state x: (x projected, x after the impact, impulses,
-    (T, V) before, (T, V) after). The compiled engine's models do it in C (the same
-    iteration and stopping rule), the DAE's in numpy."""
-    if hasattr(model, "touchdown"):
-        return model.touchdown(x, p, s, PROJECTION_TOL, PROJECTION_MAXIT)
+    (T, V) before, (T, V) after). The compiled phase loop does the same in C
+    (``bxopt/csrc/transition.c``, the same iteration and stopping rule)."""
     pre = model.mech(x, p, s)
     xf = project(model, x, p, s)
     xp, Lam = impact(model, xf, p, s)
@@ -539,33 +537,27 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
             stats["error"] = r["message"]
         segs.append(_Segment(modes[int(r["seg_mode"][k])], T_end * S[a:b], dict(zip(names, Yk)), r["x_end"], stats,
                              float(r["seg_loss"][k]), Yk))
-    for kind, fr, to, s_ev, d in zip(r["ev_kind"], r["ev_from"], r["ev_to"], r["ev_s"], r["ev_data"]):
+    for kind, to, s_ev, rec in zip(r["ev_kind"], r["ev_to"], r["ev_s"], r["ev_records"]):
         tg = t_global0 + T_end * float(s_ev)
         if kind == 2:
             events.append(_zeno_record(phase, tg, phase.contact.max_contacts))
         elif kind == 1:
             events.append(_release_record(phase, modes[int(to)], tg))
         else:
-            new = cms[int(to)]
-            nx = new.nx
-            mx, mc = 32, 16                                     # the record layout of hybrid.c
-            x_ev, xf, xp = d[1:1 + nx], d[1 + mx:1 + mx + nx], d[1 + 2 * mx:1 + 2 * mx + nx]
-            lam = d[1 + 3 * mx:1 + 3 * mx + new.nc]
-            tv = d[1 + 3 * mx + mc:1 + 3 * mx + mc + 4]
-            if r["rc"] in (-11, -12) and s_ev == r["ev_s"][-1] and fr == r["ev_from"][-1]:
-                break                                           # the failed transition: no record
-            events.append(_touchdown_record(new, x_ev, xf, xp, lam, (tv[0], tv[1]), (tv[2], tv[3]), phase,
-                                            modes[int(to)], tg, float(d[0])))
+            events.append(_touchdown_record(cms[int(to)], rec["x_ev"], rec["x_flat"], rec["x_after"], rec["lam"],
+                                            rec["pre"], rec["post"], phase, modes[int(to)], tg, rec["gap"]))
     if r["rc"] < 0:
         t_fail = t_global0 + T_end * r["s_fail"]
         raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"],
                             modes[int(r["seg_mode"][-1])])
     return segs, modes[r["mode_end"]]
 
+
 @dataclass
 class _Book:
-    """A phase's event bookkeeping, shared by the DAE and the compiled loops: touch-downs
-    so far, the release's dwell, the energy the last event removed (J)."""
+    """The DAE loop's event bookkeeping (``bxopt/csrc/hybrid.c`` keeps the same for the
+    compiled one): touch-downs so far, the release's dwell, the energy the last event
+    removed (J)."""
 
     phase: Phase
     t_global0: float
@@ -965,10 +957,8 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
 
 
 def _idas_reason(msg: str) -> str:
-    for key, text in (("IDA_TOO_MUCH_WORK", "too many steps (IDA_TOO_MUCH_WORK)"),
-                      ("IDA_CONV_FAIL", "Newton iterations did not converge (IDA_CONV_FAIL)"),
-                      ("IDA_ERR_FAIL", "error test failed repeatedly (IDA_ERR_FAIL)"),
-                      ("IDA_LSETUP_FAIL", "linear solver set-up failed, the KKT matrix may be singular")):
-        if key in msg:
-            return text
-    return msg.strip().splitlines()[-1][:200] if msg.strip() else "unknown IDAS failure"
+    return solver_reason(msg, (
+        ("IDA_TOO_MUCH_WORK", "too many steps (IDA_TOO_MUCH_WORK)"),
+        ("IDA_CONV_FAIL", "Newton iterations did not converge (IDA_CONV_FAIL)"),
+        ("IDA_ERR_FAIL", "error test failed repeatedly (IDA_ERR_FAIL)"),
+        ("IDA_LSETUP_FAIL", "linear solver set-up failed, the KKT matrix may be singular")), "unknown IDAS failure")[0]

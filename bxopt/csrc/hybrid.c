@@ -120,7 +120,7 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
             if (kind == 0) {
                 int it = 0;
                 int rct = nm->touchdown(x, nm->p, &sev, proj_tol, proj_maxit, xf, xp, lam, tv, &it);
-                if (rct != 0) { rc = (rct == -1) ? -11 : -12; *s_fail = sev; ++nev; break; }
+                if (rct != 0) { rc = (rct == -1) ? -11 : -12; *s_fail = sev; break; }   /* not recorded */
                 memcpy(d + 1 + BX_MAXX, xf, sizeof(double) * nx);
                 memcpy(d + 1 + 2 * BX_MAXX, xp, sizeof(double) * nx);
                 memcpy(d + 1 + 3 * BX_MAXX, lam, sizeof(double) * nm->nc);
