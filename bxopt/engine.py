@@ -33,6 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import ModelSpec
+from .errors import TransitionError
+from .transitions import PROJECTION_MAXIT, PROJECTION_TOL
 
 #: Compiler flags (stated, measured in this session): -O1 for both units; -O2 ran the
 #: F1 case's integration in the same 0.334 ms and compiled ~10 % longer, -O0 halves the
@@ -41,7 +43,7 @@ HOT_FLAGS = ("-O1", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
-            "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c", "csrc/hybrid.c")
+            "transitions.py", "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c", "csrc/hybrid.c")
 _RC = {0: "ok", 1: "event", -1: "too many steps", -2: "step size below 1e-14 (the equations may be stiff or "
        "singular here)", -3: "the right-hand side is not finite"}
 
@@ -103,6 +105,7 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
     import casadi as ca
 
     from .reduced import build_reduced
+    from .transitions import flatten_system
 
     red = build_reduced(spec)
     m = red.model
@@ -139,7 +142,8 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
     xr = ca.SX.sym("xr", nxr)
     to_full = ca.Function("to_full", [xr, p, s], [red.full(xr, p, s)[0]])     # x only: z is not needed
     cg = ca.CodeGenerator("cold_gen.c", opts)
-    for f in (red.chan, to_full, mech, init):
+    flatsys = flatten_system(m)
+    for f in (red.chan, to_full, mech, init, flatsys):
         cg.add(f)
     cg.generate(str(work) + os.sep)
     cold = ['#include "cold_gen.c"', _wrapper("chan_w", red.chan, ["x", "p", "s"], ["y"]),
@@ -148,6 +152,7 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
             _wrapper("bx_full", to_full, ["xr", "p", "s"], ["x"], static=False),
             _wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False),
             _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False),
+            _wrapper("bx_flatsys", flatsys, ["wk", "x", "p", "s"], ["r", "J"]),
             f"#define NQ {nq}\n#define NC {m.nz - m.nq}", '#include "transition.c"']
     (work / "cold.c").write_text("\n\n".join(cold) + "\n")
     return {"spec": repr(spec), "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq,
@@ -264,6 +269,10 @@ class CModel:
         lib.bx_init.argtypes = [_D] * 4
         lib.bx_touchdown.restype = ctypes.c_int
         lib.bx_touchdown.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D, _D, _D, _D, _I]
+        lib.bx_project.restype = ctypes.c_int
+        lib.bx_project.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D, _I]
+        lib.bx_impact.restype = ctypes.c_int
+        lib.bx_impact.argtypes = [_D] * 5
 
     def __reduce__(self):
         # the library travels with the object: a worker without it (another machine, an
@@ -297,22 +306,36 @@ class CModel:
         return (buf[:i1].reshape(nq, nq).T, buf[i1:i2].reshape(nq, nc).T, buf[i2:i2 + nc, None],
                 buf[i2 + nc:i2 + 2 * nc, None], buf[-4], buf[-3], buf[-2])
 
-    def touchdown(self, x, p, s: float, tol: float, maxit: int = 50):
+    def touchdown(self, x, p, s: float, tol: float = PROJECTION_TOL, maxit: int = PROJECTION_MAXIT):
         """The flattening projection and plastic impact onto this mode's constraints at the
-        full state x (``bxopt.simulate.project`` then ``impact``, in C). Returns (x
-        projected, x after the impact, impulses Lam, (T, V) before, (T, V) after);
-        RuntimeError if the projection does not converge or a KKT matrix is singular."""
+        full state x (``bxopt.transitions.touchdown``, in C). Returns (x flattened, x after
+        the impact, impulses Lam, (T, V) before, (T, V) after); TransitionError if the
+        flattening does not converge or a KKT matrix is singular."""
         x, p = _arr(x), _arr(p)
         xf, xp, lam, tv = np.empty(self.nx), np.empty(self.nx), np.empty(self.nc), np.empty(4)
         it = ctypes.c_int(0)
         sv = np.array([float(s)])
         rc = self._lib.bx_touchdown(_p(x), _p(p), _p(sv), tol, maxit, _p(xf), _p(xp), _p(lam), _p(tv),
                                     ctypes.addressof(it))
-        if rc == -1:
-            raise RuntimeError(f"flattening projection did not converge in {maxit} iterations")
-        if rc != 0:
-            raise RuntimeError("the impact's KKT matrix is singular")
+        _transition_rc(rc, maxit)
         return xf, xp, lam, (tv[0], tv[1]), (tv[2], tv[3])
+
+    def project(self, x, p, s: float, tol: float = PROJECTION_TOL, maxit: int = PROJECTION_MAXIT) -> np.ndarray:
+        """``bxopt.transitions.flatten`` in C: x with its configuration flattened."""
+        x, p = _arr(x), _arr(p)
+        xf = np.empty(self.nx)
+        it = ctypes.c_int(0)
+        sv = np.array([float(s)])
+        _transition_rc(self._lib.bx_project(_p(x), _p(p), _p(sv), tol, maxit, _p(xf), ctypes.addressof(it)), maxit)
+        return xf
+
+    def impact(self, x, p, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``bxopt.transitions.impact`` in C: (x after the plastic impact, impulses)."""
+        x, p = _arr(x), _arr(p)
+        xp, lam = np.empty(self.nx), np.empty(self.nc)
+        sv = np.array([float(s)])
+        _transition_rc(self._lib.bx_impact(_p(x), _p(p), _p(sv), _p(xp), _p(lam)), 0)
+        return xp, lam
 
     def init(self, phi, dphi, p) -> np.ndarray:
         """The DAE state at s = 0 from joint angles and rates (as ``Model.init``)."""
@@ -377,6 +400,13 @@ class CModel:
         return {"rc": rc, "message": _RC.get(rc, f"code {rc}"), "x": X[:nw.value], "s_event": sev.value,
                 "x_event": xev, "i_event": iev.value, "h_next": hn.value,
                 "stats": {"nsteps": st[0], "nreject": st[1], "nfevals": st[2], "nind": st[3]}}
+
+
+def _transition_rc(rc: int, maxit: int) -> None:
+    if rc == -1:
+        raise TransitionError(f"the flattening projection did not converge in {maxit} Newton iterations")
+    if rc != 0:
+        raise TransitionError("the impact's KKT matrix is singular")
 
 
 def _arr(a) -> np.ndarray:

@@ -38,3 +38,8 @@ def solver_reason(msg: str, known: tuple[tuple[str, str], ...], unknown: str) ->
         if key in msg:
             return text, True
     return (msg.strip().splitlines()[-1][:200] if msg.strip() else unknown), False
+
+
+class TransitionError(RuntimeError):
+    """A transition map failed (the flattening's Newton did not converge, or an impact's KKT
+    matrix is singular); the simulation reports it as a solver failure of its phase."""

@@ -24,10 +24,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import fast
+from . import fast, transitions
 from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
-from .errors import InputError, SolverError, solver_reason
+from .errors import InputError, SolverError, TransitionError, solver_reason
 from .lagrange import Model
 from .params import Phase, Scenario
 from .plan import IDX_BE
@@ -40,10 +40,12 @@ PHIE_CHECK_TOL = math.radians(0.5)
 #: Event time tolerance, s (far below any output step), and the refinement's limit.
 EVENT_T_TOL = 1e-10
 EVENT_MAX_ITER = 60
-#: Newton tolerance of the flattening projection (constraint residual and step), m or rad,
-#: and its iteration limit.
-PROJECTION_TOL = 1e-13
-PROJECTION_MAXIT = 100
+#: Newton tolerance of the flattening projection and its iteration limit (bxopt.transitions).
+PROJECTION_TOL = transitions.PROJECTION_TOL
+PROJECTION_MAXIT = transitions.PROJECTION_MAXIT
+
+_SOLVER_HINT = ("loosen solver.reltol/abstol, raise solver.max_steps, or check the initial state and the "
+                "joint stiffness")
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -236,58 +238,33 @@ def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np
 # --------------------------------------------------------------------------- events
 
 
-def impact(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x.
-
-    Generalized momentum balance M (v+ - v-) = G^T Lam with G v+ + dC/dt = 0 (moving
-    shackle included). Returns (x with v+, Lam: the impulses of every constraint, N s).
-    """
-    nq = x.size // 2
-    M, G, _, Ct, *_ = (np.asarray(o) for o in model.mech(x, p, s))
-    nc = G.shape[0]
-    K = np.block([[M, -G.T], [G, np.zeros((nc, nc))]])
-    rhs = np.concatenate([M @ x[nq:], -Ct.ravel()])
-    sol = np.linalg.solve(K, rhs)
-    return np.concatenate([x[:nq], sol[:nq]]), sol[nq:]
+def impact(model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x
+    (``bxopt.transitions.impact``; a compiled model runs the same solve in C). Returns
+    (x with v+, Lam: the impulses of every constraint, N s)."""
+    if isinstance(model, Model):
+        return transitions.impact_state(model, x, p, s)
+    return model.impact(x, p, s)
 
 
-def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
+def project(model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
     """The configuration nearest to x's on ``model``'s constraint set in the kinetic-energy
-    metric M(q-) (Newton iterations of the KKT system until both the constraint residual
-    and the step are below PROJECTION_TOL: the iteration converges linearly along the
-    constraint set, so a small residual alone stops short of the nearest point); the
-    velocity is left as is."""
-    nq = x.size // 2
-    M0 = np.asarray(model.mech(x, p, s)[0])
-    y = x.copy()
-    K = rhs = None
-    for _ in range(PROJECTION_MAXIT):
-        _, G, C, *_ = model.mech(y, p, s)
-        G, C = np.asarray(G), np.asarray(C).ravel()
-        if K is None:
-            nc = G.shape[0]
-            K = np.zeros((nq + nc, nq + nc))
-            K[:nq, :nq] = M0
-            rhs = np.empty(nq + nc)
-        K[:nq, nq:] = G.T
-        K[nq:, :nq] = G
-        rhs[:nq] = M0 @ (x[:nq] - y[:nq])
-        rhs[nq:] = -C
-        dq = np.linalg.solve(K, rhs)[:nq]
-        y[:nq] += dq
-        if np.max(np.abs(C)) < PROJECTION_TOL and np.max(np.abs(dq)) < PROJECTION_TOL:
-            return y
-    raise RuntimeError(f"flattening projection did not converge (|C| = {np.max(np.abs(C)):.2e})")
+    metric M(q-) (``bxopt.transitions.flatten``: Newton on the KKT system; a compiled model
+    runs the same iteration in C); the velocity is left as is. TransitionError if Newton
+    does not converge."""
+    if isinstance(model, Model):
+        return transitions.flatten_state(model, x, p, s)
+    return model.project(x, p, s)
 
 
 def flatten_and_impact(model, x: np.ndarray, p: np.ndarray, s: float):
-    """``project`` then ``impact`` at state x: (x projected, x after the impact, impulses,
-    (T, V) before, (T, V) after). The compiled phase loop does the same in C
-    (``bxopt/csrc/transition.c``, the same iteration and stopping rule)."""
-    pre = model.mech(x, p, s)
+    """``project`` then ``impact`` at state x (``bxopt.transitions.touchdown``): (x projected,
+    x after the impact, impulses, (T, V) before, (T, V) after)."""
+    if not isinstance(model, Model):
+        return model.touchdown(x, p, s)
     xf = project(model, x, p, s)
     xp, Lam = impact(model, xf, p, s)
-    post = model.mech(xp, p, s)
+    pre, post = model.mech(x, p, s), model.mech(xp, p, s)
     return xf, xp, Lam, (float(pre[4]), float(pre[5])), (float(post[4]), float(post[5]))
 
 
@@ -480,7 +457,11 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             return new, pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope,
                                     plan=plan), 0.0
 
-        x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
+        try:
+            x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
+        except TransitionError as e:
+            raise _PhaseFailure(segs, t_global0 + t_ev, t_global0 + t_ev, f"the {kind} map failed: {e}",
+                                mode) from None
         t_cur = t_ev
     return segs, mode
 
@@ -691,16 +672,14 @@ class _Carry:
 
 
 def _corotate(x: np.ndarray, dw: float) -> np.ndarray:
-    """Add a rigid rotation of rate dw (rad/s) about the pivot O to an XY state: the toe,
-    the body centre and phi_e turn with it; the joint angles (relative to the shackle)
-    keep their rates."""
-    x = x.copy()
-    nq = x.size // 2
-    for i in (0, 2):
-        x[nq + i] += -dw * x[i + 1]
-        x[nq + i + 1] += dw * x[i]
-    x[nq + 7] += dw
-    return x
+    """``bxopt.transitions.corotation``: a rigid rotation of rate dw (rad/s) about O added."""
+    return np.asarray(transitions.corotation(x.size // 2)(x, dw)).ravel()
+
+
+def _plan_start(model, x_side: np.ndarray, p: np.ndarray, yaw: float) -> np.ndarray:
+    """``bxopt.transitions.plan_start`` (XY -> SF-2a) for the SF-2a model."""
+    xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
+    return np.asarray(transitions.plan_start(model.nq, x_side.size // 2)(xi, x_side, yaw)).ravel()
 
 
 def _model_for(scenario: Scenario, phase: Phase, mode: str):
@@ -807,13 +786,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     if xz and carry.plane == "XY":
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
-        xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
-        nq = model.nq
-        xs, nqs = carry.x, carry.x.size // 2
-        u = np.array([math.cos(carry.yaw), math.sin(carry.yaw)])
-        xi[nq:nq + 2] = xs[nqs] * u                      # horizontal velocities of toe and centre
-        xi[nq + 2:nq + 4] = xs[nqs + 2] * u
-        x0 = xi
+        x0 = _plan_start(model, carry.x, p, carry.yaw)
         note = "XY -> SF-2a: side-plane chain projected on the horizontal, horizontal velocities kept, " + note
         full = (b.L[0] + b.L[1] + b.L[2]) * math.cos(carry.slope)
         if phase.pallet.L_t is None and abs(lengths[0]) < 0.25 * full:
@@ -871,7 +844,11 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         xz = phase.kind == "SF2a"
         T = phase_duration(phase, carry.slope)
         n_ev0 = len(events)
-        model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
+        try:
+            model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
+        except TransitionError as e:
+            partial = concat(parts) if parts else None
+            raise SolverError(phase.name, t_start, f"the start map failed: {e}", _SOLVER_HINT, partial) from None
         t0 = time.perf_counter()
         try:
             segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
@@ -883,9 +860,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
                             f"{f.tb:.6g} s: {f.reason}")
             partial = concat(parts + [part])
             partial.events = events
-            raise SolverError(phase.name, f.ta, f.reason,
-                              "loosen solver.reltol/abstol, raise solver.max_steps, or check the "
-                              "initial state and the joint stiffness", partial) from None
+            raise SolverError(phase.name, f.ta, f.reason, _SOLVER_HINT, partial) from None
         wall = time.perf_counter() - t0
         stats = {"wall_s": wall, "segments": len(segs),
                  "nsteps": sum(sg.stats.get("nsteps", 0) for sg in segs),
