@@ -29,6 +29,7 @@ from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import InputError, SolverError, TransitionError, solver_reason
 from .lagrange import Model
+from .param_vector import param_values
 from .params import Phase, Scenario
 from .plan import IDX_BE
 from .results import PhaseInfo, Trajectory, concat
@@ -84,38 +85,9 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
     """The parameter vector p of ``model`` for one phase (SI units); the integrator covers
     phase-local times t_off .. t_off + T. theta0 is the phase's initial shackle slope
     (XY) or pallet turn (SF-2a), rad; yaw the pallet's turn about the vertical axis
-    during an XY phase (after an SF-2a), rad."""
-    b, j, f, c = scenario.bird, scenario.joints, phase.finger, phase.contact
-    vals = {"T": T, "t_off": t_off, "D": scenario.shackle.D, "theta0": theta0, "omega": phase.omega,
-            "g": scenario.g, "alpha": scenario.solver.baumgarte, "phi5": b.phi5, "a": b.a, "b": b.b,
-            "blend": j.blend, "mu": c.mu, "eps_v": c.eps_v, "k_n": c.k_n, "c_n": c.c_n, "k_rot": c.k_rot,
-            "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
-            "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1],
-            "R": scenario.shackle.R, "yaw": yaw}
-    for i in range(4):
-        vals[f"m{i + 1}"] = b.m[i]
-        vals[f"L{i + 1}"] = b.L[i]
-        vals[f"I{i + 1}"] = b.I[i]
-        vals[f"k{i + 1}"] = j.k[i]
-        vals[f"c{i + 1}"] = j.damping[i]
-        vals[f"rest{i + 1}"] = j.rest[i]
-    if phase.kind == "SF2a":
-        pal = phase.pallet
-        th_p = scenario.shackle.theta if slope is None else slope
-        if plan is None:
-            cp = math.cos(th_p)
-            plan = ((b.L[0] + b.L[1] + b.L[2]) * cp, b.L[3] * cp)
-        walls = pal.walls if (pal.walls is not None and c.model != "none") else (1e3, 1e3)
-        vals.update(theta_p=th_p, L_t=plan[0], L_b=plan[1], I4p=b.m[3] * (b.a ** 2 + b.c ** 2) / 5, c=b.c,
-                    g_incline=float(pal.gravity), w_l=walls[0], w_r=walls[1], rest1=pal.rest[0],
-                    rest4=pal.rest[1])
-    if model.spec.finger == "table":
-        for n, (tt, vv) in enumerate(zip(f.times, f.values)):
-            vals[f"F_t{n}"] = tt
-            vals[f"F_v{n}"] = vv
-    else:
-        peak = f.peak if f.profile == "half-sine" else 0.0
-        vals.update(F_peak=peak, F_start=f.start, F_dur=f.duration)
+    during an XY phase (after an SF-2a), rad. The entries and their values are declared
+    once in ``bxopt.design.PARAMS``."""
+    vals = param_values(model.spec, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
     return np.array([vals[n] for n in model.names], dtype=float)
 
 
@@ -822,12 +794,33 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     return model, mode, x0, theta0, lengths
 
 
-def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None) -> Trajectory:
+@dataclass(frozen=True)
+class PhaseStart:
+    """A phase's start as ``simulate`` used it: its index, the start mode and full state x0
+    (SI), the simulated duration T (s), the start values of its p (theta0, yaw, slope in
+    rad; plan: SF-2a's (L_t, L_b) in m or None) and the global start time (s). The public
+    phase API (``bxopt.design``) is built on it."""
+
+    index: int
+    phase: Phase
+    mode: str
+    x0: np.ndarray
+    T: float
+    theta0: float
+    yaw: float
+    slope: float
+    plan: tuple[float, float] | None
+    t_start: float
+
+
+def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None,
+             on_phase_start: Callable[[PhaseStart], None] | None = None) -> Trajectory:
     """Simulate all phases of ``scenario`` in order.
 
     Each phase starts from its ``initial`` state, or else from the previous phase's end
-    by the mappings of ``_start_state``. Raises InputError for inconsistent initial data
-    and SolverError (with ``partial``) when IDAS fails.
+    by the mappings of ``_start_state``; ``on_phase_start`` (if given) is called with
+    each phase's ``PhaseStart`` before it is integrated. Raises InputError for
+    inconsistent initial data and SolverError (with ``partial``) when IDAS fails.
     """
     from .config import scenario_to_dict
 
@@ -849,6 +842,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         except TransitionError as e:
             partial = concat(parts) if parts else None
             raise SolverError(phase.name, t_start, f"the start map failed: {e}", _SOLVER_HINT, partial) from None
+        if on_phase_start is not None:
+            on_phase_start(PhaseStart(idx, phase, mode, np.array(x0, dtype=float), T, theta0, carry.yaw,
+                                      carry.slope, lengths, t_start))
         t0 = time.perf_counter()
         try:
             segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
