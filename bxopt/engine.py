@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import ModelSpec
-from .errors import TransitionError
+from .errors import TransitionError, compiled_reason
 from .transitions import PROJECTION_MAXIT, PROJECTION_TOL
 
 #: Compiler flags (stated, measured in this session): -O1 for both units; -O2 ran the
@@ -44,8 +44,6 @@ COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
             "transitions.py", "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c", "csrc/hybrid.c")
-_RC = {0: "ok", 1: "event", -1: "too many steps", -2: "step size below 1e-14 (the equations may be stiff or "
-       "singular here)", -3: "the right-hand side is not finite"}
 
 _D = _I = _L = ctypes.c_void_p      # arrays are passed as their data addresses
 
@@ -397,7 +395,7 @@ class CModel:
         rc = self._lib.bx_run(_p(xr0), _p(p), s0, s1, n, _p(s_out), _p(X), ctypes.addressof(nw), _p(fr), rtol,
                               atol, int(max_steps), h_init, h_max, s_tol, ctypes.addressof(sev), _p(xev),
                               ctypes.addressof(iev), ctypes.addressof(st), ctypes.addressof(hn))
-        return {"rc": rc, "message": _RC.get(rc, f"code {rc}"), "x": X[:nw.value], "s_event": sev.value,
+        return {"rc": rc, "message": compiled_reason(rc), "x": X[:nw.value], "s_event": sev.value,
                 "x_event": xev, "i_event": iev.value, "h_next": hn.value,
                 "stats": {"nsteps": st[0], "nreject": st[1], "nfevals": st[2], "nind": st[3]}}
 
@@ -532,9 +530,7 @@ class _Mode(ctypes.Structure):
                 ("idx", ctypes.c_int * 8), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI)]
 
 
-#: bx_phase's failure codes beyond bx_run's.
-_PHASE_RC = {-10: "too many events in one phase", -11: "the flattening projection did not converge",
-             -12: "the impact's KKT matrix is singular"}
+
 
 
 _TABLES: dict = {}
@@ -602,7 +598,7 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
                            _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
     nr, ns, ne = (int(c) for c in counts)
     m_end = models[mode_end.value]
-    return {"rc": rc, "message": _PHASE_RC.get(rc, _RC.get(rc, f"code {rc}")), "S": S[:nr],
+    return {"rc": rc, "message": compiled_reason(rc), "S": S[:nr],
             "Y": np.ascontiguousarray(Y[:nr].T),
             "seg_start": seg_start[:ns + 1].copy(), "seg_mode": seg_mode[:ns].copy(), "seg_loss": seg_loss[:ns].copy(),
             "seg_stats": seg_stats[:4 * ns].reshape(ns, 4).copy(), "ev_kind": ev_kind[:ne].copy(),

@@ -64,7 +64,7 @@ import numpy as np
 
 from . import kinematics as kin
 from .dynamics import ModelSpec, build_model, param_names
-from .errors import solver_reason
+from .errors import sundials_reason
 from .lagrange import Sym, in_jit_directory
 from .laws import SHACKLE_LAWS
 from .reduced import _ldl
@@ -236,11 +236,7 @@ def solver_stats(F: ca.Function) -> dict:
 
 
 def _reason(msg: str) -> str:
-    text, known = solver_reason(msg, (
-        ("CV_TOO_MUCH_WORK", "too many steps (CV_TOO_MUCH_WORK)"),
-        ("CV_CONV_FAILURE", "corrector iterations did not converge (CV_CONV_FAILURE)"),
-        ("CV_ERR_FAILURE", "error test failed repeatedly (CV_ERR_FAILURE)"),
-        ("CV_TOO_CLOSE", "output interval too short (CV_TOO_CLOSE)")), "unknown failure")
+    text, known = sundials_reason(msg, "CVODES", "unknown failure")
     return ("joint-ode (CVODES): " if known else "joint-ode: ") + text
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import Status
+
 
 @dataclass
 class PhaseInfo:
@@ -22,14 +24,17 @@ class PhaseInfo:
     stats: dict = field(default_factory=dict)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Trajectory:
-    """Samples of a run on the output grid.
+    """Samples of a run on the output grid, built once (frozen: ``dataclasses.replace``
+    makes a changed copy).
 
     t: global time, s, shape (n,). phase: phase name per sample, shape (n,); at a
     phase boundary the end of one phase and the start of the next share a time.
-    channels: name -> array (n,), SI units in ``units``. ``status`` is "ok" or
-    "failed", with a human ``message``; a failed run keeps what it computed.
+    channels: name -> array (n,), SI units in ``units``. ``status`` a ``Status`` ("ok",
+    "failed", ...; both backends), with a human ``message``; a failed run keeps what it
+    computed. ``stacked``: (names, matrix) when the channels are the rows of one matrix
+    (``concat`` then stacks phases in one copy).
     """
 
     t: np.ndarray
@@ -37,10 +42,11 @@ class Trajectory:
     channels: dict[str, np.ndarray]
     units: dict[str, str]
     phases: list[PhaseInfo]
-    status: str = "ok"
+    status: Status = Status.OK
     message: str = "ok"
     scenario: dict = field(default_factory=dict)
     events: list[dict] = field(default_factory=list)
+    stacked: tuple | None = field(default=None, repr=False, compare=False)
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "t":
@@ -55,7 +61,7 @@ class Trajectory:
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        return self.status == Status.OK
 
     def select(self, phase: str) -> Trajectory:
         """The samples of one phase (by name)."""
@@ -167,27 +173,36 @@ def jsonable(o):
     return str(o)
 
 
-def concat(parts: list[Trajectory]) -> Trajectory:
-    """Join phase trajectories in order."""
+def concat(parts: list[Trajectory], events: list[dict] | None = None) -> Trajectory:
+    """Join phase trajectories in order (status and message of the last; ``events`` the
+    run's event records, default: the parts' own)."""
     if not parts:
         raise ValueError("nothing to join")
-    if len(parts) == 1:
-        return parts[0]
+    if events is None:
+        events = [e for p in parts for e in p.events]
     first = parts[0]
     names = list(first.channels)
-    rows = [getattr(p, "_rows", None) for p in parts]       # (names, matrix) kept by simulate
-    if all(r is not None and r[0] == names for r in rows):
-        channels = dict(zip(names, np.hstack([r[1] for r in rows])))
+    rows = [p.stacked for p in parts]                        # (names, matrix) kept by simulate
+    stacked = None
+    if len(parts) == 1:
+        channels = dict(first.channels)
+        stacked = first.stacked
+    elif all(r is not None and r[0] == names for r in rows):
+        M = np.hstack([r[1] for r in rows])
+        channels = dict(zip(names, M))
+        stacked = (names, M)
     elif all(list(p.channels) == names for p in parts):      # one stacked copy, channels as its rows
         M = np.hstack([np.array([p.channels[n] for n in names], dtype=float) for p in parts])
         channels = dict(zip(names, M))
+        stacked = (names, M)
     else:
         channels = {n: np.concatenate([p.channels[n] for p in parts]) for n in names}
     return Trajectory(
-        t=np.concatenate([p.t for p in parts]),
-        phase=np.concatenate([p.phase for p in parts]),
+        t=np.concatenate([p.t for p in parts]) if len(parts) > 1 else first.t,
+        phase=np.concatenate([p.phase for p in parts]) if len(parts) > 1 else first.phase,
         channels=channels,
-        units=first.units,
+        units=dict(first.units),
         phases=[ph for p in parts for ph in p.phases],
-        status=parts[-1].status, message=parts[-1].message, scenario=first.scenario,
+        status=parts[-1].status, message=parts[-1].message, scenario=first.scenario, events=list(events),
+        stacked=stacked,
     )

@@ -19,7 +19,7 @@ import math
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -27,7 +27,7 @@ import numpy as np
 from . import fast, transitions
 from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
-from .errors import InputError, SolverError, TransitionError, solver_reason
+from .errors import COMPILED_EVENT_LIMIT, InputError, SolverError, Status, TransitionError, sundials_reason
 from .lagrange import Model
 from .param_vector import param_values
 from .params import Phase, Scenario
@@ -502,7 +502,8 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     if r["rc"] < 0:
         t_fail = t_global0 + T_end * r["s_fail"]
         raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"],
-                            modes[int(r["seg_mode"][-1])])
+                            modes[int(r["seg_mode"][-1])],
+                            Status.EVENT_LIMIT if r["rc"] == COMPILED_EVENT_LIMIT else Status.SOLVER_FAILURE)
     return segs, modes[r["mode_end"]]
 
 
@@ -587,13 +588,14 @@ def _release_record(phase: Phase, target: str, t_global: float) -> dict:
 
 
 class _PhaseFailure(Exception):
-    def __init__(self, segs, ta, tb, reason, mode):
+    def __init__(self, segs, ta, tb, reason, mode, status: Status = Status.SOLVER_FAILURE):
         super().__init__(reason)
-        self.segs, self.ta, self.tb, self.reason, self.mode = segs, ta, tb, reason, mode
+        self.segs, self.ta, self.tb, self.reason, self.mode, self.status = segs, ta, tb, reason, mode, status
 
 
 def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
-                            e_off: float, stats: dict, sdict: dict) -> Trajectory:
+                            e_off: float, stats: dict, sdict: dict, status: Status = Status.OK,
+                            message: str = "ok") -> Trajectory:
     """Join a phase's segments: cumulative work, event losses and the energy residual."""
     names = list(segs[0].ch)
     mats = [sg.mat if sg.mat is not None else np.array([sg.ch[n] for n in names]) for sg in segs]
@@ -623,9 +625,8 @@ def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float
     ch["E_res"] = M[nc + 1]
     t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
-    traj = Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], scenario=sdict)
-    traj._rows = (names + ["W_events", "E_res"], M)     # lets concat stack the phases in one copy
-    return traj
+    return Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], status=status, message=message,
+                      scenario=sdict, stacked=(names + ["W_events", "E_res"], M))   # concat stacks in one copy
 
 
 @dataclass
@@ -840,7 +841,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         try:
             model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
         except TransitionError as e:
-            partial = concat(parts) if parts else None
+            partial = concat(parts, events=events) if parts else None
             raise SolverError(phase.name, t_start, f"the start map failed: {e}", _SOLVER_HINT, partial) from None
         if on_phase_start is not None:
             on_phase_start(PhaseStart(idx, phase, mode, np.array(x0, dtype=float), T, theta0, carry.yaw,
@@ -850,12 +851,11 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
             segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
                                         slope=carry.slope, plan=lengths)
         except _PhaseFailure as f:
-            part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
-            part.status = "failed"
-            part.message = (f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
-                            f"{f.tb:.6g} s: {f.reason}")
-            partial = concat(parts + [part])
-            partial.events = events
+            part = _segments_to_trajectory(
+                f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict, status=f.status,
+                message=(f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
+                         f"{f.tb:.6g} s: {f.reason}"))
+            partial = concat(parts + [part], events=events)
             raise SolverError(phase.name, f.ta, f.reason, _SOLVER_HINT, partial) from None
         wall = time.perf_counter() - t0
         stats = {"wall_s": wall, "segments": len(segs),
@@ -878,13 +878,12 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
             carry.slope = float(part["theta"][-1])
             carry.x_side, carry.mode_side = segs[-1].x_end, mode_end
             carry.plan_lengths = (float(part["J1x"][-1] - part["J4x"][-1]), float(part["J4x"][-1] - part["J5x"][-1]))
-    traj = concat(parts)
-    traj.events = events
-    _add_head(traj, scenario)
-    return traj
+    traj = concat(parts, events=events)
+    head, units = _head_channels(traj, scenario)
+    return replace(traj, channels={**traj.channels, **head}, units={**traj.units, **units})
 
 
-def _add_head(traj: Trajectory, scenario: Scenario) -> None:
+def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     """Head swing (§4.6.1, eq 4-2) driven by the body's orientation in plan: the pallet's
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
@@ -921,15 +920,11 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     # (bxopt.head.head_position, here without its input checks)
     be, ga = beta + np.pi, gamma + np.pi
     a_b, l_n = scenario.bird.a, neck.l
-    traj.channels.update(head_beta=beta, head_gamma=gamma,
-                         head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
-                         head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga))
-    traj.units.update(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m")
+    return (dict(head_beta=beta, head_gamma=gamma,
+                 head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
+                 head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga)),
+            dict(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m"))
 
 
 def _idas_reason(msg: str) -> str:
-    return solver_reason(msg, (
-        ("IDA_TOO_MUCH_WORK", "too many steps (IDA_TOO_MUCH_WORK)"),
-        ("IDA_CONV_FAIL", "Newton iterations did not converge (IDA_CONV_FAIL)"),
-        ("IDA_ERR_FAIL", "error test failed repeatedly (IDA_ERR_FAIL)"),
-        ("IDA_LSETUP_FAIL", "linear solver set-up failed, the KKT matrix may be singular")), "unknown IDAS failure")[0]
+    return sundials_reason(msg, "IDAS")[0]
