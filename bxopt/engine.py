@@ -254,7 +254,7 @@ class CModel:
         self._mech_off = [8 * sum(sizes[:k]) for k in range(8)]     # byte offsets of the outputs
         self._lib = lib = ctypes.CDLL(str(path))
         lib.bx_run.restype = ctypes.c_int
-        lib.bx_run.argtypes = [_D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_int, _D, _D, _I, _D,
+        lib.bx_run.argtypes = [_D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_int, _D, _D, _I, _D, _D,
                                ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_double,
                                ctypes.c_double, _D, _D, _I, _L, _D]
         lib.bx_chan.argtypes = [ctypes.c_int, _D, _D, _D, _D]
@@ -354,10 +354,13 @@ class CModel:
         return Y
 
     def run(self, xr0, p, s0: float, s1: float, s_out: np.ndarray, active_from: np.ndarray, rtol: float,
-            atol: float, max_steps: int, h_max: float, h_init: float = 0.0, s_tol: float = 1e-12) -> dict:
-        """Integrate from s0 to s1 or the first event (see ``dopri5.c``). Returns rc (0 end,
-        1 event, < 0 failure), the states at the s_out points reached (n, nxr), the event's
-        s, state and indicator index, the statistics and the proposed next step."""
+            atol: float, max_steps: int, h_max: float, h_init: float = 0.0, s_tol: float = 1e-12,
+            open_gap: np.ndarray | None = None) -> dict:
+        """Integrate from s0 to s1 or the first event (see ``dopri5.c``; ``open_gap``: per
+        indicator, 0 armed or the value it must reach before it counts, default all armed).
+        Returns rc (0 end, 1 event, < 0 failure), the states at the s_out points reached
+        (n, nxr), the event's s, state and indicator index, the statistics and the
+        proposed next step."""
         xr0, p = _arr(xr0), _arr(p)
         s_out = np.ascontiguousarray(s_out, dtype=float)
         n = s_out.size
@@ -371,8 +374,9 @@ class CModel:
         fr = np.ascontiguousarray(active_from, dtype=float)
         if fr.size == 0:
             fr = np.zeros(1)
-        rc = self._lib.bx_run(_p(xr0), _p(p), s0, s1, n, _p(s_out), _p(X), ctypes.addressof(nw), _p(fr), rtol,
-                              atol, int(max_steps), h_init, h_max, s_tol, ctypes.addressof(sev), _p(xev),
+        og = np.zeros(fr.size) if open_gap is None else np.ascontiguousarray(open_gap, dtype=float)
+        rc = self._lib.bx_run(_p(xr0), _p(p), s0, s1, n, _p(s_out), _p(X), ctypes.addressof(nw), _p(fr), _p(og),
+                              rtol, atol, int(max_steps), h_init, h_max, s_tol, ctypes.addressof(sev), _p(xev),
                               ctypes.addressof(iev), ctypes.addressof(st), ctypes.addressof(hn))
         return {"rc": rc, "message": _RC.get(rc, f"code {rc}"), "x": X[:nw.value], "s_event": sev.value,
                 "x_event": xev, "i_event": iev.value, "h_next": hn.value,
@@ -453,8 +457,8 @@ class _Util:
         lib.bx_phase.restype = ctypes.c_int
         lib.bx_phase.argtypes = ([_D, ctypes.c_int, _D, ctypes.c_double, ctypes.c_int, _D, ctypes.c_double,
                                   ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_int, ctypes.c_double,
-                                  ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int]
-                                 + [_D] * 16)
+                                  ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                                  ctypes.c_int, ctypes.c_int] + [_D] * 16)
 
     def linrec2(self, a11, a12, a21, a22, u0, u1, g0: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
         """x_{i+1} = A_i x_i + u_i for the 2-state x = (g, v); returns g, v at i = 0..n."""
@@ -532,12 +536,13 @@ def _mode_table(models: tuple) -> ctypes.Array:
 
 
 def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: float, s_grid: np.ndarray, rtol: float,
-              atol: float, max_steps: int, s_tol: float, max_contacts: int, min_dwell: float, proj_tol: float,
-              proj_maxit: int) -> dict:
+              atol: float, max_steps: int, s_tol: float, max_contacts: int, min_dwell: float, rearm_gap: float,
+              proj_tol: float, proj_maxit: int) -> dict:
     """One phase of a hybrid run on the compiled phase loop (``csrc/hybrid.c``): the modes'
     integrators, channels and touch-down maps called from C, no Python per segment.
     ``models`` are the phase's modes in ``phase_modes`` order, ``ps`` their parameter
-    vectors (t_off = 0, T = the phase's duration), s_grid the normalized output grid.
+    vectors (t_off = 0, T = the phase's duration), s_grid the normalized output grid;
+    ``rearm_gap`` (m): after a release, the gap the touch-down back must see first.
     Returns the samples (S; Y, channels x samples), the segments, the events and the end
     state."""
     lib = util()
@@ -566,10 +571,10 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     s_fail = ctypes.c_double(0.0)
     x0 = _arr(x0)
     rc = lib._lib.bx_phase(ctypes.addressof(arr), mode0, _p(x0), s_tol, s_grid.size, _p(s_grid), rtol, atol,
-                           int(max_steps), T, int(max_contacts), min_dwell, proj_tol, int(proj_maxit), max_rows,
-                           max_seg, max_ev, nch, _p(work), _p(S), _p(Y), _p(seg_start), _p(seg_mode), _p(seg_loss),
-                           _p(seg_stats), _p(ev_kind), _p(ev_from), _p(ev_to), _p(ev_s), _p(ev_data), _p(counts),
-                           _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
+                           int(max_steps), T, int(max_contacts), min_dwell, rearm_gap, proj_tol, int(proj_maxit),
+                           max_rows, max_seg, max_ev, nch, _p(work), _p(S), _p(Y), _p(seg_start), _p(seg_mode),
+                           _p(seg_loss), _p(seg_stats), _p(ev_kind), _p(ev_from), _p(ev_to), _p(ev_s), _p(ev_data),
+                           _p(counts), _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
     nr, ns, ne = (int(c) for c in counts)
     m_end = models[mode_end.value]
     return {"rc": rc, "message": _PHASE_RC.get(rc, _RC.get(rc, f"code {rc}")), "S": S[:nr],

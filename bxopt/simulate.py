@@ -44,6 +44,13 @@ EVENT_MAX_ITER = 60
 #: and its iteration limit.
 PROJECTION_TOL = 1e-13
 PROJECTION_MAXIT = 100
+#: The release re-arm rule (both backends): after a release, the touch-down back into the
+#: mode just left is armed only once its gap has reached REARM_GAP at a sample point (an
+#: output point; the compiled engine also checks its step ends), and until then fires only
+#: on a penetration deeper than REARM_GAP, m. Far above the located gap's error at a
+#: release (~1e-10 m), far below the body's scale: a body released on the surface does not
+#: touch down again at once, and a real re-contact is still caught.
+REARM_GAP = 1e-7
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -307,8 +314,17 @@ def _indicator(model: Model, i: int, x: np.ndarray, p: np.ndarray, s: float) -> 
     return float(np.asarray(model.indicator(x, p, s)).ravel()[i])
 
 
-def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback=None):
-    """Illinois root refinement of the indicator on (t_left, t_right]; returns (t*, x*).
+def _armed_from(gap: np.ndarray) -> int:
+    """The first sample at which a touch-down indicator after a release is armed (its gap
+    has reached REARM_GAP), or len(gap)."""
+    k = np.nonzero(gap >= REARM_GAP)[0]
+    return int(k[0]) if k.size else gap.size
+
+
+def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback=None, shift=0.0):
+    """Illinois root refinement of the indicator (plus ``shift``) on (t_left, t_right];
+    returns (t*, x*) at the bracket's non-negative end, within EVENT_T_TOL of the root (a
+    release keeps N >= 0, a touch-down a gap >= 0; the compiled engine does the same).
 
     Each trial integrates from the left output point; if IDAS's initialization fails
     there (it can near a stick or a vanishing normal force), from ``fallback`` =
@@ -324,7 +340,7 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback
             return _advance(model, pf, xf, t_left + dt - tf, sol)
 
     a, b, fa, fb = t_left, t_right, f_left, f_right
-    xb = None
+    xa = x_left
     side = 0
     for _ in range(EVENT_MAX_ITER):
         tc = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
@@ -332,23 +348,20 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback
             tc = 0.5 * (a + b)
         pc = with_interval(model, p, t_left, tc - t_left)
         xc = advance(pc, tc - t_left)
-        fc = _indicator(model, i, xc, pc, 1.0)
+        fc = _indicator(model, i, xc, pc, 1.0) + shift
         if fc < 0:
-            b, fb, xb = tc, fc, xc
+            b, fb = tc, fc
             if side == -1:
                 fa *= 0.5
             side = -1
         else:
-            a, fa = tc, fc
+            a, fa, xa = tc, fc, xc
             if side == 1:
                 fb *= 0.5
             side = 1
         if b - a < EVENT_T_TOL or fc == 0.0:
             break
-    if xb is None:  # the right end itself
-        pc = with_interval(model, p, t_left, b - t_left)
-        xb = advance(pc, b - t_left)
-    return b, xb
+    return a, xa
 
 
 def _advance(model, p, x, dt, sol):
@@ -434,6 +447,9 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                     if book.n_touch >= contact.max_contacts:
                         continue
                     e[tt < book.release_after] = 1.0
+                elif target == book.released_from:
+                    k_arm = _armed_from(e)
+                    e[:k_arm] += REARM_GAP
                 neg = np.nonzero(e[1:] < 0)[0]
                 if neg.size and (k_ev is None or neg[0] + 1 < k_ev):
                     k_ev, i_ev = int(neg[0]) + 1, i
@@ -462,8 +478,11 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                     t_ev, x_ev = _refine(model, i_ev, p, x_d, t_d, tt[k_ev], f_d, float(E[i_ev, k_ev]), sol,
                                          fallback=(x, t_cur))
             else:
-                t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
-                                     float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))
+                shift = 0.0
+                if kind == "touchdown" and target == book.released_from and k_ev < _armed_from(E[i_ev]):
+                    shift = REARM_GAP                   # not armed yet: a penetration beyond REARM_GAP
+                t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]) + shift,
+                                     float(E[i_ev, k_ev]) + shift, sol, fallback=(x, t_cur), shift=shift)
             W_ev = _work_to(model, p, res, k0, tt, t_ev, (x, t_cur), sol)
             pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
         except RuntimeError as e:
@@ -480,7 +499,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             return new, pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope,
                                     plan=plan), 0.0
 
-        x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
+        x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events, mode)
         t_cur = t_ev
     return segs, mode
 
@@ -521,7 +540,7 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     try:
         r = run_phase(cms, ps, modes.index(mode), x0, T_end, grid, sol.reltol, sol.abstol,
                       sol.max_steps, EVENT_T_TOL / T_end, phase.contact.max_contacts, phase.contact.min_dwell,
-                      PROJECTION_TOL, PROJECTION_MAXIT)
+                      REARM_GAP, PROJECTION_TOL, PROJECTION_MAXIT)
     except EngineUnavailable as e:
         raise InputError("solver.formulation", str(e)) from None
     names = cms[0].channel_names
@@ -557,18 +576,20 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
 class _Book:
     """The DAE loop's event bookkeeping (``bxopt/csrc/hybrid.c`` keeps the same for the
     compiled one): touch-downs so far, the release's dwell, the energy the last event
-    removed (J)."""
+    removed (J), the mode the last release left (its touch-down waits for REARM_GAP)."""
 
     phase: Phase
     t_global0: float
     n_touch: int = 0
     release_after: float = 0.0
     pending_loss: float = 0.0
+    released_from: str | None = None
 
     def transition(self, kind: str, target: str, x_ev: np.ndarray, t_ev: float, gap_ev: float,
-                   touch_model: Callable, events: list) -> tuple[np.ndarray, str]:
-        """Apply an event at phase-local t_ev; returns the new state and mode.
-        ``touch_model()`` gives (model of the new mode, its p, normalized time)."""
+                   touch_model: Callable, events: list, source: str | None = None) -> tuple[np.ndarray, str]:
+        """Apply an event at phase-local t_ev from mode ``source``; returns the new state
+        and mode. ``touch_model()`` gives (model of the new mode, its p, normalized time)."""
+        self.released_from = source if kind == "release" else None
         contact = self.phase.contact
         tg = self.t_global0 + t_ev
         if kind == "touchdown":

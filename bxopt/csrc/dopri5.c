@@ -15,8 +15,10 @@
  * show; an indicator i is "active" for s >= from[i]
  * (before that it counts as +1), and a change from >= 0 to < 0 is located on the dense
  * output by the Illinois method to s_tol; the earliest root among the indicators wins.
- * The state at the event is then recomputed by one Runge-Kutta step from the step's
- * start (5th order, not the 4th-order interpolant). No allocation, no callbacks.
+ * The event is placed at the bracket's non-negative end (within s_tol of the root: a
+ * release keeps N >= 0, a touch-down a gap >= 0). The state at the event is then
+ * recomputed by one Runge-Kutta step from the step's start (5th order, not the
+ * 4th-order interpolant). No allocation, no callbacks.
  */
 #include <math.h>
 #include <string.h>
@@ -105,33 +107,52 @@ static double bx_rms(const double* a, const double* y, double rtol, double atol)
     return sqrt(acc / NX);
 }
 
-/* indicators with the activation mask: +1 before from[i] */
-static void bx_ind_masked(const double* x, const double* p, double s, const double* from, double* e, bx_work* w) {
+/* indicators with the activation mask: +1 before from[i]; an indicator not yet armed
+ * (shift[i] > 0) counts as e + shift[i] */
+static void bx_ind_masked(const double* x, const double* p, double s, const double* from, const double* shift,
+                          double* e, bx_work* w) {
     int i;
 #if NIND > 0
     f_ind(x, p, s, e);
 #endif
     w->nind += 1;
-    for (i = 0; i < NIND; ++i)
+    for (i = 0; i < NIND; ++i) {
         if (s < from[i]) e[i] = 1.0;
+        else e[i] += shift[i];
+    }
+}
+
+/* arming at a sample point s: an indicator whose own value has reached its shift is
+ * armed from there on (its masked value e becomes the indicator itself) */
+static void bx_arm(double* shift, double* e, double s, const double* from) {
+    int i;
+    for (i = 0; i < NIND; ++i)
+        if (shift[i] > 0 && s >= from[i] && e[i] - shift[i] >= shift[i]) {
+            e[i] -= shift[i];
+            shift[i] = 0.0;
+        }
 }
 
 /* Integrate from (s0, x0) to s1 or the first event.
  *   s_out[n_out]: output points (increasing, in (s0, s1]); x_out: n_out x NX, row-major;
  *     *n_written: how many were written (those before the event, or all)
  *   from[NIND]: activation of each indicator (s); +INFINITY disables it
+ *   open[NIND]: arming of each indicator: 0 armed; g > 0: the indicator counts as e + g
+ *     until a sample point (an output point or a step end) shows e >= g, and as e after
+ *     (a touch-down after a release is armed once the gap has opened by g; a penetration
+ *     deeper than g fires it anyway)
  *   h_init: first step (0: chosen automatically); h_max: largest step
  *   s_tol: event location tolerance in s
  *   on BX_EVENT: *s_ev, x_ev[NX], *i_ev; always: stats[4] = steps, rejected, rhs, indicators;
  *   *h_next: the step size the controller proposes next
  * Returns BX_OK, BX_EVENT or a negative failure code (*s_ev holds the time reached). */
 int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, const double* s_out,
-           double* x_out, int* n_written, const double* from, double rtol, double atol, long max_steps,
-           double h_init, double h_max, double s_tol, double* s_ev, double* x_ev, int* i_ev, long* stats,
-           double* h_next) {
+           double* x_out, int* n_written, const double* from, const double* open, double rtol, double atol,
+           long max_steps, double h_init, double h_max, double s_tol, double* s_ev, double* x_ev, int* i_ev,
+           long* stats, double* h_next) {
     bx_work w;
     double y[NX], ynew[NX], e_old[NIND + 1], e_new[NIND + 1], e_try[NIND + 1], yt[NX];
-    double s = s0, h;
+    double s = s0, h, shift[NIND + 1], zero[NIND + 1];
     int i, j, io = 0, rc = BX_OK;
     int rejected = 0;
     w.nfev = w.nind = w.nsteps = w.nreject = 0;
@@ -139,9 +160,11 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
     *n_written = 0;
     *i_ev = -1;
     while (io < n_out && s_out[io] <= s0) ++io;      /* nothing at or before the start */
+    for (i = 0; i < NIND; ++i) { shift[i] = open[i] > 0 ? open[i] : 0.0; zero[i] = 0.0; }
     f_rhs(y, p, s, w.k[0]);
     w.nfev += 1;
-    bx_ind_masked(y, p, s, from, e_old, &w);
+    bx_ind_masked(y, p, s, from, shift, e_old, &w);
+    bx_arm(shift, e_old, s, from);
     for (i = 0; i < NIND; ++i)                        /* a start on the surface counts as clear */
         if (e_old[i] < 0) e_old[i] = 0.0;
     if (h_init > 0) {
@@ -184,21 +207,23 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
          *      brackets each root */
         int hit = -1;
         double th_hit = 2.0;
-        bx_ind_masked(ynew, p, snew, from, e_new, &w);
+        bx_ind_masked(ynew, p, snew, from, zero, e_new, &w);     /* the shift is added at its turn */
         if (NIND > 0) {
-            double ta = 0.0, ea[NIND + 1], eb[NIND + 1];
+            double ta = 0.0, ea[NIND + 1], eb[NIND + 1], sb;
             int jo = io, done[NIND + 1];
             for (i = 0; i < NIND; ++i) { ea[i] = e_old[i]; done[i] = 0; }
             for (;;) {
                 double tb;
                 if (jo < n_out && s_out[jo] < snew) {
                     tb = (s_out[jo] - s) / h;
+                    sb = s_out[jo];
                     bx_dense(y, w.k, h, tb, yt);
-                    bx_ind_masked(yt, p, s_out[jo], from, eb, &w);
+                    bx_ind_masked(yt, p, sb, from, shift, eb, &w);
                     ++jo;
                 } else {
                     tb = 1.0;
-                    for (i = 0; i < NIND; ++i) eb[i] = e_new[i];
+                    sb = snew;
+                    for (i = 0; i < NIND; ++i) eb[i] = e_new[i] + (sb >= from[i] ? shift[i] : 0.0);
                 }
                 for (i = 0; i < NIND; ++i) {
                     if (done[i] || !(ea[i] >= 0 && eb[i] < 0)) continue;
@@ -209,7 +234,7 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
                         double c = (it < 40 && fb != fa) ? b - fb * (b - a) / (fb - fa) : 0.5 * (a + b);
                         if (!(c > a && c < b)) c = 0.5 * (a + b);
                         bx_dense(y, w.k, h, c, yt);
-                        bx_ind_masked(yt, p, s + c * h, from, e_try, &w);
+                        bx_ind_masked(yt, p, s + c * h, from, shift, e_try, &w);
                         double fc = e_try[i];
                         if (fc < 0) {
                             b = c; fb = fc;
@@ -221,12 +246,15 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
                             side = 1;
                         }
                     }
-                    if (b < th_hit) { th_hit = b; hit = i; }
+                    if (a < th_hit) { th_hit = a; hit = i; }    /* the state on the clear side */
                 }
-                if (hit >= 0 || tb >= 1.0) break;
-                ta = tb;
+                if (hit >= 0) break;
+                bx_arm(shift, eb, sb, from);
                 for (i = 0; i < NIND; ++i) ea[i] = eb[i];
+                if (tb >= 1.0) break;
+                ta = tb;
             }
+            for (i = 0; i < NIND; ++i) e_new[i] = ea[i];      /* the step end's masked values */
         }
         if (hit >= 0) {
             double hev = th_hit * h;

@@ -9,7 +9,10 @@
  * Bookkeeping as the Python loop's (bxopt.simulate._Book): a release indicator is active
  * only from the end of the dwell after the last touch-down, and not at all once
  * max_contacts touch-downs have happened; a touchdown indicator whose target mode is not
- * one of the phase's is off.
+ * one of the phase's is off. After a release, the touch-down back into the mode just left
+ * is armed only once its gap has opened by rearm_gap (m) at a sample point, and until then
+ * fires only on a penetration deeper than rearm_gap (bx_run's open[]): a body released
+ * on the surface does not touch down again at once.
  */
 #include <math.h>
 #include <string.h>
@@ -21,8 +24,8 @@
 #define BX_EVD (1 + 3 * BX_MAXX + BX_MAXC + 4)
 
 typedef int (*bx_run_fn)(const double*, const double*, double, double, int, const double*, double*, int*,
-                         const double*, double, double, long, double, double, double, double*, double*, int*,
-                         long*, double*);
+                         const double*, const double*, double, double, long, double, double, double, double*,
+                         double*, int*, long*, double*);
 typedef void (*bx_chan_fn)(int, const double*, const double*, const double*, double*);
 typedef void (*bx_full_fn)(const double*, const double*, const double*, double*);
 typedef int (*bx_td_fn)(const double*, const double*, const double*, double, int, double*, double*, double*,
@@ -49,14 +52,15 @@ typedef struct {
  *   *s_fail: where a failure happened. */
 int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, int n_grid, const double* s_grid,
              double rtol, double atol, long max_steps, double T, int max_contacts, double min_dwell,
-             double proj_tol, int proj_maxit, int max_rows, int max_seg, int max_ev, int ystride, double* work,
-             double* S, double* Y, int* seg_start, int* seg_mode, double* seg_loss, long* seg_stats, int* ev_kind,
-             int* ev_from, int* ev_to, double* ev_s, double* ev_data, int* counts, double* x_end, int* mode_end,
-             double* s_fail) {
-    double x[BX_MAXX], xr[BX_MAXX], xev[BX_MAXX], active[BX_MAXI + 1], xf[BX_MAXX], xp[BX_MAXX];
+             double rearm_gap, double proj_tol, int proj_maxit, int max_rows, int max_seg, int max_ev, int ystride,
+             double* work, double* S, double* Y, int* seg_start, int* seg_mode, double* seg_loss, long* seg_stats,
+             int* ev_kind, int* ev_from, int* ev_to, double* ev_s, double* ev_data, int* counts, double* x_end,
+             int* mode_end, double* s_fail) {
+    double x[BX_MAXX], xr[BX_MAXX], xev[BX_MAXX], active[BX_MAXI + 1], open[BX_MAXI + 1];
+    double xf[BX_MAXX], xp[BX_MAXX];
     double lam[BX_MAXC], tv[4];
     double s_cur = 0.0, release_after = -1e300, pending = 0.0;
-    int m = mode0, n_touch = 0, rows = 0, nseg = 0, nev = 0, rc = 0;
+    int m = mode0, n_touch = 0, rows = 0, nseg = 0, nev = 0, rc = 0, released_from = -1;
     int i, j;
     memcpy(x, x0, sizeof(double) * 2 * modes[m].nq);
     *s_fail = 0.0;
@@ -73,6 +77,7 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
             else if (md->ev_kind[i] == 1)
                 active[i] = (n_touch >= max_contacts) ? INFINITY : (release_after > -1e299 ? release_after / T : 0.0);
             else active[i] = 0.0;
+            open[i] = (md->ev_kind[i] == 0 && md->ev_target[i] == released_from) ? rearm_gap : 0.0;
         }
         /* reduced state with zero works */
         for (i = 0; i < md->nidx; ++i) {
@@ -84,8 +89,8 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
         double* X = work;
         memcpy(X, xr, sizeof(double) * md->nxr);
         S[rows] = s_cur;
-        rc = md->run(xr, md->p, s_cur, 1.0, n_later, s_grid + k0, X + md->nxr, &nw, active, rtol, atol, max_steps,
-                     0.0, 1.0, s_tol, &sev, xev, &iev, st, &hn);
+        rc = md->run(xr, md->p, s_cur, 1.0, n_later, s_grid + k0, X + md->nxr, &nw, active, open, rtol, atol,
+                     max_steps, 0.0, 1.0, s_tol, &sev, xev, &iev, st, &hn);
         for (j = 0; j < nw; ++j) S[rows + 1 + j] = s_grid[k0 + j];
         nrow = 1 + nw;
         if (rc == 1) {
@@ -136,9 +141,11 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
                     ev_s[nev] = sev;
                     ++nev;
                 }
+                released_from = -1;
             } else {
                 pending = 0.0;
                 ++nev;
+                released_from = m;
             }
             m = to;
             s_cur = sev;
