@@ -17,14 +17,14 @@ from .params import Bird, Contact, Finger, Initial, Joints, Pallet, Phase, Scena
 from .presets import preset
 
 _BIRD_KEYS = {"preset", "m", "L", "a", "b", "c", "phi5_deg", "I"}
-_JOINT_KEYS = {"law", "k", "damping", "rest_deg", "blend_deg"}
+_JOINT_KEYS = {"law", "k", "damping", "rest_deg", "rest", "blend_deg"}
 _SHACKLE_KEYS = {"D", "theta_deg", "R"}
 _PHASE_KEYS = {"kind", "duration", "omega", "initial", "finger", "name", "contact", "mu", "contact_params",
                "gravity", "walls", "L_t", "L_b", "rest_deg"}
 _CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "impact_duration", "min_dwell",
                  "max_contacts"}
-_INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
-_FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "lever", "times", "values"}
+_INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5", "dq"}
+_FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "direction", "lever", "times", "values"}
 _SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit", "formulation"}
 _TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver", "head"}
 _HEAD_KEYS = {"m_head", "l", "k", "b"}
@@ -102,6 +102,12 @@ def _joints(d: dict) -> Joints:
             kw[k] = check_vec(f"joints.{k}", d[k], 4)
     if "rest_deg" in d:
         kw["rest"] = _deg(d["rest_deg"], "joints.rest_deg", 4)
+    if "rest" in d:             # a named reading (bxopt.readings.REST_READINGS)
+        from .readings import REST_READINGS
+
+        if d["rest"] not in REST_READINGS:
+            raise InputError("joints.rest", f"must be one of {sorted(REST_READINGS)}, got {d['rest']!r}")
+        kw["rest_reading"] = d["rest"]
     if "blend_deg" in d:
         kw["blend"] = _deg(d["blend_deg"], "joints.blend_deg")
     return Joints(**kw)
@@ -129,6 +135,12 @@ def _finger(d: dict, where: str) -> Finger:
             kw[k] = _num(d[k], f"{where}.{k}")
     if "direction_deg" in d:
         kw["direction"] = _deg(d["direction_deg"], f"{where}.direction_deg")
+    if "direction" in d:        # a named reading (bxopt.readings.FINGER_DIRECTIONS)
+        from .readings import finger_direction
+
+        if "direction_deg" in d:
+            raise InputError(f"{where}.direction", "give direction (a reading) or direction_deg, not both")
+        kw["direction"] = finger_direction(d["direction"], f"{where}.direction")
     if "lever" in d:
         kw["lever"] = check_vec(f"{where}.lever", d["lever"], 2)
     for k in ("times", "values"):
@@ -154,6 +166,8 @@ def _initial(d: dict, where: str) -> Initial:
         kw["phi_e"] = _deg(d["phi_e_deg"], f"{where}.phi_e_deg")
     if "J5" in d:
         kw["J5"] = check_vec(f"{where}.J5", d["J5"], 2)
+    if "dq" in d:
+        kw["dq"] = check_vec(f"{where}.dq", d["dq"], 9)
     return Initial(**kw)
 
 

@@ -503,7 +503,8 @@ class _Mode(ctypes.Structure):
                 ("touchdown", ctypes.c_void_p), ("p", ctypes.c_void_p),
                 ("nxr", ctypes.c_int), ("nch", ctypes.c_int), ("nq", ctypes.c_int), ("nc", ctypes.c_int),
                 ("nind", ctypes.c_int), ("nidx", ctypes.c_int), ("i_gap", ctypes.c_int),
-                ("idx", ctypes.c_int * 8), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI)]
+                ("idx", ctypes.c_int * 8), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI),
+                ("ind", ctypes.c_void_p)]
 
 
 #: bx_phase's failure codes beyond bx_run's.
@@ -523,7 +524,7 @@ def _mode_table(models: tuple) -> ctypes.Array:
     names = [m.spec.mode for m in models]
     for md, cm in zip(arr, models):
         md.run, md.chan = cm._fn("bx_run"), cm._fn("bx_chan")
-        md.full, md.touchdown = cm._fn("bx_full"), cm._fn("bx_touchdown")
+        md.full, md.touchdown, md.ind = cm._fn("bx_full"), cm._fn("bx_touchdown"), cm._fn("bx_ind")
         md.nxr, md.nch, md.nq, md.nc, md.nind, md.nidx = cm.nxr, cm.nch, cm.nq, cm.nc, cm.nind, len(cm.idx)
         md.i_gap = cm.channel_names.index("gap")
         for i, q in enumerate(cm.idx):

@@ -51,9 +51,50 @@ def thesis_potential(i: int, phi, k, rest, blend):
     return (1 - w) * _poly_integral(lo, d) + w * _poly_integral(hi, d)
 
 
+#: (3-22a,b) read literally: the joint's stiffness in N m/rad (Table 3-5's unit) as a
+#: polynomial in the joint angle phi itself (rad), the branch chosen by phi against the
+#: fit's equilibrium angle; coefficients highest power first.
+THESIS_STIFFNESS = {
+    1: (1.396, (0.74, -0.09), (26.5, 0.17)),
+    2: (2.094, (38.5, -0.32), (-240.0, 97.0, 0.89)),
+}
+
+
+def _k_times_deflection_integral(coeffs, rest, u):
+    """Integral of k(v) (v - rest) dv from 0 to u, k the polynomial (highest power first)."""
+    n = len(coeffs) - 1
+    out = 0
+    for j, c in enumerate(coeffs):
+        p = n - j                       # power of v in this term
+        out += c * (u ** (p + 2) / (p + 2) - rest * u ** (p + 1) / (p + 1))
+    return out
+
+
+def thesis_stiffness_potential(i: int, phi, k, rest, blend):
+    """Hock and knee: the moment -k(phi) (phi - rest) with k(phi) of (3-22a,b) read
+    literally as a stiffness (N m/rad) in the joint angle; toe and hip linear in k1, k4.
+
+    Each branch's potential is the integral of its moment from the fit's equilibrium
+    angle (both vanish there to first order), blended with a logistic weight of width
+    ``blend`` like the ``thesis`` law, so V is smooth and energy-exact. With the rest
+    angles at the equilibria (the default reading) the moment is continuous at the
+    branch change; at the F-1 angles k = 0.66 (hock) and 36.8 (knee) N m/rad.
+    """
+    if i not in THESIS_STIFFNESS:
+        return linear_potential(i, phi, k, rest, blend)
+    eq, lo, hi = THESIS_STIFFNESS[i]
+    w = 0.5 * (1 + ca.tanh((phi - eq) / (2 * blend)))
+
+    def branch(c):
+        return _k_times_deflection_integral(c, rest, phi) - _k_times_deflection_integral(c, rest, eq)
+
+    return (1 - w) * branch(lo) + w * branch(hi)
+
+
 JOINT_LAWS: dict[str, Callable] = {
     "linear": linear_potential,
-    "thesis": thesis_potential,
+    "thesis": thesis_potential,                       # (3-22) as a moment against the deflection
+    "thesis-stiffness": thesis_stiffness_potential,   # (3-22) as a stiffness in N m/rad against the angle
 }
 
 # --------------------------------------------------------------------------- fingers

@@ -132,11 +132,13 @@ def default_inertia(m: Sequence[float], L: Sequence[float], a: float, b: float) 
 class Joints:
     """Joint springs and dampers at toe (1), hock (2), knee (3), hip (4).
 
-    law: a name in ``bxopt.laws.JOINT_LAWS`` ("linear", "thesis").
-    k: linear stiffness, N m/rad (the "thesis" law uses only k1 and k4).
+    law: a name in ``bxopt.laws.JOINT_LAWS`` ("linear", "thesis", "thesis-stiffness").
+    k: linear stiffness, N m/rad (the "thesis" laws use only k1 and k4).
     damping: viscous damping, N m s/rad (the thesis prints N-s/m, an erratum).
-    rest: rest angles phi_i0, rad; None means "the first phase's initial angles"
-        (the thesis never gives them), resolved by the scenario.
+    rest: rest angles phi_i0, rad; None means the named reading ``rest_reading`` of
+        ``bxopt.readings.REST_READINGS`` (default: hock and knee at (3-22)'s equilibria
+        80 and 120 deg, toe and hip at the first phase's initial angles), resolved by
+        the scenario.
     blend: width of the smooth joining of the "thesis" law's branches, rad.
     """
 
@@ -145,6 +147,7 @@ class Joints:
     damping: tuple[float, float, float, float] = (0.05, 0.05, 0.05, 0.005)
     rest: tuple[float, float, float, float] | None = None
     blend: float = 0.02
+    rest_reading: str = "thesis-equilibria"
 
     def __post_init__(self) -> None:
         from .laws import JOINT_LAWS
@@ -184,7 +187,8 @@ class Finger:
     profile: a name in ``bxopt.laws.FINGER_PROFILES`` ("none", "half-sine", "table").
     peak, start, duration: half-sine pulse, N, s, s (start relative to the phase start).
     times, values: table profile, s and N, linear in between, zero outside.
-    direction: theta_c, rad from the X axis (4-1a).
+    direction: theta_c, rad from the X axis (4-1a); default the reading "toward-pivot"
+        (210 deg) of ``bxopt.readings.FINGER_DIRECTIONS``, not the printed 30 deg.
     lever: (dXc, dYc), m; M = Fx dYc - Fy dXc (4-1b), levers fixed in the global frame
         as printed.
     """
@@ -195,7 +199,7 @@ class Finger:
     duration: float = 0.06
     times: tuple[float, ...] = ()
     values: tuple[float, ...] = ()
-    direction: float = math.radians(30.0)
+    direction: float = math.radians(210.0)
     lever: tuple[float, float] = (0.011, 0.03)
 
     def __post_init__(self) -> None:
@@ -226,13 +230,17 @@ class Initial:
     """Initial joint state of a phase: angles phi1..phi4 (rad) and rates (rad/s).
 
     Optional checks: ``phi_e`` (rad) and ``J5`` (m) given by a table are compared
-    with the forward kinematics and refused if they disagree.
+    with the forward kinematics and refused if they disagree. ``dq``: the nine
+    generalized velocities as a table prints them (side plane, m/s and rad/s), used as
+    given even where they break the velocity constraints (Table 3-5's SF-2b start; the
+    DAE path only, kept as printed with ``solver.baumgarte = 0``).
     """
 
     phi: tuple[float, float, float, float]
     dphi: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     phi_e: float | None = None
     J5: tuple[float, float] | None = None
+    dq: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "phi", check_vec("phase.initial.phi", self.phi, 4, -2 * math.pi, 2 * math.pi))
@@ -241,6 +249,8 @@ class Initial:
             object.__setattr__(self, "phi_e", check_range("phase.initial.phi_e", self.phi_e, -2 * math.pi, 2 * math.pi))
         if self.J5 is not None:
             object.__setattr__(self, "J5", check_vec("phase.initial.J5", self.J5, 2, -2.0, 2.0))
+        if self.dq is not None:
+            object.__setattr__(self, "dq", check_vec("phase.initial.dq", self.dq, 9, -1e3, 1e3))
 
 
 @dataclass(frozen=True)
@@ -266,7 +276,10 @@ class Contact:
     w_c: rounding length of the compliant force law, m.
     impact_duration: duration used to turn the rigid impact's impulse into the thesis's
         average force (eq 3-18a), s; default the thesis's F-1 value 6.8 ms (§4.4).
-    min_dwell: after a touch-down, release is not checked for this long, s (Zeno guard).
+    min_dwell: after a touch-down, release is not checked for this long, s. Default 0:
+        with the release re-arm rule (``bxopt.simulate.REARM_GAP``) a touch-down whose
+        normal force pulls at once releases at once and the body separates; a dwell
+        would hold it with a pulling force (issue 12).
     max_contacts: after this many touch-downs in a phase the body is held in contact
         (release disabled) and the summary says so (Zeno guard).
     """
@@ -281,7 +294,7 @@ class Contact:
     cap_moment: bool = True
     w_c: float = 1e-5
     impact_duration: float = 6.8e-3
-    min_dwell: float = 1e-3
+    min_dwell: float = 0.0
     max_contacts: int = 20
 
     def __post_init__(self) -> None:
@@ -454,4 +467,7 @@ class Scenario:
         object.__setattr__(self, "phases", tuple(self.phases))
         object.__setattr__(self, "g", check_range("g", self.g, 0.0, 100.0))
         if self.joints.rest is None:
-            object.__setattr__(self, "joints", replace(self.joints, rest=self.phases[0].initial.phi))
+            from .readings import rest_angles
+
+            rest = rest_angles(self.joints.rest_reading, self.phases[0].initial.phi)
+            object.__setattr__(self, "joints", replace(self.joints, rest=rest))

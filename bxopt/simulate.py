@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import fast
+from . import fast, forces
 from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import InputError, SolverError, solver_reason
@@ -601,6 +601,14 @@ class _Book:
             self.release_after = t_ev + contact.min_dwell
             if self.n_touch >= contact.max_contacts:
                 events.append(_zeno_record(self.phase, tg, self.n_touch))
+            elif contact.min_dwell <= 0.0:
+                # a normal force that pulls right after the impact: the body leaves at once
+                # (no contact segment; csrc/hybrid.c does the same)
+                rel = [(i, tg2) for i, (k, tg2) in enumerate(new.events) if k == "release"]
+                if rel and _indicator(new, rel[0][0], x, pn, s) < 0:
+                    events.append(_release_record(self.phase, rel[0][1], tg))
+                    self.released_from = target
+                    return x, rel[0][1]
             return x, target
         events.append(_release_record(self.phase, target, tg))
         self.pending_loss = 0.0
@@ -813,6 +821,12 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, p)).ravel()
+        if phase.initial.dq is not None:            # the velocities as printed (DAE path only)
+            if xz or scenario.solver.formulation == "compiled":
+                raise InputError(f"phase[{idx}].initial.dq", "printed velocities need a side-plane phase (F1, SF2b) "
+                                 "on solver.formulation = \"dae\" (the compiled engine's joint angles cannot "
+                                 "hold velocities off the constraints)")
+            x0[model.nq:] = phase.initial.dq
         if not xz:
             _check_initial(phase, idx, x0)
         if phase.contact.model != "none":
@@ -867,7 +881,21 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
                    "T_before_J": T_before, "T_after_J": T_after,
                    "energy_removed_J": T_before - T_after, "note": note, **extra})
+    rel = [(i, tg) for i, (k, tg) in enumerate(model.events) if k == "release" and tg in modes]
+    if rel and phase.contact.min_dwell <= 0.0 and _release_indicator(model, rel[0][0], x0, p) < 0:
+        # continued in contact with a normal force that pulls: the body leaves at once
+        mode = rel[0][1]
+        events.append(_release_record(phase, mode, t_start))
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
     return model, mode, x0, theta0, lengths
+
+
+def _release_indicator(model, i: int, x: np.ndarray, p: np.ndarray) -> float:
+    """Release indicator i (the normal force, N) at a full state at s = 0, for a DAE Model
+    or a compiled CModel."""
+    if hasattr(model, "from_full"):
+        return float(model.indicators(model.from_full(x), p, 0.0)[i])
+    return _indicator(model, i, x, p, 0.0)
 
 
 def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None) -> Trajectory:
@@ -931,6 +959,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
     traj = concat(parts)
     traj.events = events
     _add_head(traj, scenario)
+    forces.add_channels(traj)          # the thesis's Fc1 beside the toe and body forces
     return traj
 
 

@@ -206,9 +206,12 @@ def test_patch_moment_ratio_reported(rigid):
 
 def test_release_during_dwell_waits_for_the_dwell():
     """A touch-down whose normal force is already negative releases when min_dwell ends,
-    not at the previous output point (Table 4-2 SF-2b, large bird)."""
+    not at the previous output point (Table 4-2 SF-2b, large bird). Pinned to a 1 ms dwell
+    (the default is 0 since issue 12) and to the old readings (rest at the F-1 start)."""
     s = bxopt.load_scenario(ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml")
-    s = replace(s, bird=bxopt.preset("large"), phases=(s.phases[2],))
+    ph = s.phases[2]
+    s = replace(s, bird=bxopt.preset("large"), joints=replace(s.joints, rest=s.phases[0].initial.phi),
+                phases=(replace(ph, contact=replace(ph.contact, min_dwell=1e-3)),))
     tr = bxopt.simulate(s)
     kinds = [e["kind"] for e in tr.events]
     if "release" in kinds:

@@ -31,7 +31,11 @@ T_TOL = 1e-6
 
 
 def _both(sc):
-    return [bxopt.simulate(replace(sc, solver=replace(sc.solver, formulation=f))) for f in ("dae", "compiled")]
+    """The DAE and compiled runs; a start with printed (constraint-breaking) velocities
+    runs on the DAE path only (the compiled engine refuses it as an input error)."""
+    forms = ("dae",) if any(p.initial is not None and p.initial.dq is not None for p in sc.phases) else \
+        ("dae", "compiled")
+    return [bxopt.simulate(replace(sc, solver=replace(sc.solver, formulation=f))) for f in forms]
 
 
 def _events(tr):
@@ -54,6 +58,7 @@ def released_on_the_surface():
 
 
 def test_release_on_the_surface_does_not_touch_down_again():
+    """The issue's case on both backends: one touch-down, one release, then free."""
     dae, comp = _both(released_on_the_surface())
     _same_events(dae, comp)
     kinds = [e[0] for e in _events(dae)]
@@ -79,8 +84,8 @@ def _cases():
 
 @pytest.mark.parametrize("make", _cases())
 def test_no_pulling_normal_force_and_the_same_events(make):
-    sc = make()
-    dae, comp = _both(sc)
-    _same_events(dae, comp)
-    for tr in (dae, comp):
-        assert np.min(tr["N"]) >= -N_TOL
+    runs = _both(make())
+    if len(runs) == 2:
+        _same_events(*runs)
+    for tr in runs:
+        assert np.all(tr["N"] >= -N_TOL)             # NaN fails too

@@ -30,6 +30,7 @@ typedef void (*bx_chan_fn)(int, const double*, const double*, const double*, dou
 typedef void (*bx_full_fn)(const double*, const double*, const double*, double*);
 typedef int (*bx_td_fn)(const double*, const double*, const double*, double, int, double*, double*, double*,
                         double*, int*);
+typedef void (*bx_ind_fn)(const double*, const double*, const double*, double*);
 
 typedef struct {
     bx_run_fn run;
@@ -41,7 +42,26 @@ typedef struct {
     int idx[8];             /* positions of the reduced coordinates in q */
     int ev_kind[BX_MAXI];   /* 0 touch-down, 1 release */
     int ev_target[BX_MAXI]; /* index of the target mode in the phase's table, -1: not in this phase */
+    bx_ind_fn ind;          /* the mode's indicators at a reduced state */
 } bx_mode;
+
+/* The release indicator (the normal force, N) of mode nm at the full state x, or +1 when
+ * the mode has none; *irel: its index, *to: its target. */
+static double bx_release_now(const bx_mode* nm, const double* x, double s, int* irel) {
+    double xr[BX_MAXX], e[BX_MAXI + 1];
+    int i;
+    *irel = -1;
+    for (i = 0; i < nm->nind; ++i)
+        if (nm->ev_kind[i] == 1 && nm->ev_target[i] >= 0) *irel = i;
+    if (*irel < 0) return 1.0;
+    for (i = 0; i < nm->nidx; ++i) {
+        xr[i] = x[nm->idx[i]];
+        xr[nm->nidx + i] = x[nm->nq + nm->idx[i]];
+    }
+    xr[2 * nm->nidx] = xr[2 * nm->nidx + 1] = 0.0;
+    nm->ind(xr, nm->p, &s, e);
+    return e[*irel];
+}
 
 /* Returns 0 (the phase's end reached), or the failing segment's code (< 0). Outputs:
  *   S (max_rows), Y (max_rows x nch of the rows' modes, row-major, stride ystride): samples;
@@ -135,13 +155,25 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
                 pending = (tv[0] + tv[1]) - (tv[2] + tv[3]);
                 release_after = T * sev + min_dwell;
                 ++nev;
+                released_from = -1;
                 if (n_touch >= max_contacts) {
                     ev_kind[nev] = 2;
                     ev_from[nev] = ev_to[nev] = to;
                     ev_s[nev] = sev;
                     ++nev;
+                } else if (min_dwell <= 0.0) {
+                    /* a normal force that pulls right after the impact: the body leaves at once */
+                    int irel;
+                    if (bx_release_now(nm, x, sev, &irel) < 0) {
+                        ev_kind[nev] = 1;
+                        ev_from[nev] = to;
+                        ev_to[nev] = nm->ev_target[irel];
+                        ev_s[nev] = sev;
+                        ++nev;
+                        released_from = to;
+                        to = nm->ev_target[irel];
+                    }
                 }
-                released_from = -1;
             } else {
                 pending = 0.0;
                 ++nev;
