@@ -74,3 +74,14 @@ def rest_angles(name: str, initial_phi: tuple[float, ...], where: str = "joints.
     if name == "initial":
         return tuple(initial_phi)
     return tuple(EQUILIBRIA.get(i, initial_phi[i]) for i in range(4))
+
+
+def old_readings(s):
+    """Scenario ``s`` under bxopt's readings before issue 12, for the comparison beside the
+    new defaults: every finger pushing along the printed 30 deg, every joint resting at the
+    first phase's initial angles, a 1 ms release dwell."""
+    from dataclasses import replace
+
+    phases = tuple(replace(p, finger=replace(p.finger, direction=FINGER_DIRECTIONS["as-printed"][0]),
+                           contact=replace(p.contact, min_dwell=1e-3)) for p in s.phases)
+    return replace(s, joints=replace(s.joints, rest=s.phases[0].initial.phi, rest_reading="initial"), phases=phases)

@@ -38,6 +38,7 @@ import numpy as np
 
 from bxopt import Scenario, load_scenario, simulate
 from bxopt.cli import _write
+from bxopt.readings import old_readings
 
 HERE = Path(__file__).resolve().parent
 CASES = {
@@ -95,12 +96,20 @@ def with_output_dt(s: Scenario, output_dt: float | None) -> Scenario:
     return s if output_dt is None else replace(s, solver=replace(s.solver, output_dt=output_dt))
 
 
+def _load(path) -> Scenario:
+    """A case file under the readings before issue 12 (``bxopt.readings.old_readings``: the
+    finger along the printed 30 deg, rest angles at the start, a 1 ms dwell), which this
+    study's analysis and prose were written for; the new defaults are compared in
+    thesis_ch4 (old beside new) and studies/calibration.py."""
+    return old_readings(load_scenario(path))
+
+
 def prepare(output_dt: float | None = None) -> dict[str, Scenario]:
     """The case scenarios, ``<case>_<model>`` -> Scenario: the file's rigid contact, and the
     compliant model at its default parameters with the same mu."""
     out = {}
     for case, path in CASES.items():
-        s = with_output_dt(load_scenario(path), output_dt)
+        s = with_output_dt(_load(path), output_dt)
         for model in MODELS:
             out[f"{case}_{model}"] = with_contact(s, model=model)
     return out
@@ -129,8 +138,8 @@ def rest_start_rates(s: Scenario) -> tuple[float, float, float, float]:
 
 def prepare_variants(output_dt: float | None = None) -> dict[str, tuple[Scenario, str]]:
     """Rigid-contact variants probing the interpretations: name -> (scenario, what it changes)."""
-    f1 = with_output_dt(load_scenario(CASES["f1_table4-2"]), output_dt)
-    t35 = with_output_dt(load_scenario(CASES["sf2b_table3-5"]), output_dt)
+    f1 = with_output_dt(_load(CASES["f1_table4-2"]), output_dt)
+    t35 = with_output_dt(_load(CASES["sf2b_table3-5"]), output_dt)
     ph = t35.phases[0]
     rest = replace(t35, phases=(replace(ph, initial=replace(ph.initial, dphi=rest_start_rates(t35))),))
     b = f1.bird
@@ -730,7 +739,7 @@ def main(out: str | Path = "results/contact_cases", output_dt: float | None = No
                         "" if r["compliant"] is None else f"{r['compliant']:.9g}"])
 
     # ---- sweep
-    base = with_output_dt(load_scenario(CASES["f1_table4-2"]), output_dt)
+    base = with_output_dt(_load(CASES["f1_table4-2"]), output_dt)
     refs = {0.3: runs["f1_table4-2_rigid"]}
     for mu in {FAMILIES[f][3] for f in FAMILIES} - {0.3}:
         refs[mu] = run(f"f1_rigid_mu{mu:g}", with_contact(base, mu=mu))

@@ -25,7 +25,7 @@ QUOTES = [
     ("convergence: relative change of the final SF-2a orientation", "< 1e-4 for h < 1 ms", "§3.5, Fig 3-3",
      [("thesis_ch3", "conv_h_lt_1ms"), ("thesis_ch3", "conv_succ")], ""),
     ("SF-2b verification: body touches the shackle", "t ~ 0.01 s", "§3.5",
-     [("thesis_ch3", "sf2b_td"), ("contact_cases", "t_td_35")], ""),
+     [("thesis_ch3", "sf2b_td_printed"), ("thesis_ch3", "sf2b_td"), ("contact_cases", "t_td_35")], ""),
     ("SF-2b verification: slides until vertical", "at 0.116 s", "§3.5",
      [("thesis_ch3", "sf2b_end_slope"), ("thesis_ch3", "sf2b_slides")], ""),
     ("SF-2b vs FEA: max error in Yc / orientation", "12.75 % / 19 %", "§3.5, Fig 3-6", [],
@@ -36,43 +36,49 @@ QUOTES = [
      "Not reproducible: the FEA curves of Fig 3-7 are lost. The rows give the positions §3.5 quotes for the "
      "error maxima."),
     ("F-1: body centre at touch-down", "Xc = 0.0478 m", "§4.4",
-     [("thesis_ch4", "f1_xc_td"), ("contact_cases", "xc_td")], ""),
+     [("thesis_ch4", "f1_xc_td"), ("calibration", "cal_f1_xc_td"), ("contact_cases", "xc_td")], ""),
     ("F-1: impact duration from (3-18)", "6.8 ms", "§4.4", [("contact_cases", "dt_imp")],
      "Not computed by the rigid model: bxopt's plastic impact is instantaneous and 6.8 ms is its input "
      "impact_duration (used to turn impulses into average forces); (3-18) leaves the duration "
      "under-determined (erratum 10). studies/contact_cases.py measures a compliant contact pulse instead."),
     ("F-1: centre velocity after impact, Vx", "-0.17 m/s", "§4.4",
-     [("thesis_ch4", "f1_vx_post"), ("contact_cases", "vx_post")], ""),
+     [("thesis_ch4", "f1_vx_post"), ("calibration", "cal_f1_vx_post"), ("contact_cases", "vx_post")], ""),
     ("F-1: centre velocity after impact, Vy", "-0.2 m/s", "§4.4",
-     [("thesis_ch4", "f1_vy_post"), ("contact_cases", "vy_post")], ""),
+     [("thesis_ch4", "f1_vy_post"), ("calibration", "cal_f1_vy_post"), ("contact_cases", "vy_post")], ""),
     ("F-1: peak tangential shackle force (at impact)", "50 N", "§4.4, Fig 4-5",
-     [("thesis_ch4", "f1_ft_impact"), ("contact_cases", "ft_peak"), ("contact_cases", "ft_body")], ""),
+     [("thesis_ch4", "f1_ft_impact_body"), ("thesis_ch4", "f1_ft_fc1"), ("thesis_ch4", "f1_ft_impact"),
+      ("calibration", "cal_f1_ft_impact"),
+      ("contact_cases", "ft_peak"), ("contact_cases", "ft_body")], ""),
     ("SF-2a: max orientation", "60 deg", "§4.4, Fig 4-8", [("thesis_ch4", "sf2a_max_orient")], ""),
     ("SF-2a: max angular rate", "8.7 rad/s", "§4.4, Fig 4-8", [("thesis_ch4", "sf2a_max_rate")], ""),
     ("SF-2b: Y-velocity drops, legs at their limits", "t = 0.09-0.1 s", "§4.4, Fig 4-14",
      [("thesis_ch4", "sf2b_vy_drop")], ""),
     ("SF-2b: peak normal shackle force", "~30 N", "§4.4, Fig 4-15",
-     [("thesis_ch4", "sf2b_fn_peak"), ("contact_cases", "fn_peak"), ("contact_cases", "fn_win")], ""),
+     [("thesis_ch4", "sf2b_fn_win"), ("thesis_ch4", "sf2b_fn_peak"), ("contact_cases", "fn_peak"),
+      ("contact_cases", "fn_win")], ""),
     ("SF-2b: peak tangential shackle force", "~30 N", "§4.4, Fig 4-15",
-     [("thesis_ch4", "sf2b_ft_peak"), ("contact_cases", "ft_peak2"), ("contact_cases", "ft_win")], ""),
+     [("thesis_ch4", "sf2b_ft_win"), ("thesis_ch4", "sf2b_ft_peak"), ("contact_cases", "ft_peak2"),
+      ("contact_cases", "ft_win")], ""),
     ("F-1, large bird: max normal shackle force", "~60 N", "§4.5.2, Fig 4-20",
      [("thesis_ch4", "f1_large_fn"), ("thesis_ch4", "f1_large_fn_impact")], ""),
     ("F-1, large bird: max tangential shackle force", "~30 N", "§4.5.2, Fig 4-20",
      [("thesis_ch4", "f1_large_ft"), ("thesis_ch4", "f1_large_ft_impact")], ""),
     ("SF-2a with sidewalls: first wall contact", "t = 0.024 s", "§4.6.2",
-     [("thesis_prelim", "walls_t_first")], ""),
-    ("SF-2a with sidewalls: first contact force", "30.1 N", "§4.6.2", [("thesis_prelim", "walls_force")], ""),
+     [("thesis_prelim", "walls_t_first"), ("calibration", "cal_walls_t_first")], ""),
+    ("SF-2a with sidewalls: first contact force", "30.1 N", "§4.6.2",
+     [("thesis_prelim", "walls_force"), ("calibration", "cal_walls_force")], ""),
     ("finger damping: logarithmic decrement", "0.82", "App. A, (A-1)", [("appendix_a", "app_a_delta")], ""),
     ("finger damping ratio", "0.17 printed; 0.130 from its own data", "App. A, (A-1)",
      [("appendix_a", "app_a_zeta")], ""),
 ]
 #: Study order in the README (others follow alphabetically).
-ORDER = ("thesis_ch3", "thesis_ch4", "thesis_prelim", "appendix_a", "contact_cases", "core_cases")
+ORDER = ("thesis_ch3", "thesis_ch4", "thesis_prelim", "appendix_a", "calibration", "contact_cases", "core_cases")
 TITLES = {
     "thesis_ch3": "Chapter 3: verification cases and convergence (§3.5, Table 3-5)",
     "thesis_ch4": "Chapter 4: three consecutive functions and bird sizes (§4.2-4.5, Tables 4-1, 4-2)",
     "thesis_prelim": "Chapter 4: preliminary studies, head swing and sidewalls (§4.6)",
     "appendix_a": "Appendix A: finger damping ratio",
+    "calibration": "Calibration: the unknowns the thesis does not give, fitted to its quoted numbers",
     "contact_cases": "Contact cases: F-1 and SF-2b with rigid and compliant contact",
     "core_cases": "Core cases: Table 4-2 without contact",
 }
@@ -144,6 +150,16 @@ def ours_of(r: dict) -> str:
     return "; ".join(parts) if parts else "-"
 
 
+def old_of(r: dict) -> str:
+    """The old readings' value of a row (``ours_old``; studies.thesis_common.with_old), "same"
+    when the new default did not change it, "-" when the study did not run the old readings."""
+    if "ours_old" not in r:
+        return "-"
+    if r["ours_old"] == r.get("ours"):
+        return "same"
+    return f"{num(r['ours_old'])} {unit_of(r)}".strip() + (f" ({r['old_reading']})" if r.get("old_reading") else "")
+
+
 def unit_of(r: dict) -> str:
     u = str(r.get("unit", "") or "")
     return "" if u == "-" else u
@@ -194,7 +210,7 @@ def main(results: str | Path = "results") -> Path:
             why = missing or "No study reports this number" + (
                 " (studies/contact_cases.py writes no comparison.json; see its README)"
                 if any(s == "contact_cases" for s, _ in refs) else "")
-            body.append([qty, th, where, "-", "-", why])
+            body.append([qty, th, where, "-", "-", "-", why])
             continue
         for k, (s, i, r) in enumerate(hits):
             used.add((s, i))
@@ -203,10 +219,13 @@ def main(results: str | Path = "results") -> Path:
                 reason = f"{missing} {reason}"
             body.append([qty if k == 0 else "", th if k == 0 else "", where if k == 0 else "",
                          f"{ours_of(r)} {unit_of(r)}".strip() + f"<br>([{s}](#{s}): `{i}`)",
-                         diff_of(r), reason])
-    L += table(["quantity", "thesis", "where", "ours (study: row)", "ours - thesis", "reason for the difference"],
-               body)
-    L += ["", "Readings used throughout: SF-2a angles are the body's beta_e in the global plan frame (the "
+                         old_of(r), diff_of(r), reason])
+    L += table(["quantity", "thesis", "where", "ours (study: row)", "old reading (before issue 12)", "ours - thesis",
+                "reason for the difference"], body)
+    L += ["", "Readings (issue 12; docs/model.md, Readings): the F-1 finger pushes toward the pivot (210 deg), "
+          "the hock and knee rest at (3-22)'s 80 and 120 deg, linear joints, no release dwell; the old readings' "
+          "values (the printed 30 deg, rest at the start, a 1 ms dwell) stand beside them where a study ran both. "
+          "Readings used throughout: SF-2a angles are the body's beta_e in the global plan frame (the "
           "pallet's turn included); peak forces are the smooth toe forces, a rigid impact's impulse averaged over "
           "the thesis's 6.8 ms being the second reading.", ""]
     names = [n for n in ORDER if n in studies] + sorted(n for n in studies if n not in ORDER)

@@ -40,6 +40,7 @@ import numpy as np
 
 from bxopt import Scenario, load_scenario
 from bxopt.plotting import plot_centre, plot_snapshots, write_figures
+from bxopt.readings import old_readings
 from bxopt.reference import rk5_thesis
 from bxopt.simulate import integrate
 
@@ -56,7 +57,9 @@ from .thesis_common import (
 
 HERE = Path(__file__).resolve().parent
 FILES = {"sf2a": HERE / "scenarios" / "sf2a_table3-5.toml",
-         "sf2b": HERE / "scenarios" / "sf2b_table3-5_slope30.toml"}
+         "sf2b": HERE / "scenarios" / "sf2b_table3-5_slope30.toml",
+         "sf2b_printed": HERE / "scenarios" / "sf2b_contact_table3-5_printed.toml",
+         "sf2b_consistent": HERE / "scenarios" / "sf2b_contact_table3-5.toml"}
 #: RK5 steps of the convergence check, ms (the thesis: 0.01 ms to 10 ms; it uses 0.4 ms).
 H_MS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.4, 0.5, 1.0, 2.0, 5.0, 10.0)
 H_MS_QUICK = (0.4, 2.0, 10.0)
@@ -109,6 +112,10 @@ def prepare(output_dt: float | None = None) -> dict[str, Scenario]:
         "sf2b_rest": replace(_with_rates(b, rest_rates(b)),
                              title="SF-2b verification case (Table 3-5), body at rest at the start"),
         "sf2b_32deg": b32,
+        # the default reading of Table 3-5's start (printed velocities, Baumgarte off) and the
+        # old one (the consistent start under the readings before issue 12) beside it
+        "sf2b_printed": with_output_dt(load_scenario(FILES["sf2b_printed"]), output_dt),
+        "sf2b_consistent_old": with_output_dt(old_readings(load_scenario(FILES["sf2b_consistent"])), output_dt),
     }
 
 
@@ -370,6 +377,19 @@ def comparison(tr: dict, scen: dict, conv: dict, conv_rigid: dict) -> list[dict]
             + (f"With Fig 3-4's 32 deg start: {fmt(td32)} s. " if td32 is not None else "")
             + "Interpretation of contradictory initial data (zero joint rates with V5 = 0), not a model difference; "
             "see studies/contact_cases.py for these cases in depth.", "§3.5"))
+    tdp, tdo = _touchdown(tr["sf2b_printed"]), _touchdown(tr["sf2b_consistent_old"])
+    if tdp is not None:
+        drift = float(np.max(np.abs(tr["sf2b_printed"]["C_res"])))
+        extra = {} if tdo is None else {"ours_old": tdo, "old_reading": "consistent start (joint rates 0), rest at "
+                                                                       "the start"}
+        rows.append(row(
+            "sf2b_td_printed", "SF-2b verification: touch-down, Table 3-5's printed start (V5 = 0, Baumgarte off)",
+            THESIS_TD_SF2B, tdp, "s",
+            "The default reading of the start (docs/model.md, Readings): the velocities as printed, integrated as "
+            "the thesis's integrator does (acceleration-level constraints only), from Fig 3-4's 32 deg. They break "
+            f"the velocity constraints, which drift to {fmt(drift)} m by the end: what the thesis computed, not a "
+            "physical start. " + (f"The consistent start touches down at {fmt(tdo)} s." if tdo is not None else ""),
+            "§3.5, Table 3-5", **extra))
     rows.append(row(
         "sf2b_end_slope", "SF-2b verification: shackle slope at t_max = 0.116 s", THESIS_END_SLOPE,
         math.degrees(float(b["theta"][-1])), "deg",

@@ -39,8 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bxopt import Scenario, load_scenario, preset
+from bxopt import Scenario, forces, load_scenario, preset
 from bxopt.plotting import write_figures
+from bxopt.readings import old_readings
 
 from .thesis_common import (
     fmt,
@@ -48,8 +49,10 @@ from .thesis_common import (
     model_and_params,
     row,
     run_cases,
+    run_logged,
     savefig,
     solve_rates,
+    with_old,
     with_output_dt,
     write_comparison,
 )
@@ -67,6 +70,8 @@ THESIS = {
     "f1_large_fn": 60.0, "f1_large_ft": 30.0,
 }
 DEG = math.pi / 180
+#: SF-2b's window of §4.4's force peaks ("t = 0.09-0.1 s", Fig 4-15), phase-local, s.
+SF2B_WINDOW = (0.08, 0.12)
 
 
 # --------------------------------------------------------------------------- scenarios
@@ -301,6 +306,17 @@ def measures(tr) -> dict:
             out[f"{ph}_td_v_after"] = list(td["centre_velocity_after_m_per_s"])
             out[f"{ph}_td_ft_avg"], out[f"{ph}_td_fn_avg"] = impact_toe_force(tr, td)
             out[f"{ph}_td_body_n_avg"] = float(td["avg_force_normal_N"])
+    # the three readings of "shackle force" (bxopt.forces): F-1 whole phase, SF-2b in the
+    # thesis's 0.08-0.12 s window
+    for ph, win, tag in (("F1", None, "F1"), ("SF2b", SF2B_WINDOW, "SF2b_win")):
+        if not len(tr.select(ph)):
+            continue
+        fs = forces.summary(tr, ph, win)
+        for key in ("toe", "Fc1", "body"):
+            out[f"{tag}_{key}_t_max"] = fs[key]["tangential_max_N"]
+            out[f"{tag}_{key}_n_max"] = fs[key]["normal_max_N"]
+        if fs["impacts"]:
+            out[f"{tag}_body_muN_impact"] = fs["impacts"][0]["body_friction_mu_N"]
     q, t = local(tr, "SF2a")
     if len(q):
         out["SF2a_rel_orient_max_deg"] = float(np.degrees(np.max(np.abs(q["phi_e"] - q["theta"]))))
@@ -338,6 +354,15 @@ def comparison(ms: dict, info: dict) -> list[dict]:
                         f1_note + f"The smooth toe force peaks at {fmt(m['F1_ft_max'])} N; the body-surface "
                         f"impulse takes the landing ({fmt(m['F1_td_body_n_avg'])} N on the body over 6.8 ms), "
                         "the sprung leg passes little of it to the toe.", "§4.4, Fig 4-5"))
+    if "F1_body_muN_impact" in m:
+        rows.append(row("f1_ft_impact_body", "F-1: body friction mu N at the impact (impulse / 6.8 ms x mu)",
+                        T["f1_ft_impact"], m["F1_body_muN_impact"], "N",
+                        "Like with like: the thesis's 50 N fits the body-surface friction F_T = mu N at the impact "
+                        "(mu = 0.3 assumed), not the toe.", "§4.4, Fig 4-5"))
+        rows.append(row("f1_ft_fc1", "F-1: peak tangential Fc1 = F_toe - F_body (Table 3-4's constraint force)",
+                        T["f1_ft_impact"], m["F1_Fc1_t_max"], "N",
+                        f"The thesis's Table 3-4 Fc1 is the toe force less the leg's force on the body; the physical "
+                        f"toe force peaks at {fmt(m['F1_toe_t_max'])} N tangential.", "§4.4, Table 3-4"))
     rows.append(row("sf2a_max_orient", "SF-2a: maximum body orientation, beta_e in the global plan frame",
                     T["sf2a_max_orient"], m["SF2a_orient_max_deg"], "deg",
                     f"Reading: beta_e includes the pallet's turn (0 -> 45 deg). Relative to the pallet the body "
@@ -379,6 +404,15 @@ def comparison(ms: dict, info: dict) -> list[dict]:
                     + ". bxopt has no joint range-of-motion limits, to which the thesis attributes the drop "
                     "('the foot and leg move to their limits at t = 0.1 s'): a modelling difference.",
                     "§4.4, Fig 4-14"))
+    if "SF2b_win_toe_n_max" in m:
+        w = f"{SF2B_WINDOW[0]:g}-{SF2B_WINDOW[1]:g} s"
+        for comp, cname in (("n", "normal"), ("t", "tangential")):
+            others = (f"Fc1 {fmt(m[f'SF2b_win_Fc1_{comp}_max'])} N, the body's "
+                      f"{'N' if comp == 'n' else 'friction'} {fmt(m[f'SF2b_win_body_{comp}_max'])} N")
+            rows.append(row(f"sf2b_f{comp}_win", f"SF-2b: peak {cname} shackle force on the toe in {w}",
+                            T["sf2b_force"], m[f"SF2b_win_toe_{comp}_max"], "N",
+                            f"The thesis's window (the legs at their limits, Fig 4-15), not t = 0; in the same "
+                            f"window {others}.", "§4.4, Fig 4-15"))
     rows.append(row("sf2b_fn_peak", "SF-2b: peak normal shackle force on the toe (smooth)", T["sf2b_force"],
                     m["SF2b_fn_max"], "N",
                     f"Ours peaks at t = {fmt(m['SF2b_fn_max_t'])} s from SF-2b's start; at the touch-down "
@@ -453,11 +487,18 @@ def main(out: str | Path = "results/thesis_ch4", quick: bool = False) -> Path:
     ms = {name: measures(tr) for name, tr in runs.items()}
     _write_sizes_csv(ms, out / "sizes.csv")
     rows = comparison(ms, info)
+    # the old readings (30 deg finger, rest at the start, 1 ms dwell) beside the new defaults
+    old = {name: old_readings(sc) for name, sc in scen.items()}
+    log_old: list[str] = []
+    runs_old = {name: run_logged(sc, name + " (old readings)", log_old)[0] for name, sc in old.items()}
+    ms_old = {name: measures(tr) for name, tr in runs_old.items()}
+    rows = with_old(rows, comparison(ms_old, {n: {"fallback": None} for n in old}),
+                    "finger 30 deg as printed, rest at the F-1 start, 1 ms dwell")
     headline = ["medium/snapshots.png", "medium/motion3d.png", "medium/centre.png", "medium/F1_shackle_forces.png",
                 "medium/SF2a_centre.png", "medium/SF2b_shackle_forces.png", "fig4-5b_body_contact.png",
                 "fig4-18_trajectory.png", "fig4-19_velocity.png", "fig4-20_shackle_force.png"]
     names = {str(p.relative_to(out)) for p in figs}
-    notes = [f"{k}: {v['status']}" for k, v in info.items()] + log
+    notes = [f"{k}: {v['status']}" for k, v in info.items()] + log + log_old
     for name in ("small", "large"):
         sb = scen[name].phases
         notes.append(f"{name}: SF-2a L_t = {sb[1].pallet.L_t * 1e3:.1f} mm, L_b = {sb[1].pallet.L_b * 1e3:.1f} mm, "

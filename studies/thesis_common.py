@@ -69,6 +69,19 @@ def write_comparison(out: Path, study: str, command: str, rows: list[dict], figu
     return p
 
 
+def with_old(rows: list[dict], old_rows: list[dict], label: str) -> list[dict]:
+    """Each row with the old readings' value beside it (``ours_old``, ``old_reading``) where
+    the old readings' run (``bxopt.readings.old_readings``) has the same row id."""
+    old = {r["id"]: r for r in old_rows}
+    out = []
+    for r in rows:
+        o = old.get(r["id"])
+        if o is not None:
+            r = {**r, "ours_old": o["ours"], "old_reading": label}
+        out.append(r)
+    return out
+
+
 def with_output_dt(s: Scenario, output_dt: float | None) -> Scenario:
     """``s`` on a coarser (or finer) output grid; unchanged for None."""
     return s if output_dt is None else replace(s, solver=replace(s.solver, output_dt=output_dt))

@@ -1,4 +1,9 @@
-"""Shared problem factory for the tests: the thesis scenarios and reduced variants."""
+"""Shared problem factory for the tests: the thesis scenarios and reduced variants.
+
+Pinned to bxopt's readings before issue 12 (``bxopt.readings.old_readings``: the finger
+along the printed 30 deg, every rest angle at the F-1 start, a 1 ms release dwell), which
+the tests' assertions were written for; the new defaults are tested in test_readings.py and
+test_rearm.py (and on the shipped scenario files)."""
 
 from __future__ import annotations
 
@@ -8,18 +13,22 @@ from pathlib import Path
 
 import bxopt
 from bxopt import Finger, Initial, Joints, Phase, Scenario, Solver
+from bxopt.readings import old_readings
 
 ROOT = Path(__file__).resolve().parents[1]
 F1_TOML = ROOT / "studies" / "scenarios" / "f1_table4-2.toml"
 
 DEG = math.pi / 180
+#: The release dwell before issue 12 (the default is 0 since), s.
+OLD_DWELL = 1e-3
 #: Table 4-2's F-1 initial joint angles, rad.
 PHI_F1 = tuple(x * DEG for x in (15.0, 58.38, 55.27, 4.89))
 
 
 def f1(**solver) -> Scenario:
-    """Table 4-2 F-1 as the issue's scenario file gives it (medium bird, linear joints)."""
-    s = bxopt.load_scenario(F1_TOML)
+    """Table 4-2 F-1 as the issue's scenario file gives it (medium bird, linear joints),
+    under the old readings (see the module docstring)."""
+    s = old_readings(bxopt.load_scenario(F1_TOML))
     return replace(s, solver=replace(s.solver, **solver)) if solver else s
 
 
@@ -52,7 +61,7 @@ def with_contact(s: Scenario, model: str = "rigid", **kw) -> Scenario:
     """Every phase of ``s`` with the given contact model and parameters."""
     from bxopt.params import Contact
 
-    c = Contact(model=model, **kw)
+    c = Contact(model=model, **{"min_dwell": OLD_DWELL, **kw})
     return replace(s, phases=tuple(replace(p, contact=c) for p in s.phases))
 
 
@@ -85,7 +94,7 @@ def sf2a(gravity: bool = False, walls=None, contact: str = "none", dphi=(1.0, 0.
     s = f1(**solver)
     ph = Phase(kind="SF2a", duration=duration, omega=4.51, initial=Initial(phi=(0.0, 0.0, 0.0, 0.0), dphi=dphi),
                pallet=Pallet(gravity=gravity, walls=walls, L_t=0.1725, L_b=0.0215),
-               contact=Contact(model=contact, mu=0.3))
+               contact=Contact(model=contact, mu=0.3, min_dwell=OLD_DWELL))
     return replace(s, shackle=replace(s.shackle, R=0.305), phases=(ph,))
 
 
@@ -94,7 +103,7 @@ def chain_mapped(**solver) -> Scenario:
     from bxopt.params import Contact
 
     s = f1_rigid(**solver)
-    c = Contact(model="rigid", mu=0.3)
+    c = Contact(model="rigid", mu=0.3, min_dwell=OLD_DWELL)
     return replace(s, phases=(s.phases[0],
                               Phase(kind="SF2a", duration=0.1, omega=4.51),
                               Phase(kind="SF2b", duration=0.116, omega=8.73, contact=c)))

@@ -27,6 +27,7 @@ from bxopt import SolverError, engine
 from bxopt.config import load_scenario
 from bxopt.dynamics import ModelSpec
 from bxopt.errors import InputError
+from bxopt.readings import old_readings
 from bxopt.reduced import build_reduced
 from bxopt.simulate import model_spec, pack_params
 
@@ -67,7 +68,7 @@ def test_reduced_equations_are_the_dae_kkt_solution(spec):
 
 @pytest.fixture(scope="module")
 def three():
-    sc = load_scenario(THREE)
+    sc = old_readings(load_scenario(THREE))         # pinned to the readings before issue 12
     return sc, bxopt.simulate(_tol(sc, 1e-10, "dae")), bxopt.simulate(_tol(sc, RTOL, "compiled"))
 
 

@@ -24,6 +24,7 @@ import pytest
 
 from bxopt import kinematics as kin
 from bxopt.config import load_scenario
+from bxopt.readings import old_readings
 from bxopt.reference import ReferenceModel, rk5_thesis
 from bxopt.simulate import build_model, impact, model_spec, pack_params, project
 from studies.bench.peer_hybrid import (
@@ -63,7 +64,7 @@ PHI_TOL_SMOOTH = 2e-10
 
 @pytest.fixture(scope="module")
 def scenario():
-    return load_scenario(HYBRID_TOML)
+    return old_readings(load_scenario(HYBRID_TOML))      # pinned to the readings before issue 12
 
 
 @pytest.fixture(scope="module")

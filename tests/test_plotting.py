@@ -17,6 +17,7 @@ from PIL import Image  # noqa: E402
 
 import bxopt  # noqa: E402
 from bxopt import plotting  # noqa: E402
+from bxopt.readings import old_readings  # noqa: E402
 from bxopt.results import PhaseInfo, Trajectory  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,7 +99,7 @@ def test_joint_torques_need_four_axes(run):
 
 @pytest.fixture(scope="module")
 def run3():
-    s = bxopt.load_scenario(ROOT / "studies/scenarios/three_functions_table4-2.toml")
+    s = old_readings(bxopt.load_scenario(ROOT / "studies/scenarios/three_functions_table4-2.toml"))  # pre-issue-12
     s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, output_dt=0.005))
     tr = bxopt.simulate(s)
     assert [p.kind for p in tr.phases] == ["F1", "SF2a", "SF2b"]

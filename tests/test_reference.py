@@ -22,6 +22,7 @@ import pytest
 from scipy.integrate import cumulative_simpson, solve_ivp
 
 import bxopt
+from bxopt.readings import old_readings
 from bxopt.reference import ReferenceModel, rk5_thesis, solve_scipy
 
 SCENARIO = Path(__file__).resolve().parents[1] / "studies" / "scenarios" / "f1_table4-2.toml"
@@ -123,7 +124,7 @@ def test_comparison_detects_a_small_model_change(f1):
 def test_reference_energy_balance(case):
     """T + V - (T + V)(0) = int (P_in - P_diss) dt: a check of the reference alone
     (undamped and unforced on a fixed shackle: energy conserved)."""
-    sc = bxopt.load_scenario(SCENARIO)
+    sc = old_readings(bxopt.load_scenario(SCENARIO))     # pinned to the readings before issue 12
     if case.startswith("sf2b"):
         ini = bxopt.Initial(phi=tuple(math.radians(x) for x in SF2B_PHI_DEG), dphi=SF2B_DPHI)
         phase = bxopt.Phase(kind="SF2b", duration=0.12, omega=8.73, initial=ini)

@@ -49,7 +49,8 @@ def test_study_writes_files_and_finite_ours(results, name):
 
 
 def test_prepare_returns_scenarios():
-    assert set(thesis_ch3.prepare(0.01)) == {"sf2a", "sf2a_rest", "sf2b", "sf2b_rest", "sf2b_32deg"}
+    assert set(thesis_ch3.prepare(0.01)) == {"sf2a", "sf2a_rest", "sf2b", "sf2b_rest", "sf2b_32deg", "sf2b_printed",
+                                              "sf2b_consistent_old"}
     sizes = thesis_ch4.prepare(0.01)
     assert set(sizes) == {"small", "medium", "large"}
     # the size rules keep the medium bird's chain as the file gives it
@@ -67,3 +68,16 @@ def test_report_collects_every_study(results):
             assert f"]({name}/{fig})" in text
     table = text.split("## Numbers the thesis quotes")[1].split("\n## ")[0]
     assert table.count("\n| ") >= 1 + len(report.QUOTES)
+
+
+def test_old_reading_beside_the_new_default(results):
+    """Where a default changed (issue 12) the row carries the old reading's value, and the
+    report shows it: under the printed 30 deg finger the F-1 body lands farther from the
+    pivot than under the default push toward it."""
+    rows = {r["id"]: r for r in json.loads((results / "thesis_ch4" / "comparison.json").read_text())["rows"]}
+    r = rows["f1_xc_td"]
+    assert r["ours_old"] > r["ours"] + 0.01
+    text = report.main(results).read_text()
+    assert "old reading (before issue 12)" in text
+    t3 = {r["id"]: r for r in json.loads((results / "thesis_ch3" / "comparison.json").read_text())["rows"]}
+    assert t3["sf2b_td_printed"]["ours"] < t3["sf2b_td_printed"]["ours_old"]   # printed start lands far earlier
