@@ -9,7 +9,10 @@
  * Bookkeeping as the Python loop's (bxopt.simulate._Book): a release indicator is active
  * only from the end of the dwell after the last touch-down, and not at all once
  * max_contacts touch-downs have happened; a touchdown indicator whose target mode is not
- * one of the phase's is off.
+ * one of the phase's is off. After a release, the touch-down back into the mode just left
+ * is armed only once its gap has opened by rearm_gap (m) at a sample point, and until then
+ * fires only on a penetration deeper than rearm_gap (bx_run's open[]): a body released
+ * on the surface does not touch down again at once.
  */
 #include <math.h>
 #include <string.h>
@@ -21,12 +24,13 @@
 #define BX_EVD (1 + 3 * BX_MAXX + BX_MAXC + 4)
 
 typedef int (*bx_run_fn)(const double*, const double*, double, double, int, const double*, double*, int*,
-                         const double*, double, double, long, double, double, double, double*, double*, int*,
-                         long*, double*);
+                         const double*, const double*, double, double, long, double, double, double, double*,
+                         double*, int*, long*, double*);
 typedef void (*bx_chan_fn)(int, const double*, const double*, const double*, double*);
 typedef void (*bx_full_fn)(const double*, const double*, const double*, double*);
 typedef int (*bx_td_fn)(const double*, const double*, const double*, double, int, double*, double*, double*,
                         double*, int*);
+typedef void (*bx_ind_fn)(const double*, const double*, const double*, double*);
 
 typedef struct {
     bx_run_fn run;
@@ -38,7 +42,26 @@ typedef struct {
     int idx[8];             /* positions of the reduced coordinates in q */
     int ev_kind[BX_MAXI];   /* 0 touch-down, 1 release */
     int ev_target[BX_MAXI]; /* index of the target mode in the phase's table, -1: not in this phase */
+    bx_ind_fn ind;          /* the mode's indicators at a reduced state */
 } bx_mode;
+
+/* The release indicator (the normal force, N) of mode nm at the full state x, or +1 when
+ * the mode has none; *irel: its index, *to: its target. */
+static double bx_release_now(const bx_mode* nm, const double* x, double s, int* irel) {
+    double xr[BX_MAXX], e[BX_MAXI + 1];
+    int i;
+    *irel = -1;
+    for (i = 0; i < nm->nind; ++i)
+        if (nm->ev_kind[i] == 1 && nm->ev_target[i] >= 0) *irel = i;
+    if (*irel < 0) return 1.0;
+    for (i = 0; i < nm->nidx; ++i) {
+        xr[i] = x[nm->idx[i]];
+        xr[nm->nidx + i] = x[nm->nq + nm->idx[i]];
+    }
+    xr[2 * nm->nidx] = xr[2 * nm->nidx + 1] = 0.0;
+    nm->ind(xr, nm->p, &s, e);
+    return e[*irel];
+}
 
 /* Returns 0 (the phase's end reached), or the failing segment's code (< 0). Outputs:
  *   S (max_rows), Y (max_rows x nch of the rows' modes, row-major, stride ystride): samples;
@@ -49,14 +72,15 @@ typedef struct {
  *   *s_fail: where a failure happened. */
 int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, int n_grid, const double* s_grid,
              double rtol, double atol, long max_steps, double T, int max_contacts, double min_dwell,
-             double proj_tol, int proj_maxit, int max_rows, int max_seg, int max_ev, int ystride, double* work,
-             double* S, double* Y, int* seg_start, int* seg_mode, double* seg_loss, long* seg_stats, int* ev_kind,
-             int* ev_from, int* ev_to, double* ev_s, double* ev_data, int* counts, double* x_end, int* mode_end,
-             double* s_fail) {
-    double x[BX_MAXX], xr[BX_MAXX], xev[BX_MAXX], active[BX_MAXI + 1], xf[BX_MAXX], xp[BX_MAXX];
+             double rearm_gap, double proj_tol, int proj_maxit, int max_rows, int max_seg, int max_ev, int ystride,
+             double* work, double* S, double* Y, int* seg_start, int* seg_mode, double* seg_loss, long* seg_stats,
+             int* ev_kind, int* ev_from, int* ev_to, double* ev_s, double* ev_data, int* counts, double* x_end,
+             int* mode_end, double* s_fail) {
+    double x[BX_MAXX], xr[BX_MAXX], xev[BX_MAXX], active[BX_MAXI + 1], open[BX_MAXI + 1];
+    double xf[BX_MAXX], xp[BX_MAXX];
     double lam[BX_MAXC], tv[4];
     double s_cur = 0.0, release_after = -1e300, pending = 0.0;
-    int m = mode0, n_touch = 0, rows = 0, nseg = 0, nev = 0, rc = 0;
+    int m = mode0, n_touch = 0, rows = 0, nseg = 0, nev = 0, rc = 0, released_from = -1;
     int i, j;
     memcpy(x, x0, sizeof(double) * 2 * modes[m].nq);
     *s_fail = 0.0;
@@ -73,6 +97,7 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
             else if (md->ev_kind[i] == 1)
                 active[i] = (n_touch >= max_contacts) ? INFINITY : (release_after > -1e299 ? release_after / T : 0.0);
             else active[i] = 0.0;
+            open[i] = (md->ev_kind[i] == 0 && md->ev_target[i] == released_from) ? rearm_gap : 0.0;
         }
         /* reduced state with zero works */
         for (i = 0; i < md->nidx; ++i) {
@@ -84,8 +109,8 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
         double* X = work;
         memcpy(X, xr, sizeof(double) * md->nxr);
         S[rows] = s_cur;
-        rc = md->run(xr, md->p, s_cur, 1.0, n_later, s_grid + k0, X + md->nxr, &nw, active, rtol, atol, max_steps,
-                     0.0, 1.0, s_tol, &sev, xev, &iev, st, &hn);
+        rc = md->run(xr, md->p, s_cur, 1.0, n_later, s_grid + k0, X + md->nxr, &nw, active, open, rtol, atol,
+                     max_steps, 0.0, 1.0, s_tol, &sev, xev, &iev, st, &hn);
         for (j = 0; j < nw; ++j) S[rows + 1 + j] = s_grid[k0 + j];
         nrow = 1 + nw;
         if (rc == 1) {
@@ -130,15 +155,29 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
                 pending = (tv[0] + tv[1]) - (tv[2] + tv[3]);
                 release_after = T * sev + min_dwell;
                 ++nev;
+                released_from = -1;
                 if (n_touch >= max_contacts) {
                     ev_kind[nev] = 2;
                     ev_from[nev] = ev_to[nev] = to;
                     ev_s[nev] = sev;
                     ++nev;
+                } else if (min_dwell <= 0.0) {
+                    /* a normal force that pulls right after the impact: the body leaves at once */
+                    int irel;
+                    if (bx_release_now(nm, x, sev, &irel) < 0) {
+                        ev_kind[nev] = 1;
+                        ev_from[nev] = to;
+                        ev_to[nev] = nm->ev_target[irel];
+                        ev_s[nev] = sev;
+                        ++nev;
+                        released_from = to;
+                        to = nm->ev_target[irel];
+                    }
                 }
             } else {
                 pending = 0.0;
                 ++nev;
+                released_from = m;
             }
             m = to;
             s_cur = sev;
