@@ -13,20 +13,36 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .params import Bird, Contact, Finger, Initial, Joints, Pallet, Phase, Scenario, Shackle, Solver, check_vec
+from .params import (
+    Bird,
+    Contact,
+    Finger,
+    Initial,
+    Joints,
+    Line,
+    Motion,
+    Pallet,
+    Phase,
+    Scenario,
+    Shackle,
+    Solver,
+    check_vec,
+)
 from .presets import preset
 
 _BIRD_KEYS = {"preset", "m", "L", "a", "b", "c", "phi5_deg", "I"}
 _JOINT_KEYS = {"law", "k", "damping", "rest_deg", "blend_deg"}
 _SHACKLE_KEYS = {"D", "theta_deg", "R"}
 _PHASE_KEYS = {"kind", "duration", "omega", "initial", "finger", "name", "contact", "mu", "contact_params",
-               "gravity", "walls", "L_t", "L_b", "rest_deg"}
+               "gravity", "walls", "L_t", "L_b", "rest_deg", "motion", "dwell"}
+_MOTION_KEYS = {"law", "time", "travel_deg", "coeffs"}
+_LINE_KEYS = {"birds_per_minute"}
 _CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "impact_duration", "min_dwell",
                  "max_contacts"}
 _INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
 _FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "lever", "times", "values"}
 _SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit", "formulation"}
-_TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver", "head"}
+_TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver", "head", "line"}
 _HEAD_KEYS = {"m_head", "l", "k", "b"}
 
 
@@ -157,12 +173,39 @@ def _initial(d: dict, where: str) -> Initial:
     return Initial(**kw)
 
 
+def _motion(d: dict, where: str) -> Motion:
+    d = _table(d, where)
+    _check_keys(d, _MOTION_KEYS, where)
+    kw: dict[str, Any] = {}
+    if "law" in d:
+        kw["law"] = d["law"]
+    if "time" in d:
+        kw["time"] = _num(d["time"], f"{where}.time")
+    if "travel_deg" in d:
+        kw["travel"] = _deg(d["travel_deg"], f"{where}.travel_deg")
+    if "coeffs" in d:
+        if not isinstance(d["coeffs"], list):
+            raise InputError(f"{where}.coeffs", "must be a list of numbers")
+        kw["coeffs"] = tuple(_num(x, f"{where}.coeffs") for x in d["coeffs"])
+    try:
+        return Motion(**kw)
+    except InputError as e:
+        raise InputError(e.field.replace("phase.motion", where, 1), e.message) from None
+
+
 def _phase(d: dict, i: int) -> Phase:
     where = f"phase[{i}]"
     d = _table(d, where)
     _check_keys(d, _PHASE_KEYS, where)
+    if "motion" in d and "duration" in d:
+        raise InputError(f"{where}.duration", "a phase with [phase.motion] lasts motion.time + dwell; drop duration")
     kw: dict[str, Any] = {"kind": _require(d, "kind", where),
-                          "duration": _num(_require(d, "duration", where), f"{where}.duration")}
+                          "duration": 1.0 if "motion" in d else _num(_require(d, "duration", where),
+                                                                      f"{where}.duration")}
+    if "motion" in d:                 # duration = motion.time + dwell, resolved by the Scenario
+        kw["motion"] = _motion(d["motion"], f"{where}.motion")
+    if "dwell" in d:
+        kw["dwell"] = _num(d["dwell"], f"{where}.dwell")
     if "omega" in d:
         kw["omega"] = _num(d["omega"], f"{where}.omega")
     if "name" in d:
@@ -242,6 +285,10 @@ def scenario_from_dict(d: dict) -> Scenario:
     }
     if "g" in d:
         kw["g"] = _num(d["g"], "g")
+    if "line" in d:
+        ln = _table(d["line"], "line")
+        _check_keys(ln, _LINE_KEYS, "line")
+        kw["line"] = Line(**{k: _num(v, f"line.{k}") for k, v in ln.items()})
     if "head" in d:
         from .head import Neck
 

@@ -34,7 +34,7 @@ import casadi as ca
 from . import contact as ct
 from . import kinematics as kin
 from .lagrange import Model, Sym, Terms, assemble, ddt_factory, init_from_angles
-from .laws import JOINT_LAWS, SHACKLE_LAWS, half_sine, table
+from .laws import JOINT_LAWS, half_sine, motion_param_names, shackle_angle, table
 
 __all__ = ["CHANNELS", "Model", "ModelSpec", "build_model", "param_names"]
 
@@ -50,7 +50,9 @@ class ModelSpec:
     n_table: number of table points when finger == "table".
     mode: a key of ``MODES``: "free" (no body contact), "slide" (rigid contact, the body
         flattened and sliding) or "compliant" (the soft-tissue contact force).
-    shackle_law: name in ``bxopt.laws.SHACKLE_LAWS``.
+    shackle_law: name in ``bxopt.laws.SHACKLE_LAWS``: "constant-rate" (theta0 + omega t) or a
+        finite-acceleration motion law of ``bxopt.laws.MOTION_LAWS``.
+    n_motion: number of the motion law's shape coefficients (the servo's).
     plane: "XY" (F-1, SF-2b: this module) or "XZ" (SF-2a, the plan view: ``bxopt.plan``).
     """
 
@@ -60,6 +62,7 @@ class ModelSpec:
     mode: str = "free"
     shackle_law: str = "constant-rate"
     plane: str = "XY"
+    n_motion: int = 0
 
 
 def param_names(spec: ModelSpec) -> tuple[str, ...]:
@@ -75,6 +78,7 @@ def param_names(spec: ModelSpec) -> tuple[str, ...]:
     names += [f"rest{i}" for i in range(1, 5)] + ["blend"]
     names += ["mu", "eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c"]
     names += ["F_dir", "F_dX", "F_dY"]
+    names += list(motion_param_names(spec.shackle_law, spec.n_motion))
     if spec.finger == "table":
         names += [f"F_t{j}" for j in range(spec.n_table)] + [f"F_v{j}" for j in range(spec.n_table)]
     else:
@@ -142,7 +146,7 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     v = ca.SX.sym("v", NQ)
     s = ca.SX.sym("s")
     t = P.t_off + P.T * s                          # phase-local physical time, s
-    th = SHACKLE_LAWS[spec.shackle_law](t, P.theta0, P.omega)
+    th = shackle_angle(spec.shackle_law, spec.n_motion, t, P)
     L = [P.L1, P.L2, P.L3, P.L4]
     m = [P.m1, P.m2, P.m3, P.m4]
     I = [P.I1, P.I2, P.I3, P.I4]

@@ -66,7 +66,7 @@ from . import kinematics as kin
 from .dynamics import ModelSpec, build_model, param_names
 from .errors import solver_reason
 from .lagrange import Sym, in_jit_directory
-from .laws import SHACKLE_LAWS
+from .laws import shackle_angle
 from .reduced import _ldl
 from .reduced import _ldl_solve as _ldl_vec
 
@@ -163,7 +163,7 @@ def build_joint_ode(spec: ModelSpec = FREE_XY) -> JointODE:
     s = ca.SX.sym("s")
     # ---- positions as explicit functions of phi and t (Table 2-1, bxopt.kinematics)
     t = P.t_off + P.T * s
-    th = SHACKLE_LAWS[spec.shackle_law](t, P.theta0, P.omega)
+    th = shackle_angle(spec.shackle_law, spec.n_motion, t, P)
     ang = [phi[i] for i in range(4)]
     J1 = kin.toe_position(P.D, th)
     q = ca.SX.zeros(model.nq)

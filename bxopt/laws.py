@@ -6,7 +6,9 @@ parameter of the built model. The CLI and scenario files use the same names.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import casadi as ca
 
@@ -82,9 +84,154 @@ FINGER_PROFILES = ("none", "half-sine", "table")
 # --------------------------------------------------------------------------- shackle
 
 
-def constant_rate(t, theta0, omega):
-    """theta(t) = theta0 + omega t, rad (F1: omega = 0)."""
-    return theta0 + omega * t
+def constant_rate(t, P):
+    """theta(t) = theta0 + omega t, rad (F1: omega = 0). The legacy law of a phase given
+    by ``omega`` alone, and the realization of the "constant-rate" motion law: its rate
+    steps from 0 to omega at the start and back at the stop (infinite acceleration; the
+    simulator applies each step as a plastic impact on the bird)."""
+    return P.theta0 + P.omega * t
 
 
-SHACKLE_LAWS: dict[str, Callable] = {"constant-rate": constant_rate}
+def constant_rate_rate(t, P):
+    """d theta / dt of ``constant_rate``, rad/s."""
+    return P.omega
+
+
+@dataclass(frozen=True)
+class MotionLaw:
+    """A rest-to-rest law of the pallet angle: theta(t) = theta0 + travel f(tau),
+    tau = t / t_motion on [0, 1] (tau = 1 during the dwell), f(0) = 0, f(1) = 1.
+
+    profile: (tau, coeffs) -> f (CasADi SX or numbers through a CasADi Function).
+    finite_acceleration: f'(0) = f'(1) = 0 and f'' bounded (False: a velocity step).
+    n_coeffs: number of shape coefficients (None: any number, the servo's).
+    """
+
+    name: str
+    profile: Callable
+    finite_acceleration: bool
+    doc: str
+    n_coeffs: int | None = 0
+
+
+def _piecewise_trig(pieces):
+    """Normalized displacement of a law given by its acceleration a = A (c0 + c1 sin(k u)
+    + c2 cos(k u)), u = tau - x0, on pieces (x0, x1, c0, c1, c2, k): integrated in closed
+    form, A and the constants of integration from v(0) = s(0) = 0, continuity, s(1) = 1."""
+    def seg(x0, c0, c1, c2, k, u, v0, s0):
+        v = v0 + c0 * u
+        s = s0 + v0 * u + c0 * u ** 2 / 2
+        if k:
+            v = v + c1 * (1 - _cos(k * u)) / k + c2 * _sin(k * u) / k
+            s = s + c1 * (u - _sin(k * u) / k) / k + c2 * (1 - _cos(k * u)) / k ** 2
+        return v, s
+
+    consts, v0, s0 = [], 0.0, 0.0
+    for x0, x1, c0, c1, c2, k in pieces:
+        consts.append((v0, s0))
+        v0, s0 = seg(x0, c0, c1, c2, k, x1 - x0, v0, s0)
+    A = 1.0 / s0                                  # s is linear in A
+
+    def f(tau, coeffs=()):
+        out = None
+        for (x0, x1, c0, c1, c2, k), (va, sa) in reversed(list(zip(pieces, consts))):
+            _, s = seg(x0, c0, c1, c2, k, tau - x0, va, sa)
+            out = A * s if out is None else ca.if_else(tau < x1, A * s, out)
+        return out
+
+    f.peak_acceleration = A
+    return f
+
+
+def _sin(x):
+    return ca.sin(x) if isinstance(x, (ca.SX, ca.MX, ca.DM)) else math.sin(x)
+
+
+def _cos(x):
+    return ca.cos(x) if isinstance(x, (ca.SX, ca.MX, ca.DM)) else math.cos(x)
+
+
+_Q = 4 * math.pi                                  # an eighth of the motion is a quarter wave
+#: Modified trapezoid (Norton, Cam Design): sine ramps of the acceleration over 1/8 of the
+#: motion, constant acceleration over 1/4, peak acceleration 4.888 travel / t_motion^2.
+modified_trapezoid = _piecewise_trig([(0.0, 1 / 8, 0, 1, 0, _Q), (1 / 8, 3 / 8, 1, 0, 0, 0.0),
+                                      (3 / 8, 5 / 8, 0, 0, 1, _Q), (5 / 8, 7 / 8, -1, 0, 0, 0.0),
+                                      (7 / 8, 1.0, 0, 0, -1, _Q)])
+#: Modified sine (Norton): quarter waves over the first and last eighths joined by a
+#: sine of a third of the frequency; peak acceleration 5.528 travel / t_motion^2.
+modified_sine = _piecewise_trig([(0.0, 1 / 8, 0, 1, 0, _Q), (1 / 8, 7 / 8, 0, 0, 1, _Q / 3),
+                                 (7 / 8, 1.0, 0, 0, -1, _Q)])
+
+
+def cycloidal(tau, coeffs=()):
+    """f = tau - sin(2 pi tau) / (2 pi): peak acceleration 2 pi travel / t_motion^2."""
+    return tau - _sin(2 * math.pi * tau) / (2 * math.pi)
+
+
+def poly345(tau, coeffs=()):
+    """f = 10 tau^3 - 15 tau^4 + 6 tau^5: peak acceleration 5.774 travel / t_motion^2."""
+    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+
+
+def linear(tau, coeffs=()):
+    """f = tau (the constant rate)."""
+    return tau
+
+
+def servo(tau, coeffs=()):
+    """A one-segment spline in Bernstein (Bezier) form of degree n = 5 + len(coeffs) with
+    control points [0, 0, 0, c_1 .. c_m, 1, 1, 1]: rest to rest with zero acceleration at
+    both ends for any coefficients; without coefficients it is the 3-4-5 polynomial."""
+    b = [0.0, 0.0, 0.0, *coeffs, 1.0, 1.0, 1.0]
+    n = len(b) - 1
+    return sum(b[k] * math.comb(n, k) * tau ** k * (1 - tau) ** (n - k) for k in range(3, n + 1))
+
+
+MOTION_LAWS: dict[str, MotionLaw] = {law.name: law for law in (
+    MotionLaw("constant-rate", linear, False, "constant rate travel / t_motion: starts and stops with a "
+              "velocity step (infinite acceleration), applied as a plastic impact on the bird at each end"),
+    MotionLaw("cycloidal", cycloidal, True, "cycloidal: sine acceleration, zero acceleration at both ends"),
+    MotionLaw("modified-trapezoid", modified_trapezoid, True, "modified trapezoid: sine-ramped constant "
+              "acceleration, the lowest peak acceleration of the common cam laws"),
+    MotionLaw("modified-sine", modified_sine, True, "modified sine: low peak velocity and acceleration"),
+    MotionLaw("3-4-5", poly345, True, "3-4-5 polynomial: zero acceleration at both ends"),
+    MotionLaw("servo", servo, True, "servo profile: Bezier spline, control points [0, 0, 0, c..., 1, 1, 1]",
+              n_coeffs=None),
+)}
+
+
+def motion_angle(name: str, n_coeffs: int):
+    """The builder theta(t, P) of a finite-acceleration motion law for the model: p holds
+    theta0, travel (rad), t_motion (s), hold (0 while moving, 1 in the dwell) and the
+    coefficients mc0.. ; tau = (1 - hold) t / t_motion + hold."""
+    law = MOTION_LAWS[name]
+
+    def theta(t, P):
+        tau = (1 - P.hold) * t / P.t_motion + P.hold
+        return P.theta0 + P.travel * law.profile(tau, [P[f"mc{j}"] for j in range(n_coeffs)])
+    return theta
+
+
+def motion_param_names(law: str, n_coeffs: int) -> tuple[str, ...]:
+    """The p entries a model of shackle law ``law`` adds (none for the constant rate)."""
+    if law == "constant-rate":
+        return ()
+    return ("travel", "t_motion", "hold") + tuple(f"mc{j}" for j in range(n_coeffs))
+
+
+def shackle_angle(law: str, n_coeffs: int, t, P):
+    """theta(t), rad, of the model's shackle law (``ModelSpec.shackle_law``)."""
+    if law == "constant-rate":
+        return constant_rate(t, P)
+    return motion_angle(law, n_coeffs)(t, P)
+
+
+def shackle_rate(law: str, n_coeffs: int, t, s, P):
+    """d theta / dt, rad/s (t = t_off + T s): omega itself for the constant rate, else by AD."""
+    if law == "constant-rate":
+        return constant_rate_rate(t, P)
+    return ca.jacobian(shackle_angle(law, n_coeffs, t, P), s) / P.T
+
+
+#: Names of the shackle laws of a model spec: the constant rate and the motion laws.
+SHACKLE_LAWS: tuple[str, ...] = tuple(MOTION_LAWS)

@@ -336,6 +336,62 @@ class Pallet:
         object.__setattr__(self, "rest", check_vec("phase.rest_deg", self.rest, 2, -math.pi, math.pi))
 
 
+@dataclass(frozen=True)
+class Motion:
+    """The pallet's motion law of a turning phase (SF2a: the swing about the vertical
+    axis; SF2b: the tip towards vertical), ``bxopt.laws.MOTION_LAWS``.
+
+    law: "constant-rate" (a velocity step at each end), "cycloidal", "modified-trapezoid",
+        "modified-sine", "3-4-5" or "servo".
+    time: motion time, s; None means travel / the phase's omega (resolved by the scenario).
+    travel: the pallet's turn, rad; None means SF2b: from its start slope to vertical
+        (resolved by the scenario); an SF2a phase needs it.
+    coeffs: the servo's Bezier control points c_1..c_m (dimensionless, travel fractions).
+    stage: "motion" or "dwell" (set by the simulator for the hold after the stop).
+    """
+
+    law: str = "cycloidal"
+    time: float | None = None
+    travel: float | None = None
+    coeffs: tuple[float, ...] = ()
+    stage: str = "motion"
+
+    def __post_init__(self) -> None:
+        from .laws import MOTION_LAWS
+
+        if self.law not in MOTION_LAWS:
+            raise InputError("phase.motion.law", f"must be one of {list(MOTION_LAWS)}, got {self.law!r}")
+        if self.time is not None:
+            object.__setattr__(self, "time", check_range("phase.motion.time", self.time, 0.0, 100.0, lo_open=True))
+        if self.travel is not None:
+            object.__setattr__(self, "travel", check_range("phase.motion.travel_deg", self.travel, 0.0, math.pi,
+                                                           lo_open=True))
+        if self.coeffs and MOTION_LAWS[self.law].n_coeffs is not None:
+            raise InputError("phase.motion.coeffs", f"only the servo law takes coefficients, not {self.law!r}")
+        object.__setattr__(self, "coeffs", check_vec("phase.motion.coeffs", self.coeffs, len(self.coeffs),
+                                                     -10.0, 10.0))
+        if self.stage not in ("motion", "dwell"):
+            raise InputError("phase.motion.stage", f"must be 'motion' or 'dwell', got {self.stage!r}")
+
+
+@dataclass(frozen=True)
+class Line:
+    """The processing line: ``birds_per_minute`` (the thesis's 120-180) sets the cycle
+    time 60 / birds_per_minute, s, that the summary compares the run's duration with."""
+
+    birds_per_minute: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.birds_per_minute is not None:
+            object.__setattr__(self, "birds_per_minute", check_range("line.birds_per_minute",
+                                                                     self.birds_per_minute, 1.0, 1000.0))
+
+    @property
+    def cycle_time(self) -> float | None:
+        """60 / birds_per_minute, s (None without a line rate)."""
+        return None if self.birds_per_minute is None else 60.0 / self.birds_per_minute
+
+
 PHASE_KINDS = ("F1", "SF2a", "SF2b")
 #: Solver formulations (``Solver.formulation``).
 FORMULATIONS = ("dae", "joint-ode", "compiled")
@@ -353,6 +409,12 @@ class Phase:
     initial: the phase's initial joint state; None continues from the previous phase.
     finger: the finger load (F1 only; SF2b has none, as in the thesis).
     contact: the body-shackle contact model and its parameters.
+    motion: the pallet's motion law (SF2a, SF2b; ``Motion``); None: the constant rate
+        omega from the phase's start on, carried rigidly (the thesis's runs). With a
+        motion the pallet starts at rest, runs the law, stops and holds for ``dwell`` s;
+        duration is then motion.time + dwell (the scenario resolves it).
+    dwell: the hold after the motion's stop, s (with ``motion`` only); None: the default
+        ``bxopt.cycle.DEFAULT_DWELL`` with a motion, 0 without.
     """
 
     kind: str
@@ -363,13 +425,29 @@ class Phase:
     name: str = ""
     contact: Contact = field(default_factory=Contact)
     pallet: Pallet = field(default_factory=Pallet)
+    motion: Motion | None = None
+    dwell: float | None = None
 
     def __post_init__(self) -> None:
+        if self.dwell is not None:
+            object.__setattr__(self, "dwell", check_range("phase.dwell", self.dwell, 0.0, 100.0))
+        elif self.motion is None:
+            object.__setattr__(self, "dwell", 0.0)
+        if self.motion is not None and self.kind == "F1":
+            raise InputError("phase.motion", "an F1 phase has a fixed shackle: no motion law")
+        if self.motion is None and self.dwell:
+            raise InputError("phase.dwell", "a dwell needs a motion law ([phase.motion])")
+        if self.motion is not None and self.motion.time is None and self.omega <= 0:
+            raise InputError("phase.motion.time", "give the motion time, or omega > 0 (time = travel / omega)")
+        if self.motion is not None and self.motion.time is not None and self.omega:
+            raise InputError("phase.omega", "give motion.time or omega (time = travel / omega), not both")
+        if self.motion is not None and self.kind == "SF2a" and self.motion.travel is None:
+            raise InputError("phase.motion.travel_deg", "an SF2a motion needs its swing angle (> 0 deg)")
         if self.kind not in PHASE_KINDS:
             raise InputError("phase.kind", f"must be one of {list(PHASE_KINDS)}, got {self.kind!r}")
         object.__setattr__(self, "duration", check_range("phase.duration", self.duration, 0.0, 100.0, lo_open=True))
         object.__setattr__(self, "omega", check_range("phase.omega", self.omega, -100.0, 100.0))
-        if self.kind in ("SF2a", "SF2b") and self.omega <= 0:
+        if self.kind in ("SF2a", "SF2b") and self.omega <= 0 and self.motion is None:
             raise InputError("phase.omega", f"an {self.kind} phase needs omega > 0 rad/s, got {self.omega:g}")
         if self.kind == "SF2a" and self.contact.model == "compliant":
             raise InputError("phase.contact", "SF2a sidewalls take contact = \"rigid\" or \"none\"")
@@ -441,6 +519,7 @@ class Scenario:
     g: float = G_STANDARD
     title: str = ""
     head: Neck = None  # type: ignore[assignment]
+    line: Line = field(default_factory=Line)
 
     def __post_init__(self) -> None:
         if self.head is None:
@@ -455,3 +534,6 @@ class Scenario:
         object.__setattr__(self, "g", check_range("g", self.g, 0.0, 100.0))
         if self.joints.rest is None:
             object.__setattr__(self, "joints", replace(self.joints, rest=self.phases[0].initial.phi))
+        from .cycle import resolve_motions
+
+        object.__setattr__(self, "phases", resolve_motions(self.phases, self.shackle.theta))

@@ -43,6 +43,7 @@ import casadi as ca
 
 from . import contact as ct
 from .lagrange import Model, Sym, Terms, assemble, ddt_factory, init_from_angles
+from .laws import motion_param_names, shackle_angle, shackle_rate
 
 NQ = 7
 IDX_B1, IDX_BE, IDX_B4 = 4, 5, 6
@@ -56,6 +57,7 @@ def plan_param_names(spec) -> tuple[str, ...]:
     names = ["T", "t_off", "D", "theta_p", "R", "theta0", "omega", "g", "g_incline", "alpha"]
     names += ["m1", "m2", "m3", "m4", "L1", "L2", "L3", "L_t", "L_b", "I4p", "a", "b", "c"]
     names += ["k1", "k4", "c1", "c4", "rest1", "rest4", "w_l", "w_r", "mu", "eps_v"]
+    names += list(motion_param_names(spec.shackle_law, spec.n_motion))
     return tuple(names)
 
 
@@ -76,9 +78,9 @@ def build_plan_model(spec) -> Model:
     v = ca.SX.sym("v", NQ)
     s = ca.SX.sym("s")
     t = P.t_off + P.T * s
-    thy = P.theta0 + P.omega * t
+    thy = shackle_angle(spec.shackle_law, spec.n_motion, t, P)
     ddt = ddt_factory(q, v, s, P.T)
-    dthy = P.omega
+    dthy = shackle_rate(spec.shackle_law, spec.n_motion, t, s, P)
 
     A = ca.vertcat(-P.R, 0)
     O = A + P.R * _u(thy)                          # the pallet's pivot
@@ -170,7 +172,7 @@ def build_plan_model(spec) -> Model:
     P_diss = 2 * Dr + P_c_diss
 
     # ---- initial state from (beta1, beta4) and their rates (entries 0 and 3 of phi)
-    thy0 = P.theta0 + P.omega * P.t_off
+    thy0 = ca.substitute(thy, s, 0)
 
     def q0_of(ang):
         q0 = ca.SX.zeros(NQ)

@@ -35,7 +35,7 @@ import casadi as ca
 from . import kinematics as kin
 from .dynamics import ModelSpec, build_model
 from .lagrange import Model, Sym
-from .laws import SHACKLE_LAWS
+from .laws import shackle_angle
 
 #: Number of base constraints (toe 2, hip cut 2, orientation 1) in both planes.
 N_BASE = 5
@@ -89,7 +89,7 @@ def _q_of(spec: ModelSpec, P: Sym, phi, s, nq: int):
     if spec.plane == "XZ":
         from .plan import IDX_B1, IDX_B4, IDX_BE, _u
 
-        thy = P.theta0 + P.omega * t
+        thy = shackle_angle(spec.shackle_law, spec.n_motion, t, P)
         b1, b4 = phi[0], phi[1]
         J1 = ca.vertcat(-P.R, 0) + (P.R + P.D * ca.cos(P.theta_p)) * _u(thy)
         be = thy + b1 - b4
@@ -97,7 +97,7 @@ def _q_of(spec: ModelSpec, P: Sym, phi, s, nq: int):
         q[0:2], q[2:4] = J1, J5
         q[IDX_B1], q[IDX_BE], q[IDX_B4] = b1, be, b4
         return q
-    th = SHACKLE_LAWS[spec.shackle_law](t, P.theta0, P.omega)
+    th = shackle_angle(spec.shackle_law, spec.n_motion, t, P)
     ang = [phi[i] for i in range(4)]
     J1 = kin.toe_position(P.D, th)
     q[0:2] = J1

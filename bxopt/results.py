@@ -118,6 +118,7 @@ class Trajectory:
         import casadi
 
         from . import __version__
+        from .cycle import cycle_summary
 
         return {
             "status": self.status,
@@ -128,6 +129,7 @@ class Trajectory:
             "residuals": self.residuals() if len(self) else {},
             "contact": self.contact_summary() if len(self) else {},
             "phases": [p.__dict__ for p in self.phases],
+            "cycle": cycle_summary(self) if len(self) else {},
             "events": self.events,
             "versions": {"bxopt": __version__, "casadi": casadi.__version__,
                          "numpy": np.__version__, "python": platform.python_version()},

@@ -26,6 +26,7 @@ import numpy as np
 
 from . import fast
 from . import kinematics as kin
+from .cycle import motion_params, motion_spec, stages
 from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import InputError, SolverError, solver_reason
 from .lagrange import Model
@@ -51,12 +52,13 @@ _UNITS = dict(CHANNELS, **EXTRA_UNITS)
 
 def model_spec(scenario: Scenario, phase: Phase, mode: str = "free") -> ModelSpec:
     """The structural spec a phase needs in a given mode."""
+    law = motion_spec(phase)
     if phase.kind == "SF2a":
-        return ModelSpec(joint_law="linear", mode=mode, plane="XZ")
+        return ModelSpec(joint_law="linear", mode=mode, plane="XZ", **law)
     f = phase.finger
     if f.profile == "table":
-        return ModelSpec(joint_law=scenario.joints.law, finger="table", n_table=len(f.times), mode=mode)
-    return ModelSpec(joint_law=scenario.joints.law, mode=mode)
+        return ModelSpec(joint_law=scenario.joints.law, finger="table", n_table=len(f.times), mode=mode, **law)
+    return ModelSpec(joint_law=scenario.joints.law, mode=mode, **law)
 
 
 def phase_modes(phase: Phase) -> tuple[str, ...]:
@@ -67,7 +69,10 @@ def phase_modes(phase: Phase) -> tuple[str, ...]:
 
 
 def phase_duration(phase: Phase, theta0: float) -> float:
-    """Simulated duration, s: SF2b stops at vertical (theta = 90 deg) if that comes first."""
+    """Simulated duration, s: SF2b stops at vertical (theta = 90 deg) if that comes first;
+    a phase with a motion law lasts its motion time and dwell."""
+    if phase.motion is not None:
+        return phase.duration
     if phase.kind == "SF2b":
         if theta0 >= math.pi / 2:
             raise InputError("phase.kind", f"SF2b needs the shackle below vertical at its start, it is at "
@@ -90,6 +95,7 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
             "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
             "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1],
             "R": scenario.shackle.R, "yaw": yaw}
+    vals.update(motion_params(phase, theta0))
     for i in range(4):
         vals[f"m{i + 1}"] = b.m[i]
         vals[f"L{i + 1}"] = b.L[i]
@@ -788,10 +794,13 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[0] if carry.plan_lengths else (b.L[0] + b.L[1] + b.L[2]) * cp),
                    phase.pallet.L_b if phase.pallet.L_b is not None else
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
+    note = "plastic map of the velocities onto the new phase's constraints"
+    extra = {}
+    moving = phase.motion is not None          # a motion law: the pallet is at rest before the start
     if phase.initial is not None:
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
-        x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, p)).ravel()
+        x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, _at_rest(model, p, phase))).ravel()
         if not xz:
             _check_initial(phase, idx, x0)
         if phase.contact.model != "none":
@@ -801,13 +810,13 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                                  f"the body starts {-g0 * 1e3:.2f} mm inside the "
                                  f"{'sidewall' if xz else 'shackle surface'}; choose angles with the body clear "
                                  "of it (gap >= 0)")
-        return model, mode, x0, theta0, lengths
-    note = "plastic map of the velocities onto the new phase's constraints"
-    extra = {}
-    if xz and carry.plane == "XY":
+        if not moving:
+            return model, mode, x0, theta0, lengths
+        note = "the given state with the pallet at rest, then " + note
+    elif xz and carry.plane == "XY":
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
-        xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
+        xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), _at_rest(model, p, phase))).ravel()
         nq = model.nq
         xs, nqs = carry.x, carry.x.size // 2
         u = np.array([math.cos(carry.yaw), math.sin(carry.yaw)])
@@ -824,7 +833,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
         mode = carry.mode_side if carry.mode_side in modes else modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         nqs = carry.x_side.size // 2
-        x0 = _corotate(np.concatenate([carry.x_side[:nqs], np.zeros(nqs)]), phase.omega)
+        x0 = _corotate(np.concatenate([carry.x_side[:nqs], np.zeros(nqs)]), 0.0 if moving else phase.omega)
         xp = carry.x
         extra = {"dropped_plan_swing": {"beta1_rad": float(xp[4]), "beta4_rad": float(xp[6]),
                                         "note": "SF-2a's plan-view swing is not carried into the side plane"}}
@@ -834,12 +843,14 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
         mode = carry.mode if carry.mode in modes else modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         x0 = carry.x
-        if not xz:
+        if not xz and not moving:
             x0 = _corotate(x0, phase.omega - carry.omega)
             note = "velocities relative to the pallet kept, its change of rate superposed as a rigid motion; " + note
+    if moving:
+        note = f"pallet at rest before the {phase.motion.law} motion law; " + note
     if mode in ("slide", "wall_left", "wall_right"):
         x0 = project(model, x0, p, 0.0)
-    T_before = float(model.mech(x0, p, 0.0)[4])
+    T_before = float(model.mech(x0, _at_rest(model, p, phase) if moving else p, 0.0)[4])
     x0, Lam = impact(model, x0, p, 0.0)
     T_after = float(model.mech(x0, p, 0.0)[4])
     events.append({"kind": "phase_start", "phase": phase.name, "t": t_start,
@@ -847,6 +858,70 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    "T_before_J": T_before, "T_after_J": T_after,
                    "energy_removed_J": T_before - T_after, "note": note, **extra})
     return model, mode, x0, theta0, lengths
+
+
+def _at_rest(model, p: np.ndarray, phase: Phase) -> np.ndarray:
+    """p with the pallet at rest at the phase's start (the constant-rate motion law's
+    omega = 0; the finite-acceleration laws start at rest by themselves)."""
+    if phase.motion is None or phase.motion.law != "constant-rate":
+        return p
+    p = p.copy()
+    p[model.index("omega")] = 0.0
+    return p
+
+
+def _run_stages(scenario: Scenario, phase: Phase, theta0: float, x0: np.ndarray, mode: str, events: list,
+                t_global0: float, yaw: float, slope: float, plan) -> tuple[list[_Segment], str]:
+    """A phase with a motion law (``bxopt.cycle``): the motion stage, the stop, the dwell
+    stage, as one phase's segments (phase-local times). The stop maps the velocities by a
+    plastic impact onto the dwell's constraints (the pallet at rest); where the body lies
+    on the surface and that impact would pull it, onto the free chain's instead (a release
+    at the stop)."""
+    segs: list[_Segment] = []
+    t_off, x, loss = 0.0, x0, 0.0
+    prev = None
+    for k, (st, T) in enumerate(stages(phase)):
+        if k:
+            x, mode, loss = _stop(scenario, prev, st, theta0, T, x, mode, events, t_global0 + t_off, yaw, slope,
+                                  plan)
+        try:
+            part, mode = _run_phase(scenario, st, theta0, T, x, mode, events, t_global0 + t_off, yaw=yaw,
+                                    slope=slope, plan=plan)
+        except _PhaseFailure as f:
+            for sg in f.segs:
+                sg.t = sg.t + t_off
+            f.segs = segs + f.segs
+            raise
+        if k:
+            part[0].loss_before = loss
+        for sg in part:
+            sg.t = sg.t + t_off
+        segs += part
+        x = part[-1].x_end
+        t_off += T
+        prev = (st, T)
+    return segs, mode
+
+
+def _stop(scenario, prev, st, theta0, T, x, mode, events, t_global, yaw, slope, plan):
+    """The motion's stop at the start of the dwell stage ``st`` after the stage ``prev`` =
+    (phase, duration): (state, mode, energy removed J). The kinetic energy before is the
+    moving stage's (T depends on the pallet's rate through the rods' velocities)."""
+    m0, p0 = _model_and_params(scenario, prev[0], mode, theta0, prev[1], yaw, slope, plan)
+    T_before = float(m0.mech(x, p0, 1.0)[4])
+    model, p = _model_and_params(scenario, st, mode, theta0, T, yaw, slope, plan)
+    xp, Lam = impact(model, x, p, 0.0)
+    released = False
+    if model.normal_index is not None and Lam[model.normal_index] < 0:
+        mode, released = phase_modes(st)[0], True
+        model, p = _model_and_params(scenario, st, mode, theta0, T, yaw, slope, plan)
+        xp, Lam = impact(model, x, p, 0.0)
+    T_after = float(model.mech(xp, p, 0.0)[4])
+    events.append({"kind": "motion_stop", "phase": st.name, "t": t_global, "law": st.motion.law,
+                   "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])], "T_before_J": T_before, "T_after_J": T_after,
+                   "energy_removed_J": T_before - T_after, "released": released,
+                   "note": "the pallet stops: plastic map of the velocities onto the dwell's constraints"})
+    return xp, mode, T_before - T_after
 
 
 def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None) -> Trajectory:
@@ -874,8 +949,12 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
         t0 = time.perf_counter()
         try:
-            segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
-                                        slope=carry.slope, plan=lengths)
+            if phase.motion is not None:
+                segs, mode_end = _run_stages(scenario, phase, theta0, x0, mode, events, t_start, carry.yaw,
+                                             carry.slope, lengths)
+            else:
+                segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
+                                            slope=carry.slope, plan=lengths)
         except _PhaseFailure as f:
             part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
             part.status = "failed"
@@ -900,7 +979,7 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         e_off = float(part["W_events"][-1])
         t_start = float(part.t[-1])
         carry.x, carry.mode, carry.plane = segs[-1].x_end, mode_end, ("XZ" if xz else "XY")
-        carry.omega = phase.omega
+        carry.omega = _end_rate(phase)
         if xz:
             carry.yaw = float(part["theta"][-1])
         else:
@@ -911,6 +990,15 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
     traj.events = events
     _add_head(traj, scenario)
     return traj
+
+
+def _end_rate(phase: Phase) -> float:
+    """The pallet's rate at a phase's end, rad/s: omega, or 0 after a motion law's stop
+    (a constant rate without a dwell ends moving)."""
+    m = phase.motion
+    if m is None:
+        return phase.omega
+    return m.travel / m.time if (m.law == "constant-rate" and not phase.dwell) else 0.0
 
 
 def _add_head(traj: Trajectory, scenario: Scenario) -> None:
