@@ -211,7 +211,7 @@ def _phase(d: dict, i: int) -> Phase:
     if "name" in d:
         kw["name"] = str(d["name"])
     if "initial" in d:
-        kw["initial"] = _initial(d["initial"], f"{where}.initial")
+        kw["initial"] = d["initial"] if d["initial"] == "rest" else _initial(d["initial"], f"{where}.initial")
     if "finger" in d:
         kw["finger"] = _finger(d["finger"], f"{where}.finger")
     pkw: dict[str, Any] = {}

@@ -128,6 +128,13 @@ def default_inertia(m: Sequence[float], L: Sequence[float], a: float, b: float) 
             m[3] * (a ** 2 + b ** 2) / 5)
 
 
+#: The joints' rest angles when ``[joints] rest_deg`` is not given, rad: Table 4-2's F-1
+#: start angles (15, 58.38, 55.27, 4.89) deg, the value the Table 4-2 scenarios have used
+#: (until now as "the first phase's initial angles"; the fidelity readings choose the
+#: thesis's default).
+DEFAULT_REST = tuple(math.radians(x) for x in (15.0, 58.38, 55.27, 4.89))
+
+
 @dataclass(frozen=True)
 class Joints:
     """Joint springs and dampers at toe (1), hock (2), knee (3), hip (4).
@@ -135,8 +142,8 @@ class Joints:
     law: a name in ``bxopt.laws.JOINT_LAWS`` ("linear", "thesis").
     k: linear stiffness, N m/rad (the "thesis" law uses only k1 and k4).
     damping: viscous damping, N m s/rad (the thesis prints N-s/m, an erratum).
-    rest: rest angles phi_i0, rad; None means "the first phase's initial angles"
-        (the thesis never gives them), resolved by the scenario.
+    rest: rest angles phi_i0, rad: the bird's (never printed in the thesis); None means
+        ``DEFAULT_REST``, resolved by the scenario (not the first phase's start).
     blend: width of the smooth joining of the "thesis" law's branches, rad.
     """
 
@@ -406,7 +413,8 @@ class Phase:
         at ``omega`` about Z from the slope it has, up to vertical).
     duration: s; an SF2b phase ends at vertical or after ``duration``, whichever first.
     omega: shackle rate for SF2b, rad/s (> 0).
-    initial: the phase's initial joint state; None continues from the previous phase.
+    initial: the phase's initial joint state; None continues from the previous phase;
+        "rest" is the bird's resting posture on the pallet at the start (``bxopt.posture``).
     finger: the finger load (F1 only; SF2b has none, as in the thesis).
     contact: the body-shackle contact model and its parameters.
     motion: the pallet's motion law (SF2a, SF2b; ``Motion``); None: the constant rate
@@ -420,7 +428,7 @@ class Phase:
     kind: str
     duration: float
     omega: float = 0.0
-    initial: Initial | None = None
+    initial: Initial | str | None = None
     finger: Finger = field(default_factory=Finger)
     name: str = ""
     contact: Contact = field(default_factory=Contact)
@@ -453,7 +461,9 @@ class Phase:
             raise InputError("phase.contact", "SF2a sidewalls take contact = \"rigid\" or \"none\"")
         if self.kind == "SF2a" and self.finger.profile != "none":
             raise InputError("phase.finger", "an SF2a phase has no finger load")
-        if self.kind == "SF2a" and self.initial is not None and (self.initial.phi[1] or self.initial.phi[2]):
+        if isinstance(self.initial, str) and self.initial != "rest":
+            raise InputError("phase.initial", f'must be a table or "rest", got {self.initial!r}')
+        if self.kind == "SF2a" and isinstance(self.initial, Initial) and (self.initial.phi[1] or self.initial.phi[2]):
             raise InputError("phase.initial.phi_deg", "SF2a takes [beta1, 0, 0, beta4]: it has no hock or knee")
         if self.kind == "F1" and self.omega != 0:
             raise InputError("phase.omega", "an F1 phase has a fixed shackle; omega must be 0")
@@ -533,7 +543,7 @@ class Scenario:
         object.__setattr__(self, "phases", tuple(self.phases))
         object.__setattr__(self, "g", check_range("g", self.g, 0.0, 100.0))
         if self.joints.rest is None:
-            object.__setattr__(self, "joints", replace(self.joints, rest=self.phases[0].initial.phi))
+            object.__setattr__(self, "joints", replace(self.joints, rest=DEFAULT_REST))
         from .cycle import resolve_motions
 
         object.__setattr__(self, "phases", resolve_motions(self.phases, self.shackle.theta))

@@ -797,7 +797,14 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     note = "plastic map of the velocities onto the new phase's constraints"
     extra = {}
     moving = phase.motion is not None          # a motion law: the pallet is at rest before the start
-    if phase.initial is not None:
+    if phase.initial == "rest":                # the resting posture (bxopt.posture)
+        mode, phi = _rest_posture(scenario, phase, idx, theta0, T, carry, lengths)
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
+        x0 = np.asarray(model.init(phi, (0.0, 0.0, 0.0, 0.0), _at_rest(model, p, phase))).ravel()
+        if not moving:
+            return model, mode, x0, theta0, lengths
+        note = "the resting posture with the pallet at rest, then " + note
+    elif phase.initial is not None:
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, _at_rest(model, p, phase))).ravel()
@@ -858,6 +865,23 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    "T_before_J": T_before, "T_after_J": T_after,
                    "energy_removed_J": T_before - T_after, "note": note, **extra})
     return model, mode, x0, theta0, lengths
+
+
+def _rest_posture(scenario, phase, idx, theta0, T, carry, lengths):
+    """(mode, the four init angles) of the phase's resting posture: static equilibrium on
+    the pallet held at its start angle (``bxopt.posture``), the joints' rest angles as the
+    guess."""
+    from .posture import rest_posture
+
+    modes = ["free", "slide"] if "slide" in phase_modes(phase) else ["free"]
+    model, p = _model_and_params(scenario, phase, "free", theta0, T, carry.yaw, carry.slope, lengths)
+    p = p.copy()
+    p[model.index("omega")] = 0.0                      # the pallet held still
+    j = scenario.joints
+    guess = (phase.pallet.rest if phase.kind == "SF2a" else j.rest)
+    specs = {m: model_spec(scenario, phase, m) for m in modes}
+    post = rest_posture(specs, p, np.asarray(guess, dtype=float), phase.contact.model, f"phase[{idx}].initial")
+    return post.mode, post.angles()
 
 
 def _at_rest(model, p: np.ndarray, phase: Phase) -> np.ndarray:
