@@ -34,7 +34,7 @@ import casadi as ca
 from . import contact as ct
 from . import kinematics as kin
 from .lagrange import Model, Sym, Terms, assemble, ddt_factory, init_from_angles
-from .laws import JOINT_LAWS, half_sine, motion_param_names, shackle_angle, table
+from .laws import FINGER_PULSES, JOINT_LAWS, motion_param_names, shackle_angle, table
 
 __all__ = ["CHANNELS", "Model", "ModelSpec", "build_model", "param_names"]
 
@@ -46,7 +46,7 @@ class ModelSpec:
     """Build-time (structural) choices; everything numeric is a parameter p.
 
     joint_law: name in ``bxopt.laws.JOINT_LAWS``.
-    finger: "half-sine" or "table" ("none" is a half-sine of zero peak).
+    finger: "half-sine", "raised-cosine" or "table" ("none" is a half-sine of zero peak).
     n_table: number of table points when finger == "table".
     mode: a key of ``MODES``: "free" (no body contact), "slide" (rigid contact, the body
         flattened and sliding) or "compliant" (the soft-tissue contact force).
@@ -182,7 +182,7 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
         nt = spec.n_table
         Fmag = table(t, [P[f"F_t{j}"] for j in range(nt)], [P[f"F_v{j}"] for j in range(nt)])
     else:
-        Fmag = half_sine(t, P.F_peak, P.F_start, P.F_dur)
+        Fmag = FINGER_PULSES[spec.finger](t, P.F_peak, P.F_start, P.F_dur)
     Fx = Fmag * ca.cos(P.F_dir)
     Fy = Fmag * ca.sin(P.F_dir)
     Mf = Fx * P.F_dY - Fy * P.F_dX

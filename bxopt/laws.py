@@ -77,9 +77,21 @@ def table(t, times, values):
     return out
 
 
+def raised_cosine(t, peak, start, duration):
+    """|F|(t) = peak sin^2(pi (t - start) / duration) = peak (1 - cos(2 pi s)) / 2 on the
+    pulse, else 0, N: value and first derivative continuous at both edges, so the force
+    at any sample is differentiable in peak, start and duration (the half-sine's slope
+    jumps at its edges)."""
+    s = (t - start) / duration
+    return ca.if_else(ca.logic_and(s >= 0, s <= 1), peak * ca.sin(ca.pi * s) ** 2, 0)
+
+
+#: Pulses given by (peak, start, duration): name -> |F|(t, peak, start, duration).
+FINGER_PULSES: dict[str, Callable] = {"half-sine": half_sine, "raised-cosine": raised_cosine}
+
 #: Profile names; "none" is built as a half-sine of zero peak so F1 and SF2b phases
 #: share one built model.
-FINGER_PROFILES = ("none", "half-sine", "table")
+FINGER_PROFILES = ("none", *FINGER_PULSES, "table")
 
 # --------------------------------------------------------------------------- shackle
 

@@ -188,8 +188,10 @@ class Shackle:
 class Finger:
     """Finger load on the body centre (eq 4-1): |F|(t) along direction, moment from levers.
 
-    profile: a name in ``bxopt.laws.FINGER_PROFILES`` ("none", "half-sine", "table").
-    peak, start, duration: half-sine pulse, N, s, s (start relative to the phase start).
+    profile: a name in ``bxopt.laws.FINGER_PROFILES`` ("none", "half-sine", "raised-cosine",
+        "table"); the raised cosine (sin^2) is smooth at its edges, the half-sine is the
+        thesis's reading.
+    peak, start, duration: the pulse, N, s, s (start relative to the phase start).
     times, values: table profile, s and N, linear in between, zero outside.
     direction: theta_c, rad from the X axis (4-1a).
     lever: (dXc, dYc), m; M = Fx dYc - Fy dXc (4-1b), levers fixed in the global frame

@@ -58,6 +58,8 @@ def model_spec(scenario: Scenario, phase: Phase, mode: str = "free") -> ModelSpe
     f = phase.finger
     if f.profile == "table":
         return ModelSpec(joint_law=scenario.joints.law, finger="table", n_table=len(f.times), mode=mode, **law)
+    if f.profile == "raised-cosine":
+        return ModelSpec(joint_law=scenario.joints.law, finger=f.profile, mode=mode, **law)
     return ModelSpec(joint_law=scenario.joints.law, mode=mode, **law)
 
 
@@ -118,7 +120,7 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
             vals[f"F_t{n}"] = tt
             vals[f"F_v{n}"] = vv
     else:
-        peak = f.peak if f.profile == "half-sine" else 0.0
+        peak = f.peak if f.profile in ("half-sine", "raised-cosine") else 0.0
         vals.update(F_peak=peak, F_start=f.start, F_dur=f.duration)
     return np.array([vals[n] for n in model.names], dtype=float)
 
