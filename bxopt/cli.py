@@ -54,8 +54,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     files = _write(traj, scenario, out, plots=not args.no_plots, animation=args.animate)
     pk = traj.peaks()
     res = traj.residuals()
-    print(f"peak shackle force {pk['F_toe']['value']:.3f} N at t = {pk['F_toe']['t']:.4f} s; "
+    f = pk["F_toe"]
+    edge = f" (at the phase's {f['edge']} sample: the window may cut the peak)" if f["at_window_edge"] else ""
+    print(f"peak shackle force {f['value']:.3f} N at t = {f['t']:.4f} s in phase {f['phase']}{edge}; "
           f"max |C| {res['C_max_m']:.2e} m, energy residual {res['energy_max_J']:.2e} J")
+    rep = traj.peak_report()
+    for line in rep["flags"] + [w["message"] for w in rep["warnings"]]:
+        print(f"warning: {line}", file=sys.stderr)
     for f in files:
         print(f"wrote {f}")
     return 0

@@ -74,18 +74,85 @@ class Trajectory:
         return float(y[j]), float(self.t[j])
 
     def peaks(self) -> dict:
-        """Peak magnitudes of the force channels with their times."""
+        """Peak magnitudes of the force channels with their times, the phase of each and
+        whether it lies at that phase's first or last sample (``at_window_edge``)."""
         out = {}
         mag = np.hypot(self["F_toe_x"], self["F_toe_y"])
         j = int(np.argmax(mag))
         if mag[j] != mag[j]:
             j = int(np.nanargmax(mag))
-        out["F_toe"] = {"value": float(mag[j]), "t": float(self.t[j]), "unit": "N"}
+        out["F_toe"] = {"value": float(mag[j]), "t": float(self.t[j]), "unit": "N", **self._where(j)}
         for n in ("F_toe_t", "F_toe_n", "F_body_x", "F_body_y", "M_body",
                   "tau1", "tau2", "tau3", "tau4"):
-            v, tt = self.peak(n)
-            out[n] = {"value": v, "t": tt, "unit": self.units[n]}
+            y = np.abs(self[n])
+            j = int(np.argmax(y))
+            if y[j] != y[j]:
+                j = int(np.nanargmax(y))
+            out[n] = {"value": float(y[j]), "t": float(self.t[j]), "unit": self.units[n], **self._where(j)}
         return out
+
+    def _where(self, j: int) -> dict:
+        """The phase of sample j and whether it is at that phase's first or last sample
+        (by time: a phase's boundary samples may repeat the same time)."""
+        name = self.phase[j]
+        k = np.flatnonzero(self.phase == name)
+        t0, t1, tj = self.t[k[0]], self.t[k[-1]], self.t[j]
+        edge = "first" if abs(tj - t0) <= 1e-12 else ("last" if abs(tj - t1) <= 1e-12 else None)
+        return {"phase": str(name), "at_window_edge": edge is not None, "edge": edge}
+
+    def peak_report(self) -> dict:
+        """Honest peaks: per phase and over the run, the toe force (resultant F_toe,
+        tangential F_toe_t, normal F_toe_n) and the body's contact force (F_contact, the
+        resultant of N and friction), each with its time, phase and window-edge flag; the
+        impacts' average forces (touch-downs: impulse / impact_duration at the toe and
+        normal to the surface; a phase's start and a motion's stop: the toe's impulse over
+        the phase's impact_duration); one line per peak at a phase's first or last sample
+        (``flags``) and per requested contact that never happened (``warnings``, with the
+        minimum gap)."""
+        y = {"F_toe": np.hypot(self["F_toe_x"], self["F_toe_y"]), "F_toe_t": np.abs(self["F_toe_t"]),
+             "F_toe_n": np.abs(self["F_toe_n"]), "F_contact": np.hypot(self["N"], self["F_fric"])}
+        names = list(dict.fromkeys(self.phase.tolist()))
+
+        def best(v, k):
+            i = k[int(np.nanargmax(v[k]))] if np.any(np.isfinite(v[k])) else k[0]
+            return {"value": float(v[i]), "t": float(self.t[i]), "unit": "N", **self._where(int(i))}
+
+        allk = np.arange(len(self))
+        cycle = {n: best(v, allk) for n, v in y.items()}
+        phases = {ph: {n: best(v, np.flatnonzero(self.phase == ph)) for n, v in y.items()} for ph in names}
+        sph = {p.get("name"): p for p in (self.scenario or {}).get("phases", [])}
+        impacts = []
+        for e in self.events:
+            if e.get("kind") == "touchdown":
+                impacts.append({"kind": "touchdown", "phase": e["phase"], "t": e["t"],
+                                "toe_N": e["avg_force_toe_N"], "normal_N": e["avg_force_normal_N"],
+                                "duration_s": e["impact_duration_s"]})
+            elif e.get("kind") in ("phase_start", "motion_stop") and "impulse_toe_Ns" in e:
+                dur = (sph.get(e["phase"], {}).get("contact") or {}).get("impact_duration", 6.8e-3)
+                impacts.append({"kind": e["kind"], "phase": e["phase"], "t": e["t"],
+                                "toe_N": float(np.hypot(*e["impulse_toe_Ns"])) / dur, "normal_N": None,
+                                "duration_s": dur})
+        flags = [f"{n} peak {pk['value']:.4g} N of phase {ph} at its {pk['edge']} sample (t = {pk['t']:.6g} s): "
+                 "the window may cut the peak" for ph, d in phases.items() for n, pk in d.items()
+                 if pk["at_window_edge"] and pk["value"] > 0]
+        warnings = []
+        for ph in names:
+            spec = sph.get(ph, {})
+            model = (spec.get("contact") or {}).get("model", "none")
+            walls = (spec.get("pallet") or {}).get("walls")
+            if model == "none" or (spec.get("kind") == "SF2a" and walls is None):
+                continue
+            k = np.flatnonzero(self.phase == ph)
+            touched = np.any(self["contact"][k] > 0.5) or any(e.get("kind") == "touchdown" and e.get("phase") == ph
+                                                              for e in self.events)
+            if not touched:
+                i = k[int(np.nanargmin(self["gap"][k]))]
+                warnings.append({"phase": ph, "contact": model, "min_gap_m": float(self["gap"][i]),
+                                 "t": float(self.t[i]),
+                                 "message": f"phase {ph}: contact = {model!r} was requested but the body never "
+                                            f"touched (minimum gap {self['gap'][i] * 1e3:.3g} mm at t = "
+                                            f"{self.t[i]:.4g} s)"})
+        return {"cycle": cycle, "phases": phases, "impacts": impacts, "flags": flags, "warnings": warnings}
 
     def residuals(self) -> dict:
         """Largest constraint, energy and momentum residuals over the run."""
@@ -126,6 +193,7 @@ class Trajectory:
             "samples": len(self),
             "t_end": float(self.t[-1]) if len(self) else 0.0,
             "peaks": self.peaks() if len(self) else {},
+            "peak_report": self.peak_report() if len(self) and "N" in self.channels else {},
             "residuals": self.residuals() if len(self) else {},
             "contact": self.contact_summary() if len(self) else {},
             "phases": [p.__dict__ for p in self.phases],
