@@ -125,13 +125,14 @@ class Trajectory:
         for e in self.events:
             if e.get("kind") == "touchdown":
                 impacts.append({"kind": "touchdown", "phase": e["phase"], "t": e["t"],
+                                "impulse_toe_Ns": float(np.hypot(*e["impulse_toe_Ns"])),
                                 "toe_N": e["avg_force_toe_N"], "normal_N": e["avg_force_normal_N"],
                                 "duration_s": e["impact_duration_s"]})
             elif e.get("kind") in ("phase_start", "motion_stop") and "impulse_toe_Ns" in e:
                 dur = (sph.get(e["phase"], {}).get("contact") or {}).get("impact_duration", 6.8e-3)
-                impacts.append({"kind": e["kind"], "phase": e["phase"], "t": e["t"],
-                                "toe_N": float(np.hypot(*e["impulse_toe_Ns"])) / dur, "normal_N": None,
-                                "duration_s": dur})
+                imp = float(np.hypot(*e["impulse_toe_Ns"]))
+                impacts.append({"kind": e["kind"], "phase": e["phase"], "t": e["t"], "impulse_toe_Ns": imp,
+                                "toe_N": imp / dur, "normal_N": None, "duration_s": dur})
         flags = [f"{n} peak {pk['value']:.4g} N of phase {ph} at its {pk['edge']} sample (t = {pk['t']:.6g} s): "
                  "the window may cut the peak" for ph, d in phases.items() for n, pk in d.items()
                  if pk["at_window_edge"] and pk["value"] > 0]

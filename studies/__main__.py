@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 import time
 
-from . import appendix_a, contact_cases, core_cases, report, thesis_ch3, thesis_ch4, thesis_prelim
+from . import appendix_a, contact_cases, core_cases, machine_cycle, report, thesis_ch3, thesis_ch4, thesis_prelim
 
 STUDIES = {"core_cases": core_cases, "contact_cases": contact_cases, "thesis_ch3": thesis_ch3,
-           "thesis_ch4": thesis_ch4, "thesis_prelim": thesis_prelim, "appendix_a": appendix_a}
+           "thesis_ch4": thesis_ch4, "thesis_prelim": thesis_prelim, "appendix_a": appendix_a,
+           "machine_cycle": machine_cycle}
 
 
 def main() -> None:
