@@ -246,3 +246,56 @@ def test_dwell_without_a_motion_and_sf2a_without_travel_are_refused():
     with pytest.raises(InputError) as e:
         scenario_from_dict(d)
     assert e.value.field == "phase[0].motion.travel_deg"
+
+
+@pytest.mark.parametrize("formulation", ["dae", "compiled"])
+def test_a_stop_that_would_pull_the_lying_body_releases_it(formulation):
+    """The medium bird lying on the pallet (its resting posture) tipped 20 deg at a
+    constant rate in 50 ms: at the stop the plastic map onto the flattened body's
+    constraints would pull it (N impulse < 0), so the map is onto the free chain and the
+    body leaves the surface; the energy balance holds across it."""
+    from bxopt import engine
+    from bxopt.params import Contact
+
+    if formulation == "compiled" and engine.compiler() is None:
+        pytest.skip("no C compiler")
+    s = f1(formulation=formulation)
+    ph = Phase(kind="SF2b", duration=1.0, initial="rest", contact=Contact(model="rigid"),
+               motion=Motion(law="constant-rate", time=0.05, travel=math.radians(20.0)), dwell=0.05)
+    tr = bxopt.simulate(replace(s, phases=(ph,)))
+    stop = next(e for e in tr.events if e["kind"] == "motion_stop")
+    assert stop["released"] and stop["energy_removed_J"] > 0
+    k = np.flatnonzero(tr.t > 0.05 + 1e-9)[0]
+    assert tr["contact"][k - 2] == 1.0 and tr["contact"][k] == 0.0 and tr["gap"][k] > 0
+    scale = np.max(np.abs(tr["T"])) + np.max(np.abs(tr["V"]))
+    assert np.max(np.abs(tr["E_res"])) < 100 * s.solver.reltol * scale
+
+
+def test_motion_coefficients_are_parameters_with_derivatives():
+    """travel, t_motion and the servo's coefficients are entries of the model's p: the
+    shackle angle channel's derivative by AD equals central differences (1e-7 relative)."""
+    from bxopt.dynamics import build_model
+    from bxopt.simulate import model_spec, pack_params
+
+    s = f1()
+    ph = Phase(kind="SF2b", duration=1.0, initial=Initial(phi=PHI_F1),
+               motion=Motion(law="servo", time=0.12, coeffs=(0.3, 0.8)), dwell=0.0)
+    sc = replace(s, phases=(ph,))
+    ph = sc.phases[0]
+    m = build_model(model_spec(sc, ph))
+    p0 = pack_params(m, sc, ph, sc.shackle.theta, ph.duration)
+    idx = [m.index(n) for n in ("travel", "t_motion", "mc0", "mc1")]
+    x0 = np.asarray(m.init(PHI_F1, (0.0,) * 4, p0)).ravel()
+    pm = ca.MX.sym("p", p0.size)
+    k = m.channel_names.index("theta")
+    ys = ca.vertcat(*[m.out(x0, np.zeros(m.nz), pm, sg, np.zeros(2))[k] for sg in (0.2, 0.5, 0.9)])
+    f = ca.Function("f", [pm], [ys, ca.jacobian(ys, pm)[:, idx]])
+    ad = np.asarray(f(p0)[1])
+    h = 1e-6
+    for c, i in enumerate(idx):
+        pp, pn = p0.copy(), p0.copy()
+        pp[i] += h
+        pn[i] -= h
+        fd = (np.asarray(f(pp)[0]) - np.asarray(f(pn)[0])).ravel() / (2 * h)
+        assert np.allclose(ad[:, c], fd, rtol=1e-7, atol=1e-9), (c, ad[:, c], fd)
+        assert np.max(np.abs(ad[:, c])) > 1e-3
