@@ -111,8 +111,10 @@ def cycle_summary(traj) -> dict:
     phases = []
     for info, ph in zip(traj.phases, sc.get("phases", [])):
         m = ph.get("motion") or {}
-        phases.append({"phase": info.name, "duration_s": info.t_end - info.t_start, "law": m.get("law"),
-                       "motion_time_s": m.get("time"), "dwell_s": ph.get("dwell") or 0.0})
+        law = m.get("law")
+        phases.append({"phase": info.name, "duration_s": info.t_end - info.t_start, "law": law,
+                       "motion_time_s": m.get("time"), "dwell_s": ph.get("dwell") or 0.0,
+                       "velocity_steps": (law == "constant-rate") if law else None})
     t_end = float(traj.t[-1] - traj.t[0]) if len(traj) else 0.0
     out = {"duration_s": t_end, "phases": phases}
     bpm = (sc.get("line") or {}).get("birds_per_minute")

@@ -856,7 +856,9 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
             x0 = _corotate(x0, phase.omega - carry.omega)
             note = "velocities relative to the pallet kept, its change of rate superposed as a rigid motion; " + note
     if moving:
-        note = f"pallet at rest before the {phase.motion.law} motion law; " + note
+        step = ("; its constant rate starts with a velocity step, applied as this plastic impact"
+                if phase.motion.law == "constant-rate" else "")
+        note = f"pallet at rest before the {phase.motion.law} motion law{step}; " + note
     if mode in ("slide", "wall_left", "wall_right"):
         x0 = project(model, x0, p, 0.0)
     T_before = float(model.mech(x0, _at_rest(model, p, phase) if moving else p, 0.0)[4])

@@ -299,3 +299,24 @@ def test_motion_coefficients_are_parameters_with_derivatives():
         fd = (np.asarray(f(pp)[0]) - np.asarray(f(pn)[0])).ravel() / (2 * h)
         assert np.allclose(ad[:, c], fd, rtol=1e-7, atol=1e-9), (c, ad[:, c], fd)
         assert np.max(np.abs(ad[:, c])) > 1e-3
+
+
+@pytest.mark.parametrize("law", ["constant-rate", "modified-trapezoid"])
+def test_energy_balance_over_the_shipped_cycle(law):
+    """The Table 4-2 cycle (F-1, SF-2a and SF-2b with their stops and dwells): in every
+    phase E - E0 + W_diss - W_in + W_events = 0 to 1e3 x reltol x the energy scale (the
+    engine's tolerance rule, tests/test_engine.py). Between phases the models differ (the
+    plan view has no hock, knee or gravity): the phase_start records carry that map."""
+    from problems import ROOT
+
+    from bxopt import engine
+
+    s = bxopt.load_scenario(ROOT / "studies" / "scenarios" / f"cycle_table4-2_medium_{law}.toml")
+    form = "compiled" if engine.compiler() is not None else "dae"
+    tr = bxopt.simulate(replace(s, solver=replace(s.solver, formulation=form)))
+    assert [p.name for p in tr.phases] == ["F1", "SF2a", "SF2b"]
+    assert sum(e["kind"] == "motion_stop" for e in tr.events) == 2
+    for ph in tr.phases:
+        k = tr.phase == ph.name
+        scale = np.max(np.abs(tr["T"][k])) + np.max(np.abs(tr["V"][k]))
+        assert np.max(np.abs(tr["E_res"][k])) < 1e3 * s.solver.reltol * scale, ph.name
