@@ -91,6 +91,17 @@ def _pulse(spec) -> bool:
     return spec.finger != "table"
 
 
+def _motion(ph, st: StartValues) -> dict:
+    """The p entries of the phase's motion law in its stage (``bxopt.cycle.motion_params``)."""
+    from .cycle import motion_params
+
+    return motion_params(ph, st.theta0)
+
+
+def _law(spec) -> bool:
+    return spec.shackle_law != "constant-rate"
+
+
 def _i(attr: str, i: int):
     return lambda sc, ph, st, n: getattr(sc.bird, attr)[i]
 
@@ -104,9 +115,10 @@ PARAMS: list[Entry] = [
     _e("T", "s", "interval", BOTH, lambda sc, ph, st, n: st.T, "integration length"),
     _e("t_off", "s", "interval", BOTH, lambda sc, ph, st, n: st.t_off, "phase-local start of the window"),
     _e("D", "m", "scenario", BOTH, lambda sc, ph, st, n: sc.shackle.D, "shackle.D"),
-    _e("theta0", "rad", "start", BOTH, lambda sc, ph, st, n: st.theta0,
-       "initial shackle slope (XY) or pallet turn (SF-2a)"),
-    _e("omega", "rad/s", "phase", BOTH, lambda sc, ph, st, n: ph.omega, "phase.omega"),
+    _e("theta0", "rad", "start", BOTH, lambda sc, ph, st, n: _motion(ph, st).get("theta0", st.theta0),
+       "initial shackle slope (XY) or pallet turn (SF-2a); a constant-rate law's dwell: its end angle"),
+    _e("omega", "rad/s", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st).get("omega", ph.omega),
+       "phase.omega; a constant-rate motion law's travel / time (0 in its dwell)"),
     _e("g", "m/s^2", "scenario", BOTH, lambda sc, ph, st, n: sc.g, "g"),
     _e("alpha", "1/s", "scenario", BOTH, lambda sc, ph, st, n: sc.solver.baumgarte, "solver.baumgarte"),
     _e("R", "m", "scenario", BOTH, lambda sc, ph, st, n: sc.shackle.R, "shackle.R"),
@@ -147,8 +159,8 @@ PARAMS: list[Entry] = [
     _e("F_v{n}", "N", "phase", XY, lambda sc, ph, st, n: ph.finger.values[n], "phase.finger.values[n]",
        count=lambda spec: spec.n_table if spec.finger == "table" else 0),
     _e("F_peak", "N", "phase", XY,
-       lambda sc, ph, st, n: ph.finger.peak if ph.finger.profile == "half-sine" else 0.0,
-       "phase.finger.peak (0 unless the profile is half-sine)", when=_pulse),
+       lambda sc, ph, st, n: ph.finger.peak if ph.finger.profile in ("half-sine", "raised-cosine") else 0.0,
+       "phase.finger.peak (0 unless the profile is a pulse)", when=_pulse),
     _e("F_start", "s", "phase", XY, lambda sc, ph, st, n: ph.finger.start, "phase.finger.start", when=_pulse),
     _e("F_dur", "s", "phase", XY, lambda sc, ph, st, n: ph.finger.duration, "phase.finger.duration",
        when=_pulse),
@@ -161,6 +173,14 @@ PARAMS: list[Entry] = [
     _e("g_incline", "1", "phase", XZ, lambda sc, ph, st, n: float(ph.pallet.gravity), "phase.gravity (0 or 1)"),
     _e("w_l", "m", "phase", XZ, lambda sc, ph, st, n: _walls(sc, ph)[0], "phase.walls[0] (1e3: no wall)"),
     _e("w_r", "m", "phase", XZ, lambda sc, ph, st, n: _walls(sc, ph)[1], "phase.walls[1] (1e3: no wall)"),
+    _e("travel", "rad", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)["travel"],
+       "phase.motion.travel_deg (the pallet's travel)", when=_law),
+    _e("t_motion", "s", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)["t_motion"],
+       "phase.motion.time (or travel / phase.omega)", when=_law),
+    _e("hold", "1", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)["hold"],
+       "0 while the pallet moves, 1 in the dwell", when=_law),
+    _e("mc{n}", "1", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)[f"mc{n}"],
+       "phase.motion.coeffs[n] (the servo profile's)", count=lambda spec: spec.n_motion, when=_law),
 ]
 
 

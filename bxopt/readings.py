@@ -49,8 +49,8 @@ EQUILIBRIA = {1: 80.0 * DEG, 2: 120.0 * DEG}
 REST_READINGS: dict[str, Reading] = {
     "thesis-equilibria": Reading(
         "thesis-equilibria", "hock and knee rest at (3-22)'s equilibria 80 and 120 deg; toe and hip at the "
-        "first phase's initial angles (the thesis gives no rest angle for them, and the start is the only "
-        "configuration it gives)",
+        "bird's DEFAULT_REST, Table 4-2's F-1 start angles 15 and 4.89 deg (the thesis gives no rest angle for "
+        "them, and that start is the only configuration it gives for the medium bird)",
         "(3-2b,c): 'phi_i,0 are the equilibrium angle of the i-th joint'; (3-22a,b): 'Equilibrium = 1.396 "
         "radians (80 deg)' (hock), '2.094 radians (120 deg)' (knee)"),
     "initial": Reading(
@@ -67,13 +67,20 @@ def finger_direction(name: str, where: str = "finger.direction") -> float:
     return FINGER_DIRECTIONS[name][0]
 
 
-def rest_angles(name: str, initial_phi: tuple[float, ...], where: str = "joints.rest") -> tuple[float, ...]:
-    """Rest angles phi_i0 (rad) of a named reading, given the first phase's initial angles."""
+def rest_angles(name: str, initial_phi: tuple[float, ...] | None, bird_rest: tuple[float, ...],
+                where: str = "joints.rest") -> tuple[float, ...]:
+    """Rest angles phi_i0 (rad) of a named reading: "initial" takes the first phase's given
+    initial angles (None when it starts from its resting posture: an input error);
+    "thesis-equilibria" puts hock and knee at (3-22)'s equilibria and the toe and hip at
+    the bird's ``bird_rest`` (``bxopt.params.DEFAULT_REST``: Table 4-2's F-1 start)."""
     if name not in REST_READINGS:
         raise InputError(where, f"must be one of {sorted(REST_READINGS)}, got {name!r}")
     if name == "initial":
+        if initial_phi is None:
+            raise InputError(where, "the reading 'initial' needs the first phase's initial angles "
+                                    "(it starts from its resting posture): give joints.rest_deg")
         return tuple(initial_phi)
-    return tuple(EQUILIBRIA.get(i, initial_phi[i]) for i in range(4))
+    return tuple(EQUILIBRIA.get(i, bird_rest[i]) for i in range(4))
 
 
 def old_readings(s):

@@ -44,6 +44,7 @@ import numpy as np
 import bxopt
 from bxopt import Scenario, load_scenario
 from bxopt.errors import InputError, SolverError
+from bxopt.params import DEFAULT_REST
 from bxopt.readings import finger_direction, rest_angles
 
 from .thesis_common import fmt, row, write_comparison
@@ -87,7 +88,7 @@ def f1_case(base: Scenario, law: str, rest: str, x: np.ndarray) -> Scenario:
     mu, start, dur = (float(v) for v in x)
     ph = replace(ph, contact=replace(ph.contact, mu=mu),
                  finger=replace(ph.finger, start=start, duration=dur, direction=finger_direction("toward-pivot")))
-    joints = replace(base.joints, law=law, rest=rest_angles(rest, ph.initial.phi), rest_reading=rest)
+    joints = replace(base.joints, law=law, rest=rest_angles(rest, ph.initial.phi, DEFAULT_REST), rest_reading=rest)
     return replace(base, joints=joints, phases=(ph,))
 
 
@@ -245,7 +246,7 @@ def fit_walls(base: Scenario, n_grid: int = 14, n_golden: int = 25) -> dict:
 def t35_touchdowns(base: Scenario) -> dict:
     out = {}
     for rest in ("thesis-equilibria", "initial"):
-        s = replace(base, joints=replace(base.joints, rest=rest_angles(rest, base.phases[0].initial.phi),
+        s = replace(base, joints=replace(base.joints, rest=rest_angles(rest, base.phases[0].initial.phi, DEFAULT_REST),
                                          rest_reading=rest))
         tr = bxopt.simulate(s)
         td = next((e for e in tr.events if e["kind"] == "touchdown"), None)
