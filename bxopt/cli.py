@@ -1,17 +1,28 @@
 """Command line: thin layer from TOML to parameters to a job to files.
 
-Exit status: 0 ok, 2 bad input (one line on stderr, no traceback), 3 solver failure
-(the partial trajectory is still written).
+Exit status: 0 ok, 2 bad input (one line on stderr, no traceback; also an output
+directory that cannot be written, checked before any simulation), 3 solver failure or
+a run past solver.max_wall_s (the partial trajectory is still written), 130 stopped by
+Ctrl-C or SIGTERM (the partial trajectory is written, summary.json says "incomplete").
+The C libraries' own messages (SUNDIALS) go to ``<out>/solver.log``, not the terminal.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import signal
 import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import InputError, SolverError
+from .errors import InputError, RunInterrupted, SolverError
+
+#: Exit status of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
 
 
 def _err(msg: str, code: int) -> int:
@@ -19,20 +30,65 @@ def _err(msg: str, code: int) -> int:
     return code
 
 
-def _write(traj, scenario, out: Path, plots: bool, animation: bool = False) -> list[Path]:
-    files = list(traj.write(out).values())
+def _write(traj, scenario, out: Path, plots: bool, animation: bool = False, extra: dict | None = None,
+           solver_log: str = "") -> list[Path]:
+    """The run's files into ``out``, each written atomically, summary.json last (its status
+    marks the set complete), then the manifest of what was written."""
+    from .output import atomic_write, publish, staging, write_manifest
+
+    files = [traj.to_csv(out / "trajectory.csv")]
     if plots and len(traj) > 1:
         import matplotlib
 
         matplotlib.use("Agg")
         from .plotting import write_figures
 
-        files += write_figures(traj, scenario.bird, out, animation=animation)
+        with staging(out) as st:
+            files += publish(write_figures(traj, scenario.bird, st, animation=animation), out)
+    if solver_log.strip():
+        files.append(atomic_write(out / "solver.log", lambda t: t.write_text(solver_log)))
+    write_manifest(out, [f.name for f in files] + ["summary.json"])
+    files.append(traj.write_summary(out / "summary.json", extra))
     return files
+
+
+@contextmanager
+def _c_stderr() -> Iterator[list[str]]:
+    """Send the C libraries' writes to file descriptor 2 (SUNDIALS's messages) to a
+    temporary file while Python's ``sys.stderr`` keeps the terminal; yields a list that
+    receives the captured text at exit. Without a real stderr (captured), nothing."""
+    got: list[str] = []
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield got
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    old = sys.stderr
+    with tempfile.TemporaryFile() as cap:
+        os.dup2(cap.fileno(), fd)
+        sys.stderr = os.fdopen(os.dup(saved), "w", buffering=1)
+        try:
+            yield got
+        finally:
+            sys.stderr.flush()
+            sys.stderr.close()
+            sys.stderr = old
+            os.dup2(saved, fd)
+            os.close(saved)
+            cap.seek(0)
+            got.append(cap.read().decode("utf-8", errors="replace"))
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .config import load_scenario
+    from .output import begin_run, prepare_out
+    from .plausibility import warnings
     from .simulate import simulate
 
     scenario = load_scenario(args.scenario)
@@ -42,16 +98,40 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from .params import Solver
 
         scenario = replace(scenario, solver=Solver(**{**scenario.solver.__dict__, "formulation": args.formulation}))
-    out = Path(args.out)
+    out = prepare_out(args.out)               # before any simulation: a bad --out loses nothing
+    warns = warnings(scenario)
+    for w in warns:
+        print(f"bxopt: warning: {w}", file=sys.stderr)
+    begin_run(out)
+    extra = {"warnings": warns}
     log = (lambda s: print(s, file=sys.stderr)) if not args.quiet else None
     try:
-        traj = simulate(scenario, progress=log)
-    except SolverError as e:  # keep what was computed
-        if e.partial is not None:
-            _write(e.partial, scenario, out, plots=not args.no_plots)
-            print(f"bxopt: partial trajectory (to t = {e.partial.t[-1]:.6g} s) written to {out}", file=sys.stderr)
-        return _err(str(e), 3)
-    files = _write(traj, scenario, out, plots=not args.no_plots, animation=args.animate)
+        prev = signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:                        # not the main thread
+        prev = None
+    try:
+        with _c_stderr() as clog:
+            try:
+                traj = simulate(scenario, progress=log)
+                failure = None
+            except SolverError as e:          # keep what was computed
+                traj, failure = e.partial, e
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
+    solver_log = "".join(clog)
+    if failure is not None:
+        code = EXIT_INTERRUPTED if isinstance(failure, RunInterrupted) and failure.signal else 3
+        if traj is not None and len(traj):
+            try:
+                _write(traj, scenario, out, plots=not args.no_plots, extra=extra, solver_log=solver_log)
+                print(f"bxopt: partial trajectory (to t = {traj.t[-1]:.6g} s, status {traj.status}) written to "
+                      f"{out}", file=sys.stderr)
+            except Exception as w:          # noqa: BLE001 - the solver's message must still show
+                print(f"bxopt: the partial trajectory could not be written to {out}: {w}", file=sys.stderr)
+        return _err(str(failure), code)
+    files = _write(traj, scenario, out, plots=not args.no_plots, animation=args.animate, extra=extra,
+                   solver_log=solver_log)
     pk = traj.peaks()
     res = traj.residuals()
     print(f"peak shackle force {pk['F_toe']['value']:.3f} N at t = {pk['F_toe']['t']:.4f} s; "
@@ -109,6 +189,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except InputError as e:
         return _err(str(e), 2)
+    except KeyboardInterrupt:
+        return _err("interrupted", EXIT_INTERRUPTED)
+    except OSError as e:                      # e.g. the disk filled while writing the results
+        return _err(f"{getattr(e, 'filename', None) or 'output'}: {e.strerror or e}", 2)
 
 
 if __name__ == "__main__":

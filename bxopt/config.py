@@ -6,6 +6,7 @@ Every unknown key, missing field or bad value raises InputError naming the field
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import asdict, replace
 from functools import lru_cache
@@ -13,7 +14,20 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .params import Bird, Contact, Finger, Initial, Joints, Pallet, Phase, Scenario, Shackle, Solver, check_vec
+from .params import (
+    Bird,
+    Contact,
+    Finger,
+    Initial,
+    Joints,
+    Pallet,
+    Phase,
+    Scenario,
+    Shackle,
+    Solver,
+    check_vec,
+    short_repr,
+)
 from .presets import preset
 
 _BIRD_KEYS = {"preset", "m", "L", "a", "b", "c", "phi5_deg", "I"}
@@ -25,9 +39,58 @@ _CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "
                  "max_contacts"}
 _INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5"}
 _FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "lever", "times", "values"}
-_SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit", "formulation"}
+_SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit", "formulation", "max_samples",
+                "max_run_steps", "max_wall_s"}
 _TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver", "head"}
 _HEAD_KEYS = {"m_head", "l", "k", "b"}
+
+
+#: Largest scenario file read, bytes (a scenario is a few kB; this refuses a wrong file early).
+MAX_FILE_BYTES = 4_000_000
+#: Deepest nesting of arrays and tables accepted (a scenario needs 3).
+MAX_NESTING = 16
+#: Dataclass field names (last path component) whose file key is ``<name>_deg``: their
+#: errors are re-stated in the file's key and in degrees.
+_DEG_FIELDS = {"phi5", "rest", "blend", "theta", "direction", "phi", "phi_e"}
+
+
+def user_error(e: InputError) -> InputError:
+    """``e`` re-stated in the scenario file's words: the file's key (``shackle.theta`` ->
+    ``shackle.theta_deg``, ``neck.k`` -> ``head.k``) and, for a ``_deg`` key, the range and
+    the value in degrees."""
+    m = re.fullmatch(r"(.*?)(\[\d+\])?", e.field)
+    base, index = m.group(1), m.group(2) or ""
+    if base.startswith("neck."):
+        base = "head." + base[5:]
+    head, _, last = base.rpartition(".")
+    if last in _DEG_FIELDS:
+        base = f"{head}.{last}_deg" if head else f"{last}_deg"
+    message = e.message
+    if base.endswith("_deg") and e.bounds is not None:
+        x, lo, hi, lo_open, hi_open = e.bounds
+        lo_s = "-inf" if lo is None else f"{math.degrees(lo):.6g}"
+        hi_s = "inf" if hi is None else f"{math.degrees(hi):.6g}"
+        message = (f"must be in {'(' if lo_open else '['}{lo_s}, {hi_s}{')' if hi_open else ']'} deg, "
+                   f"got {math.degrees(x):.6g}")
+    if base + index == e.field and message == e.message:
+        return e
+    out = InputError(base + index, message)
+    out.bounds = e.bounds
+    return out
+
+
+def _str(x: Any, name: str) -> str:
+    """A string value (names, choices, titles): anything else is an error naming the field."""
+    if not isinstance(x, str):
+        raise InputError(name, f"must be a string, got {short_repr(x)}")
+    return x
+
+
+def _list(x: Any, name: str) -> tuple:
+    """A list value (as a tuple): a table, string or number is an error naming the field."""
+    if not isinstance(x, list):
+        raise InputError(name, f"must be a list, got {short_repr(x)}")
+    return tuple(x)
 
 
 def _table(d: Any, where: str) -> dict:
@@ -52,20 +115,23 @@ def _require(d: dict, key: str, where: str):
 def _deg(xs, name: str, n: int | None = None):
     if n is None:
         return math.radians(_num(xs, name))
-    return tuple(math.radians(x) for x in check_vec(name, xs, n))
+    return tuple(math.radians(x) for x in check_vec(name, _list(xs, name), n))
 
 
 def _num(x, name: str) -> float:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise InputError(name, f"must be a number, got {x!r}")
-    return float(x)
+        raise InputError(name, f"must be a number, got {short_repr(x)}")
+    try:
+        return float(x)
+    except OverflowError:
+        raise InputError(name, f"must be a finite number, got an integer of {len(str(x))} digits") from None
 
 
 def _bird(d: dict) -> Bird:
     d = _table(d, "bird")
     _check_keys(d, _BIRD_KEYS, "bird")
     if "preset" in d:
-        base = preset(d["preset"])
+        base = preset(_str(d["preset"], "bird.preset"))
         kw = asdict(base)
         kw["source"] = base.source
     else:
@@ -75,7 +141,9 @@ def _bird(d: dict) -> Bird:
     overridden = []
     for k in ("m", "L", "I"):
         if k in d:
-            kw[k] = tuple(d[k]) if isinstance(d[k], list) else d[k]
+            kw[k] = _list(d[k], f"bird.{k}")
+            if not kw[k]:
+                raise InputError(f"bird.{k}", "must have 4 entries, got an empty list (drop the key for the defaults)")
             overridden.append(k)
     for k in ("a", "b", "c"):
         if k in d:
@@ -96,10 +164,10 @@ def _joints(d: dict) -> Joints:
     _check_keys(d, _JOINT_KEYS, "joints")
     kw: dict[str, Any] = {}
     if "law" in d:
-        kw["law"] = d["law"]
+        kw["law"] = _str(d["law"], "joints.law")
     for k in ("k", "damping"):
         if k in d:
-            kw[k] = check_vec(f"joints.{k}", d[k], 4)
+            kw[k] = check_vec(f"joints.{k}", _list(d[k], f"joints.{k}"), 4)
     if "rest_deg" in d:
         kw["rest"] = _deg(d["rest_deg"], "joints.rest_deg", 4)
     if "blend_deg" in d:
@@ -123,19 +191,25 @@ def _shackle(d: dict) -> Shackle:
 def _finger(d: dict, where: str) -> Finger:
     d = _table(d, where)
     _check_keys(d, _FINGER_KEYS, where)
-    kw: dict[str, Any] = {"profile": d.get("profile", "half-sine")}
+    kw: dict[str, Any] = {"profile": _str(d.get("profile", "half-sine"), f"{where}.profile")}
     for k in ("peak", "start", "duration"):
         if k in d:
             kw[k] = _num(d[k], f"{where}.{k}")
     if "direction_deg" in d:
         kw["direction"] = _deg(d["direction_deg"], f"{where}.direction_deg")
     if "lever" in d:
-        kw["lever"] = check_vec(f"{where}.lever", d["lever"], 2)
+        kw["lever"] = check_vec(f"{where}.lever", _list(d["lever"], f"{where}.lever"), 2)
     for k in ("times", "values"):
         if k in d:
             if not isinstance(d[k], list):
                 raise InputError(f"{where}.{k}", "must be a list of numbers")
             kw[k] = tuple(_num(x, f"{where}.{k}") for x in d[k])
+    unused = {"none": ("peak", "start", "duration", "times", "values"), "half-sine": ("times", "values"),
+              "table": ("peak", "start", "duration")}.get(kw["profile"], ())
+    for k in unused:
+        if k in d:
+            raise InputError(f"{where}.{k}", f"has no effect with profile = {kw['profile']!r}; drop it or choose "
+                                             "another profile")
     if kw["profile"] == "table" and len(kw.get("times", ())) != len(kw.get("values", ())):
         raise InputError(f"{where}.values", "must have as many entries as times")
     try:
@@ -149,11 +223,11 @@ def _initial(d: dict, where: str) -> Initial:
     _check_keys(d, _INITIAL_KEYS, where)
     kw: dict[str, Any] = {"phi": _deg(_require(d, "phi_deg", where), f"{where}.phi_deg", 4)}
     if "dphi" in d:
-        kw["dphi"] = check_vec(f"{where}.dphi", d["dphi"], 4)
+        kw["dphi"] = check_vec(f"{where}.dphi", _list(d["dphi"], f"{where}.dphi"), 4)
     if "phi_e_deg" in d:
         kw["phi_e"] = _deg(d["phi_e_deg"], f"{where}.phi_e_deg")
     if "J5" in d:
-        kw["J5"] = check_vec(f"{where}.J5", d["J5"], 2)
+        kw["J5"] = check_vec(f"{where}.J5", _list(d["J5"], f"{where}.J5"), 2)
     return Initial(**kw)
 
 
@@ -161,12 +235,12 @@ def _phase(d: dict, i: int) -> Phase:
     where = f"phase[{i}]"
     d = _table(d, where)
     _check_keys(d, _PHASE_KEYS, where)
-    kw: dict[str, Any] = {"kind": _require(d, "kind", where),
+    kw: dict[str, Any] = {"kind": _str(_require(d, "kind", where), f"{where}.kind"),
                           "duration": _num(_require(d, "duration", where), f"{where}.duration")}
     if "omega" in d:
         kw["omega"] = _num(d["omega"], f"{where}.omega")
     if "name" in d:
-        kw["name"] = str(d["name"])
+        kw["name"] = _str(d["name"], f"{where}.name")
     if "initial" in d:
         kw["initial"] = _initial(d["initial"], f"{where}.initial")
     if "finger" in d:
@@ -177,7 +251,7 @@ def _phase(d: dict, i: int) -> Phase:
             raise InputError(f"{where}.gravity", f"must be true or false, got {d['gravity']!r}")
         pkw["gravity"] = d["gravity"]
     if "walls" in d:
-        pkw["walls"] = check_vec(f"{where}.walls", d["walls"], 2)
+        pkw["walls"] = check_vec(f"{where}.walls", _list(d["walls"], f"{where}.walls"), 2)
     for k in ("L_t", "L_b"):
         if k in d:
             pkw[k] = _num(d[k], f"{where}.{k}")
@@ -190,7 +264,7 @@ def _phase(d: dict, i: int) -> Phase:
             raise InputError(e.field.replace("phase", where, 1), e.message) from None
     ckw: dict[str, Any] = {}
     if "contact" in d:
-        ckw["model"] = d["contact"]
+        ckw["model"] = _str(d["contact"], f"{where}.contact")
     if "mu" in d:
         ckw["mu"] = _num(d["mu"], f"{where}.mu")
     if "contact_params" in d:
@@ -217,11 +291,22 @@ def _phase(d: dict, i: int) -> Phase:
 def _solver(d: dict) -> Solver:
     d = _table(d, "solver")
     _check_keys(d, _SOLVER_KEYS, "solver")
-    return Solver(**{k: (v if k in ("jit", "formulation") else _num(v, f"solver.{k}")) for k, v in d.items()})
+    kw = {k: (v if k == "jit" else _str(v, "solver.formulation") if k == "formulation" else _num(v, f"solver.{k}"))
+          for k, v in d.items()}
+    return Solver(**kw)
 
 
 def scenario_from_dict(d: dict) -> Scenario:
-    """Build a Scenario from the parsed TOML tables."""
+    """Build a Scenario from the parsed TOML tables. Every error is an InputError in the
+    file's words (``user_error``)."""
+    try:
+        return _scenario_from_dict(_table(d, "scenario"))
+    except InputError as e:
+        raise user_error(e) from None
+
+
+def _scenario_from_dict(d: dict) -> Scenario:
+    _check_nesting(d)
     _check_keys(d, _TOP_KEYS, "")
     phases = d.get("phase", [])
     if not isinstance(phases, list) or not phases:
@@ -238,7 +323,7 @@ def scenario_from_dict(d: dict) -> Scenario:
         "shackle": _shackle(d.get("shackle", {})),
         "phases": ph,
         "solver": _solver(d.get("solver", {})),
-        "title": str(d.get("title", "")),
+        "title": _str(d.get("title", ""), "title"),
     }
     if "g" in d:
         kw["g"] = _num(d["g"], "g")
@@ -251,18 +336,56 @@ def scenario_from_dict(d: dict) -> Scenario:
     return Scenario(**kw)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a TOML scenario file."""
+def _check_nesting(d: Any) -> None:
+    """Refuse values nested deeper than MAX_NESTING (without recursion)."""
+    stack = [(d, 0)]
+    while stack:
+        v, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise InputError("scenario", f"arrays or tables nested more than {MAX_NESTING} deep")
+        if isinstance(v, dict):
+            stack.extend((x, depth + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, depth + 1) for x in v)
+
+
+def read_toml(path: str | Path) -> dict:
+    """The tables of a TOML file, or an InputError of one line naming the file: unreadable,
+    too large, not UTF-8 text (Latin-1, UTF-16, binary), not TOML, or nested too deeply.
+    A UTF-8 byte-order mark is accepted (and skipped)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        if path.is_file() and path.stat().st_size > MAX_FILE_BYTES:
+            raise InputError(str(path), f"is {path.stat().st_size / 1e6:.1f} MB; a scenario file is at most "
+                                        f"{MAX_FILE_BYTES / 1e6:g} MB of TOML text")
+        raw = path.read_bytes()
     except OSError as e:
-        raise InputError(str(path), f"cannot read: {e.strerror}") from None
+        raise InputError(str(path), f"cannot read: {e.strerror or e}") from None
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise InputError(str(path), "is UTF-16 text; save it as UTF-8 (TOML files are UTF-8)")
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        kind = "binary data" if b"\x00" in raw[:4096] else "not UTF-8 text (Latin-1 or another encoding?)"
+        raise InputError(str(path), f"{kind}: byte 0x{raw[e.start]:02x} at line {line} cannot be read as UTF-8; "
+                                    "save the file as UTF-8") from None
+    if "\x00" in text:
+        raise InputError(str(path), "contains NUL characters: not a TOML text file")
     try:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise InputError(str(path), f"not valid TOML: {e}") from None
-    return scenario_from_dict(d)
+    except RecursionError:
+        raise InputError(str(path), f"arrays or tables nested too deeply (at most {MAX_NESTING} levels)") from None
+    return d
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a TOML scenario file (``read_toml``, then ``scenario_from_dict``)."""
+    return scenario_from_dict(read_toml(path))
 
 
 def scenario_to_dict(s: Scenario) -> dict:

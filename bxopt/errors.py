@@ -12,6 +12,9 @@ class InputError(ValueError):
     def __init__(self, field: str, message: str) -> None:
         self.field = field
         self.message = message
+        #: (value, lo, hi, lo_open, hi_open) when raised by a range check (``check_range``):
+        #: lets a reader re-state the range in the user's units (degrees for ``_deg`` keys)
+        self.bounds: tuple | None = None
         super().__init__(f"{field}: {message}")
 
 
@@ -38,3 +41,17 @@ def solver_reason(msg: str, known: tuple[tuple[str, str], ...], unknown: str) ->
         if key in msg:
             return text, True
     return (msg.strip().splitlines()[-1][:200] if msg.strip() else unknown), False
+
+
+class RunInterrupted(SolverError):
+    """The run was stopped (Ctrl-C, or a limit such as ``solver.max_wall_s``) before its end;
+    ``partial`` holds what was computed. The CLI writes it marked "incomplete" and exits
+    with status 130 (interrupt) or 3 (a limit)."""
+
+    def __init__(self, phase: str, t: float, reason: str, hint: str, partial=None, signal: bool = True) -> None:
+        super().__init__(phase, t, reason, hint, partial)
+        self.signal = signal
+        self.args = (f"phase {phase} stopped at t = {t:.6g} s: {reason}. {hint}",)
+
+    def __str__(self) -> str:
+        return self.args[0]

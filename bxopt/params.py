@@ -24,11 +24,17 @@ G_STANDARD = 9.81
 def _finite(name: str, x: float) -> float:
     try:
         x = float(x)
-    except (TypeError, ValueError):
-        raise InputError(name, f"must be a number, got {x!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(name, f"must be a number, got {short_repr(x)}") from None
     if not math.isfinite(x):
         raise InputError(name, f"must be finite, got {x!r}")
     return x
+
+
+def short_repr(x, n: int = 60) -> str:
+    """repr(x) cut to n characters (an error message stays one short line)."""
+    r = repr(x)
+    return r if len(r) <= n else r[:n - 3] + "..."
 
 
 def check_range(name: str, x: float, lo: float | None = None, hi: float | None = None,
@@ -42,15 +48,25 @@ def check_range(name: str, x: float, lo: float | None = None, hi: float | None =
         right = ")" if hi_open else "]"
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
-        raise InputError(name, f"must be in {left}{lo_s}, {hi_s}{right}, got {x:g}")
+        err = InputError(name, f"must be in {left}{lo_s}, {hi_s}{right}, got {x:g}")
+        err.bounds = (x, lo, hi, lo_open, hi_open)
+        raise err
     return x
+
+
+def check_int(name: str, x: float, lo: int, hi: int) -> int:
+    """Return ``x`` as an int in [lo, hi], or raise InputError (a fraction is refused, not cut)."""
+    v = check_range(name, x, lo, hi)
+    if v != int(v):
+        raise InputError(name, f"must be a whole number in [{lo}, {hi}], got {v:g}")
+    return int(v)
 
 
 def check_vec(name: str, xs: Sequence[float], n: int, lo: float | None = None,
               hi: float | None = None, lo_open: bool = False) -> tuple[float, ...]:
     """Validate a length-``n`` vector elementwise."""
-    if isinstance(xs, (str, bytes)) or not hasattr(xs, "__len__"):
-        raise InputError(name, f"must be a list of {n} numbers, got {xs!r}")
+    if isinstance(xs, (str, bytes, dict, set)) or not hasattr(xs, "__len__"):
+        raise InputError(name, f"must be a list of {n} numbers, got {short_repr(xs)}")
     if len(xs) != n:
         raise InputError(name, f"must have {n} entries, got {len(xs)}")
     return tuple(check_range(f"{name}[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
@@ -303,8 +319,8 @@ class Contact:
                                                                 self.impact_duration, 0.0, 1.0, lo_open=True))
         object.__setattr__(self, "min_dwell", check_range("phase.contact_params.min_dwell", self.min_dwell,
                                                           0.0, 1.0))
-        object.__setattr__(self, "max_contacts", int(check_range("phase.contact_params.max_contacts",
-                                                                 self.max_contacts, 1, 1000)))
+        object.__setattr__(self, "max_contacts", check_int("phase.contact_params.max_contacts",
+                                                           self.max_contacts, 1, 1000))
 
 
 @dataclass(frozen=True)
@@ -330,13 +346,16 @@ class Pallet:
     def __post_init__(self) -> None:
         if self.walls is not None:
             object.__setattr__(self, "walls", check_vec("phase.walls", self.walls, 2, 0.0, 1.0, lo_open=True))
-        for k in ("L_t", "L_b"):
+        for k in ("L_t", "L_b"):      # L_t > 0: a leg of zero plan length has no plan-view dynamics
             if getattr(self, k) is not None:
-                object.__setattr__(self, k, check_range(f"phase.{k}", getattr(self, k), -1.0, 1.0))
+                object.__setattr__(self, k, check_range(f"phase.{k}", getattr(self, k), 0.0, 1.0,
+                                                        lo_open=(k == "L_t")))
         object.__setattr__(self, "rest", check_vec("phase.rest_deg", self.rest, 2, -math.pi, math.pi))
 
 
 PHASE_KINDS = ("F1", "SF2a", "SF2b")
+#: Shortest phase, s (a shorter one has no output interval to integrate over).
+MIN_DURATION = 1e-6
 #: Solver formulations (``Solver.formulation``).
 FORMULATIONS = ("dae", "joint-ode", "compiled")
 
@@ -367,7 +386,7 @@ class Phase:
     def __post_init__(self) -> None:
         if self.kind not in PHASE_KINDS:
             raise InputError("phase.kind", f"must be one of {list(PHASE_KINDS)}, got {self.kind!r}")
-        object.__setattr__(self, "duration", check_range("phase.duration", self.duration, 0.0, 100.0, lo_open=True))
+        object.__setattr__(self, "duration", check_range("phase.duration", self.duration, MIN_DURATION, 100.0))
         object.__setattr__(self, "omega", check_range("phase.omega", self.omega, -100.0, 100.0))
         if self.kind in ("SF2a", "SF2b") and self.omega <= 0:
             raise InputError("phase.omega", f"an {self.kind} phase needs omega > 0 rad/s, got {self.omega:g}")
@@ -404,6 +423,11 @@ class Solver:
         ``bxopt.reduced``, integrated by our compiled Dormand-Prince 5(4) with error control
         and event location; the compliant contact keeps the DAE; needs a C compiler).
         With "compiled", max_steps limits the steps of each segment between events.
+    max_samples: most output samples of a run (checked up front; memory grows ~1 kB each).
+    max_run_steps: most integrator steps of a phase, as estimated up front from the stiffest
+        joint's natural frequency (``bxopt.plausibility.estimated_steps``).
+    max_wall_s: wall-clock limit of a run, s, checked between phases and between the
+        chunks of a long phase; beyond it the run stops with its partial trajectory.
     """
 
     reltol: float = 1e-8
@@ -413,6 +437,9 @@ class Solver:
     max_steps: int = 20000
     jit: bool = False
     formulation: str = "dae"
+    max_samples: int = 200_000
+    max_run_steps: int = 200_000
+    max_wall_s: float = 1800.0
 
     def __post_init__(self) -> None:
         if self.formulation not in FORMULATIONS:
@@ -423,8 +450,11 @@ class Solver:
         object.__setattr__(self, "abstol", check_range("solver.abstol", self.abstol, 1e-16, 1e-2))
         object.__setattr__(self, "output_dt", check_range("solver.output_dt", self.output_dt, 1e-6, 0.1))
         object.__setattr__(self, "baumgarte", check_range("solver.baumgarte", self.baumgarte, 0.0, 1e4))
-        ms = check_range("solver.max_steps", self.max_steps, 10, 1e8)
-        object.__setattr__(self, "max_steps", int(ms))
+        object.__setattr__(self, "max_steps", check_int("solver.max_steps", self.max_steps, 10, 10 ** 8))
+        object.__setattr__(self, "max_samples", check_int("solver.max_samples", self.max_samples, 2, 10 ** 9))
+        object.__setattr__(self, "max_run_steps", check_int("solver.max_run_steps", self.max_run_steps, 1, 10 ** 12))
+        object.__setattr__(self, "max_wall_s", check_range("solver.max_wall_s", self.max_wall_s, 0.0, None,
+                                                           lo_open=True))
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -127,7 +126,9 @@ class Trajectory:
             "peaks": self.peaks() if len(self) else {},
             "residuals": self.residuals() if len(self) else {},
             "contact": self.contact_summary() if len(self) else {},
-            "phases": [p.__dict__ for p in self.phases],
+            # wall times are left out (they go to the console): a summary is deterministic
+            "phases": [{**p.__dict__, "stats": {k: v for k, v in p.stats.items() if k != "wall_s"}}
+                       for p in self.phases],
             "events": self.events,
             "versions": {"bxopt": __version__, "casadi": casadi.__version__,
                          "numpy": np.__version__, "python": platform.python_version()},
@@ -135,8 +136,13 @@ class Trajectory:
         }
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write t, phase and every channel; the header names carry units, e.g. ``F_toe_x [N]``."""
-        path = Path(path)
+        """Write t, phase and every channel; the header names carry units, e.g. ``F_toe_x [N]``
+        (to a temporary file renamed at the end: never a truncated file under ``path``)."""
+        from .output import atomic_write
+
+        return atomic_write(path, self._csv)
+
+    def _csv(self, path: Path) -> None:
         names = list(self.channels)
         with path.open("w", newline="") as f:
             w = csv.writer(f)
@@ -144,15 +150,19 @@ class Trajectory:
             cols = np.column_stack([self.channels[n] for n in names]) if names else np.zeros((len(self), 0))
             for i in range(len(self)):
                 w.writerow([f"{self.t[i]:.9g}", self.phase[i]] + [f"{x:.9g}" for x in cols[i]])
-        return path
+
+    def write_summary(self, path: str | Path, extra: dict | None = None) -> Path:
+        """``summary()`` (updated by ``extra``) as JSON, written atomically."""
+        from .output import write_json
+
+        return write_json(path, {**self.summary(), **(extra or {})}, default=jsonable)
 
     def write(self, out_dir: str | Path) -> dict[str, Path]:
         """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir``."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         csv_path = self.to_csv(out / "trajectory.csv")
-        js = out / "summary.json"
-        js.write_text(json.dumps(self.summary(), indent=2, default=jsonable))
+        js = self.write_summary(out / "summary.json")        # last: its status marks the pair complete
         return {"trajectory": csv_path, "summary": js}
 
 

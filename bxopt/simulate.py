@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -27,7 +28,7 @@ import numpy as np
 from . import fast
 from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
-from .errors import InputError, SolverError, solver_reason
+from .errors import InputError, RunInterrupted, SolverError, solver_reason
 from .lagrange import Model
 from .params import Phase, Scenario
 from .plan import IDX_BE
@@ -44,6 +45,13 @@ EVENT_MAX_ITER = 60
 #: and its iteration limit.
 PROJECTION_TOL = 1e-13
 PROJECTION_MAXIT = 100
+
+#: Output samples per integrator call in a long phase (DAE and joint-ode paths): between
+#: the calls a run reports progress, checks solver.max_wall_s and can be stopped (Ctrl-C)
+#: keeping what it computed. Shorter phases are integrated in one call.
+CHUNK_SAMPLES = 2000
+#: Least time between two progress lines of a long phase, s.
+PROGRESS_EVERY_S = 5.0
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -167,7 +175,8 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
             r = F(x0=x0, z0=z0, p=p)
     except RuntimeError:
         F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=not calc_ic)
-        r = F(x0=x0, z0=z0, p=p)
+        with _quiet_stderr():   # its failure is raised as RuntimeError with the reason
+            r = F(x0=x0, z0=z0, p=p)
     wall = time.perf_counter() - t0
     X = np.hstack([x0[:, None], np.asarray(r["xf"])])
     W = np.hstack([np.zeros((2, 1)), np.asarray(r["qf"])])
@@ -220,12 +229,105 @@ def _integrate_partial(integ, model, p, x0, grid, reltol, abstol, max_steps, n_s
     return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[-1], grid[-1]
 
 
+@dataclass
+class _Control:
+    """A run's progress callback, start and wall-clock limit (``simulate`` sets it)."""
+
+    progress: Callable[[str], None] | None
+    max_wall_s: float
+    t0: float = field(default_factory=time.perf_counter)
+    last: float = field(default_factory=time.perf_counter)
+
+    def check(self) -> None:
+        if time.perf_counter() - self.t0 > self.max_wall_s:
+            raise _Stopped(f"the run exceeded solver.max_wall_s = {self.max_wall_s:g} s", signal=False)
+
+    def report(self, msg: str) -> None:
+        now = time.perf_counter()
+        if self.progress and now - self.last >= PROGRESS_EVERY_S:
+            self.last = now
+            self.progress(f"{msg} ({now - self.t0:.0f} s)")
+
+
+_CONTROL: ContextVar[_Control | None] = ContextVar("bxopt_run_control", default=None)
+
+
+class _Stopped(Exception):
+    """A run stopped before its end (Ctrl-C or a limit); ``res`` what a phase computed."""
+
+    def __init__(self, reason: str, signal: bool, res: dict | None = None, s_end: float = 0.0) -> None:
+        super().__init__(reason)
+        self.reason, self.signal, self.res, self.s_end = reason, signal, res, s_end
+
+
+class _ChunkFailed(Exception):
+    def __init__(self, res: dict, sa: float, sb: float, error: RuntimeError) -> None:
+        super().__init__(str(error))
+        self.res, self.sa, self.sb, self.error = res, sa, sb, error
+
+
+def _integrate_watched(integ, model, p, x0, grid, sol, label: str, t0: float, T: float) -> dict:
+    """``integ`` over ``grid``; a long grid (> CHUNK_SAMPLES) in chunks with progress lines,
+    the wall-clock limit and Ctrl-C checked between them (_Stopped with what was done; a
+    chunk's failure is _ChunkFailed with the partial result)."""
+    n = len(grid)
+    if n <= CHUNK_SAMPLES + 1:
+        return integ(model, p, x0, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+    ctl = _CONTROL.get()
+    xs, ws = [x0[None, :]], [np.zeros((1, 2))]
+    wacc, x = np.zeros(2), x0
+    stats: dict = {}
+
+    def done() -> dict:
+        return {"x": np.vstack(xs), "W": np.vstack(ws), "stats": stats}
+
+    for a in range(0, n - 1, CHUNK_SAMPLES):
+        b = min(a + CHUNK_SAMPLES, n - 1)
+        try:
+            if ctl is not None:
+                ctl.check()
+            r = integ(model, p, x, grid[a:b + 1], sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+        except KeyboardInterrupt:
+            raise _Stopped("interrupted (Ctrl-C)", True, done(), float(grid[a])) from None
+        except _Stopped as e:
+            e.res, e.s_end = done(), float(grid[a])
+            raise
+        except RuntimeError as e:
+            part, sa, sb = _integrate_partial(integ, model, p, x, grid[a:b + 1], sol.reltol, sol.abstol,
+                                              sol.max_steps)
+            xs.append(part["x"][1:])
+            ws.append(part["W"][1:] + wacc)
+            raise _ChunkFailed(done(), sa, sb, e) from None
+        xs.append(r["x"][1:])
+        ws.append(r["W"][1:] + wacc)
+        wacc = wacc + r["W"][-1]
+        x = r["x"][-1]
+        for k, v in r["stats"].items():
+            stats[k] = stats.get(k, 0) + v
+        if ctl is not None:
+            ctl.report(f"{label}: t = {t0 + T * grid[b]:.4g} of {t0 + T:.4g} s")
+    return done()
+
+
 def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np.ndarray) -> dict[str, np.ndarray]:
     """Channels at the states ``x`` (n, nx) on ``grid`` (n,). z (accelerations,
     multipliers) is recomputed from x by the exact KKT solve rather than taken from
     IDAS's interpolant, so the reported forces satisfy the equations of motion of the
     reported state to round-off."""
     n = x.shape[0]
+    if n > CHUNK_SAMPLES:                   # blocks: bounded work memory, the same values
+        ctl, parts = _CONTROL.get(), []
+        for a in range(0, n, CHUNK_SAMPLES):
+            try:
+                parts.append(channels(model, p, grid[a:a + CHUNK_SAMPLES], x[a:a + CHUNK_SAMPLES],
+                                      W[a:a + CHUNK_SAMPLES]))
+            except KeyboardInterrupt:
+                e = _Stopped("interrupted (Ctrl-C)", True)
+                e.ch = {name: np.concatenate([c[name] for c in parts]) for name in CHANNELS} if parts else None
+                raise e from None
+            if ctl is not None:
+                ctl.report(f"channels: sample {min(a + CHUNK_SAMPLES, n)} of {n}")
+        return {name: np.concatenate([c[name] for c in parts]) for name in CHANNELS}
     P = np.tile(p[:, None], (1, n))
     S = np.asarray(grid)[None, :n]
     Zx = model.z_init.map(n)(x.T, P, S)
@@ -405,22 +507,43 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         #      ODE in the joint angles (CVODES); the same states, W and channels come back
         if sol.formulation == "joint-ode" and contact.model == "none" and fast.supports(model.spec):
             integ = fast.integrate
-            fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+            if len(grid) <= CHUNK_SAMPLES + 1:      # build errors: not IDAS's
+                fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps,
+                                                            sol.jit)
         else:
             integ = integrate
-            model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)  # build errors: not IDAS's
+            if len(grid) <= CHUNK_SAMPLES + 1:      # build errors: not IDAS's
+                model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
         # ---- end of the joint-ode branch
         try:
-            res = integ(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
-        except RuntimeError as e:
-            res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+            res = _integrate_watched(integ, model, p, x, grid, sol, f"phase {phase.name}", t_global0 + t_cur, Tseg)
+        except _Stopped as e:
+            res = e.res
+            n = res["x"].shape[0]
+            ch = channels(model, p, grid[:n], res["x"], res["W"])
+            segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": e.reason},
+                                 book.pending_loss))
+            t_stop = t_global0 + t_cur + Tseg * e.s_end
+            raise _PhaseFailure(segs, t_stop, t_stop, e.reason, mode, stopped=e) from None
+        except (RuntimeError, _ChunkFailed) as e:
+            if isinstance(e, _ChunkFailed):
+                res, sa, sb, e = e.res, e.sa, e.sb, e.error
+            else:
+                res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
             n = res["x"].shape[0]
             ch = channels(model, p, grid[:n], res["x"], res["W"])
             segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, book.pending_loss))
             raise _PhaseFailure(segs, t_global0 + t_cur + Tseg * sa, t_global0 + t_cur + Tseg * sb,
                                 _idas_reason(str(e)), mode) from None
         tt = t_cur + Tseg * grid
-        ch = channels(model, p, grid, res["x"], res["W"])
+        try:
+            ch = channels(model, p, grid, res["x"], res["W"])
+        except _Stopped as e:
+            m = len(next(iter(e.ch.values()))) if e.ch else 0
+            if m:
+                segs.append(_Segment(mode, tt[:m], e.ch, res["x"][m - 1], {"error": e.reason}, book.pending_loss))
+            raise _PhaseFailure(segs, t_global0 + tt[max(m - 1, 0)], t_global0 + tt[max(m - 1, 0)], e.reason, mode,
+                                stopped=e) from None
         # ---- look for the first event on the output grid
         k_ev, i_ev = None, None
         if any(tg in phase_modes(phase) for _, tg in model.events):
@@ -634,9 +757,10 @@ def _release_record(phase: Phase, target: str, t_global: float) -> dict:
 
 
 class _PhaseFailure(Exception):
-    def __init__(self, segs, ta, tb, reason, mode):
+    def __init__(self, segs, ta, tb, reason, mode, stopped: _Stopped | None = None):
         super().__init__(reason)
         self.segs, self.ta, self.tb, self.reason, self.mode = segs, ta, tb, reason, mode
+        self.stopped = stopped
 
 
 def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
@@ -788,6 +912,9 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[0] if carry.plan_lengths else (b.L[0] + b.L[1] + b.L[2]) * cp),
                    phase.pallet.L_b if phase.pallet.L_b is not None else
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
+        if lengths[0] <= 0:
+            raise InputError(f"phase[{idx}].L_t", f"the leg's plan projection from the previous phase's end is "
+                                                  f"{lengths[0] * 1e3:.3g} mm (<= 0): give L_t and L_b (m, > 0)")
     if phase.initial is not None:
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
@@ -796,11 +923,16 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
             _check_initial(phase, idx, x0)
         if phase.contact.model != "none":
             g0 = float(model.mech(x0, p, 0.0)[6])
+            if g0 < 0 and xz:
+                w = phase.pallet.walls
+                raise InputError(f"phase[{idx}].walls",
+                                 f"the sidewalls ({w[0]:g}, {w[1]:g}) m leave the body {-g0 * 1e3:.2f} mm inside one "
+                                 f"at the phase's start (body half-width c = {b.c:g} m); widen the walls or "
+                                 "change initial.phi_deg")
             if g0 < 0:
                 raise InputError(f"phase[{idx}].initial.phi_deg",
-                                 f"the body starts {-g0 * 1e3:.2f} mm inside the "
-                                 f"{'sidewall' if xz else 'shackle surface'}; choose angles with the body clear "
-                                 "of it (gap >= 0)")
+                                 f"the body starts {-g0 * 1e3:.2f} mm inside the shackle surface; choose angles "
+                                 "with the body clear of it (gap >= 0)")
         return model, mode, x0, theta0, lengths
     note = "plastic map of the velocities onto the new phase's constraints"
     extra = {}
@@ -854,8 +986,32 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
 
     Each phase starts from its ``initial`` state, or else from the previous phase's end
     by the mappings of ``_start_state``. Raises InputError for inconsistent initial data
-    and SolverError (with ``partial``) when IDAS fails.
+    or a run above its limits (``bxopt.plausibility.check_run_size``, before any
+    integration), SolverError (with ``partial``) when IDAS fails, and RunInterrupted (a
+    SolverError, with the partial trajectory marked "incomplete") on Ctrl-C or past
+    ``solver.max_wall_s``. ``progress`` gets one line per phase and, in a long phase, one
+    every PROGRESS_EVERY_S seconds.
     """
+    from .plausibility import check_run_size
+
+    check_run_size(scenario)
+    token = _CONTROL.set(_Control(progress, scenario.solver.max_wall_s))
+    try:
+        return _simulate(scenario, progress)
+    finally:
+        _CONTROL.reset(token)
+
+
+def _stopped_error(phase: str, t: float, reason: str, signal: bool, partial) -> RunInterrupted:
+    if partial is not None:
+        partial.status = "incomplete"
+        partial.message = f"stopped in phase {phase} at t = {t:.6g} s: {reason}"
+    hint = ("the partial trajectory up to the stop is kept; raise solver.max_wall_s or run a shorter scenario"
+            if not signal else "the partial trajectory up to the stop is kept")
+    return RunInterrupted(phase, t, reason, hint, partial, signal=signal)
+
+
+def _simulate(scenario: Scenario, progress) -> Trajectory:
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
@@ -871,12 +1027,29 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         xz = phase.kind == "SF2a"
         T = phase_duration(phase, carry.slope)
         n_ev0 = len(events)
-        model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
-        t0 = time.perf_counter()
+        ctl = _CONTROL.get()
         try:
+            if ctl is not None:
+                ctl.check()
+            model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
+            t0 = time.perf_counter()
             segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
                                         slope=carry.slope, plan=lengths)
+        except (KeyboardInterrupt, _Stopped) as e:
+            partial = concat(parts) if parts else None
+            if partial is not None:
+                partial.events = events
+            sig = isinstance(e, KeyboardInterrupt) or e.signal
+            raise _stopped_error(phase.name, t_start, "interrupted (Ctrl-C)" if isinstance(e, KeyboardInterrupt)
+                                 else e.reason, sig, partial) from None
         except _PhaseFailure as f:
+            if f.stopped is not None:
+                done = parts + ([_segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason},
+                                                         sdict)] if f.segs else [])
+                partial = concat(done) if done else None
+                if partial is not None:
+                    partial.events = events
+                raise _stopped_error(phase.name, f.ta, f.reason, f.stopped.signal, partial) from None
             part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
             part.status = "failed"
             part.message = (f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
