@@ -16,6 +16,13 @@ defines the equations or the driver, the CasADi version and the compiler flags; 
 sidecar holds the sizes and names, so a cached load builds no CasADi expression. A
 library is written to a temporary name and renamed, so concurrent workers can share the
 directory. Without a C compiler ``compiled`` raises ``EngineUnavailable``.
+
+What is loaded is verified first (``check_entry``): the sidecar must be valid JSON of
+this spec and cache key with the SHA-256 of its own content and of the library, and the
+library must match that checksum (so a truncated, empty or replaced file is never
+dlopen'ed: a truncated library would crash the process with SIGBUS); after loading, the
+library's own identity (``bx_identity()``, the key compiled into it) must be the key. A
+mismatch rebuilds the entry, saying so in one line on stderr.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from functools import lru_cache
 from pathlib import Path
@@ -96,7 +104,7 @@ def _wrapper(fname: str, f, args: list[str], outs: list[str], static: bool = Tru
     return "\n".join(body)
 
 
-def _generate(spec: ModelSpec, work: Path) -> dict:
+def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     """Write the C sources of ``spec`` into ``work``: hot.c (the right-hand side and the
     indicators, with the driver: the integration loop) and cold.c (channels, the map to
     the DAE state, mech, init: called per output sample or per event); return the meta."""
@@ -148,9 +156,10 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
             _wrapper("bx_full", to_full, ["xr", "p", "s"], ["x"], static=False),
             _wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False),
             _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False),
-            f"#define NQ {nq}\n#define NC {m.nz - m.nq}", '#include "transition.c"']
+            f"#define NQ {nq}\n#define NC {m.nz - m.nq}", '#include "transition.c"',
+            f'const char* bx_identity(void) {{ return "{key}"; }}']
     (work / "cold.c").write_text("\n\n".join(cold) + "\n")
-    return {"spec": repr(spec), "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq,
+    return {"spec": repr(spec), "key": key, "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq,
             "nc": m.nz - m.nq, "nz": m.nz, "names": list(m.names), "channel_names": list(m.channel_names),
             "events": [list(e) for e in m.events], "normal_index": m.normal_index,
             "moment_index": m.moment_index, "idx": list(red.idx)}
@@ -170,8 +179,7 @@ def _build_all(specs: list[ModelSpec]) -> None:
 def _build_all_in(specs: list[ModelSpec]) -> None:
     cc = compiler()
     if cc is None:
-        raise EngineUnavailable("solver.formulation 'compiled' needs a C compiler (cc or gcc on PATH, or $CC); "
-                                "use formulation 'dae'")
+        raise EngineUnavailable("'compiled' needs a C compiler (cc or gcc on PATH, or $CC); use formulation 'dae'")
     cache_dir().mkdir(parents=True, exist_ok=True)      # before any work: an unwritable cache fails fast
     csrc = str(Path(__file__).parent / "csrc")
     with tempfile.TemporaryDirectory(prefix="bxopt-build-") as tmp:
@@ -180,7 +188,7 @@ def _build_all_in(specs: list[ModelSpec]) -> None:
         for k, spec in enumerate(specs):
             work = Path(tmp) / str(k)
             work.mkdir()
-            meta = _generate(spec, work)
+            meta = _generate(spec, work, spec_key(spec))
             units.append((spec, work, meta))
             for name, flags in (("cold", COLD_FLAGS), ("hot", HOT_FLAGS)):
                 jobs.submit([cc, *flags, "-fPIC", "-c", "-I", csrc, "-o", str(work / f"{name}.o"),
@@ -195,7 +203,7 @@ def _build_all_in(specs: list[ModelSpec]) -> None:
             tag = f".{os.getpid()}.tmp"
             tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
             shutil.copyfile(work / "lib.so", tmp_so)
-            tmp_meta.write_text(json.dumps(meta))
+            tmp_meta.write_text(_sidecar(meta, (work / "lib.so").read_bytes()))
             os.replace(tmp_meta, path.with_suffix(".json"))
             os.replace(tmp_so, path)
 
@@ -231,15 +239,62 @@ class _Jobs:
     def _check(c: list[str], pr: subprocess.Popen) -> None:
         _, err = pr.communicate()
         if pr.returncode != 0:
-            raise EngineUnavailable(f"compiling the engine failed ({c[-1]}): {err.strip()[:400]}")
+            raise EngineUnavailable(_compile_failure(c, pr.returncode, err))
+
+
+def _compile_failure(cmd: list[str], rc: int, err: str) -> str:
+    """One line on a failed compiler run: its message, or what it did when it said nothing."""
+    err = " ".join(err.split())[:400]
+    what = err if err else f"{cmd[0]!r} exited with status {rc} and printed nothing (is it a C compiler? check $CC)"
+    return f"compiling the engine failed ({Path(cmd[-1]).name}): {what}"
+
+
+def _sidecar(meta: dict, lib: bytes) -> str:
+    """The sidecar's JSON: the meta with its own checksum and the library's."""
+    return json.dumps({"meta": meta, "meta_sha256": _meta_sha(meta), "lib_sha256": hashlib.sha256(lib).hexdigest(),
+                       "lib_size": len(lib)})
+
+
+def _meta_sha(meta: dict) -> str:
+    return hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()
+
+
+def check_entry(path: Path, spec: ModelSpec | None = None, key: str | None = None) -> tuple[dict | None, str]:
+    """(the meta, "") of a valid cache entry (library ``path`` and its sidecar), else (None,
+    why not): missing, an unreadable or edited sidecar, another spec's, or a library that
+    does not match the sidecar's checksum (truncated, empty, replaced)."""
+    side = path.with_suffix(".json")
+    if not path.exists() or not side.exists():
+        return None, "missing"
+    try:
+        d = json.loads(side.read_text())
+        meta = d["meta"]
+        ok = isinstance(meta, dict) and d["meta_sha256"] == _meta_sha(meta)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return None, f"has an unreadable sidecar ({type(e).__name__})"
+    if not ok:
+        return None, "has a sidecar edited since it was written (checksum mismatch)"
+    if spec is not None and (meta.get("spec") != repr(spec) or meta.get("key") != key):
+        return None, "holds another model's library"
+    try:
+        lib = path.read_bytes()
+    except OSError as e:
+        return None, f"cannot be read ({e.strerror})"
+    if len(lib) != d.get("lib_size") or hashlib.sha256(lib).hexdigest() != d.get("lib_sha256"):
+        return None, (f"has a library of {len(lib)} bytes that does not match its checksum (truncated, empty or "
+                      "replaced)")
+    return meta, ""
+
+
+def _note(msg: str) -> None:
+    print(f"bxopt: {msg}", file=sys.stderr)
 
 
 class CModel:
     """One mode's compiled engine (see the module docstring). Pickles by its spec: a worker
     process loads the same cached library (or builds it)."""
 
-    def __init__(self, spec: ModelSpec, path: Path) -> None:
-        meta = json.loads(path.with_suffix(".json").read_text())
+    def __init__(self, spec: ModelSpec, path: Path, meta: dict) -> None:
         self.spec = spec
         self.path = path
         self.names = tuple(meta["names"])
@@ -253,6 +308,8 @@ class CModel:
         self._mech_size = sum(sizes)
         self._mech_off = [8 * sum(sizes[:k]) for k in range(8)]     # byte offsets of the outputs
         self._lib = lib = ctypes.CDLL(str(path))
+        lib.bx_identity.restype = ctypes.c_char_p
+        self.identity = lib.bx_identity().decode()
         lib.bx_run.restype = ctypes.c_int
         lib.bx_run.argtypes = [_D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_int, _D, _D, _I, _D,
                                ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_double,
@@ -394,8 +451,13 @@ def _path(spec: ModelSpec) -> Path:
 
 
 def _cached(spec: ModelSpec) -> bool:
+    """Whether the spec's cache entry is valid (``check_entry``); a damaged one is reported
+    in one line (it is then rebuilt)."""
     path = _path(spec)
-    return path.exists() and path.with_suffix(".json").exists()
+    meta, why = check_entry(path, spec, spec_key(spec))
+    if meta is None and why != "missing":
+        _note(f"the compiled engine's cache entry {path} {why}; rebuilding it")
+    return meta is not None
 
 
 def prepare(specs) -> None:
@@ -417,7 +479,7 @@ def _shipped(spec: ModelSpec, name: str, lib: bytes, meta: str) -> CModel:
     """Unpickle a CModel: its library from the local cache, else from the shipped bytes
     (written to the cache under the sender's name: the sender's sources built it)."""
     path = cache_dir() / name
-    if not (path.exists() and path.with_suffix(".json").exists()):
+    if check_entry(path)[0] is None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tag = f".{os.getpid()}.tmp"
         tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
@@ -430,15 +492,31 @@ def _shipped(spec: ModelSpec, name: str, lib: bytes, meta: str) -> CModel:
 
 @lru_cache(maxsize=64)
 def _loaded(spec: ModelSpec, path: Path) -> CModel:
-    return CModel(spec, path)
+    meta, why = check_entry(path)
+    if meta is None:
+        raise EngineUnavailable(f"the shipped engine library {path} {why}")
+    return CModel(spec, path, meta)
 
 
 @lru_cache(maxsize=64)
 def compiled(spec: ModelSpec) -> CModel:
-    """The compiled engine of one mode (built and cached on disk on first use)."""
-    if not _cached(spec):
-        _build_all([spec])
-    cm = CModel(spec, _path(spec))
+    """The compiled engine of one mode (built and cached on disk on first use; a damaged
+    or foreign cache entry is rebuilt, see ``check_entry``)."""
+    path, key = _path(spec), spec_key(spec)
+    for _ in (0, 1):
+        if not _cached(spec):
+            _build_all([spec])
+        meta, why = check_entry(path, spec, key)
+        if meta is None:
+            raise EngineUnavailable(f"the engine library {path} {why} right after it was built")
+        cm = CModel(spec, path, meta)
+        if cm.identity == key:
+            break
+        _note(f"the compiled engine's library {path} identifies itself as {cm.identity[:24]!r}, not {key!r}; "
+              "rebuilding it")
+        path.unlink()
+    else:
+        raise EngineUnavailable(f"the engine library {path} does not identify itself as {key!r} after a rebuild")
     _LOADED.add((spec, str(cache_dir())))
     return cm
 
@@ -470,23 +548,39 @@ def util() -> _Util | None:
     """The compiled utilities and the phase loop (``csrc/util.c``, ``csrc/hybrid.c``;
     built once into the cache), or None without a C compiler (callers then use their
     Python loops)."""
-    path = cache_dir() / f"bx-util-{_source_digest()[:24]}.so"
-    if not path.exists():
+    key = f"util-{_source_digest()[:24]}"
+    path = cache_dir() / f"bx-{key}.so"
+    meta, why = check_entry(path)
+    if meta is not None and meta.get("key") != key:
+        meta, why = None, "holds another library"
+    if meta is None:
+        if why != "missing":
+            _note(f"the compiled engine's cache entry {path} {why}; rebuilding it")
         cc = compiler()
         if cc is None:
+            UTIL_FAILURE[:] = ["no C compiler (cc or gcc on PATH, or $CC)"]
             return None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError:
+        except OSError as e:
+            UTIL_FAILURE[:] = [f"cannot write the cache {path.parent}: {e.strerror}"]
             return None
         tmp = path.with_suffix(f".{os.getpid()}.tmp.so")
         csrc = Path(__file__).parent / "csrc"
-        r = subprocess.run([cc, *HOT_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"),
-                            str(csrc / "hybrid.c"), "-lm"], capture_output=True, text=True)
+        cmd = [cc, *HOT_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"), str(csrc / "hybrid.c"), "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
+            UTIL_FAILURE[:] = [_compile_failure(cmd[:-1], r.returncode, r.stderr)]
             return None
+        tmp_meta = path.with_suffix(f".{os.getpid()}.tmp.json")
+        tmp_meta.write_text(_sidecar({"key": key}, tmp.read_bytes()))
+        os.replace(tmp_meta, path.with_suffix(".json"))
         os.replace(tmp, path)
     return _Util(path)
+
+
+#: Why ``util()`` could not build its library (empty if it could).
+UTIL_FAILURE: list[str] = []
 
 
 #: Sizes fixed in csrc/hybrid.c.
@@ -542,7 +636,7 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     state."""
     lib = util()
     if lib is None:
-        raise EngineUnavailable("the compiled phase loop needs a C compiler")
+        raise EngineUnavailable(f"the compiled phase loop cannot be built: {UTIL_FAILURE[0] if UTIL_FAILURE else '?'}")
     arr = _mode_table(tuple(models))
     keep = [_arr(p) for p in ps]
     for md, pa in zip(arr, keep):
