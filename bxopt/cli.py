@@ -10,6 +10,7 @@ The C libraries' own messages (SUNDIALS) go to ``<out>/solver.log``, not the ter
 from __future__ import annotations
 
 import argparse
+import io
 import math
 import os
 import signal
@@ -52,33 +53,65 @@ def _write(traj, scenario, out: Path, plots: bool, animation: bool = False, extr
     return files
 
 
+class _SplitStderr(io.TextIOBase):
+    """``sys.stderr`` during a run: bxopt's own lines (starting with "bxopt:") go to the
+    terminal, everything else (the SUNDIALS messages CasADi prints) to the solver log."""
+
+    def __init__(self, real) -> None:
+        self.real, self.log, self._buf = real, [], ""
+
+    def write(self, s: str) -> int:
+        self._buf += s
+        while "\n" in self._buf:
+            line, self._buf = self._buf.split("\n", 1)
+            if line.startswith("bxopt:"):
+                self.real.write(line + "\n")
+                self.real.flush()
+            else:
+                self.log.append(line + "\n")
+        return len(s)
+
+    def flush(self) -> None:
+        self.real.flush()
+
+
 @contextmanager
-def _c_stderr() -> Iterator[list[str]]:
-    """Send the C libraries' writes to file descriptor 2 (SUNDIALS's messages) to a
-    temporary file while Python's ``sys.stderr`` keeps the terminal; yields a list that
-    receives the captured text at exit. Without a real stderr (captured), nothing."""
+def _solver_output() -> Iterator[tuple[object, list[str]]]:
+    """Keep the solver libraries' messages off the terminal during a run: CasADi's (through
+    ``sys.stderr``) and C code's writes to file descriptor 2 go to a log; yields (the
+    terminal's stream for bxopt's own lines, a list that receives the log's text at exit)."""
     got: list[str] = []
+    real = sys.stderr
+    split = _SplitStderr(real)
     try:
-        fd = sys.stderr.fileno()
+        fd = real.fileno()
     except (AttributeError, OSError, ValueError):
-        yield got
+        fd = None
+    if fd is None:                            # no real stderr (captured): only the Python level
+        sys.stderr = split
+        try:
+            yield real, got
+        finally:
+            sys.stderr = real
+            got.append("".join(split.log) + split._buf)
         return
-    sys.stderr.flush()
+    real.flush()
     saved = os.dup(fd)
-    old = sys.stderr
     with tempfile.TemporaryFile() as cap:
         os.dup2(cap.fileno(), fd)
-        sys.stderr = os.fdopen(os.dup(saved), "w", buffering=1)
+        term = os.fdopen(os.dup(saved), "w", buffering=1)
+        split.real = term
+        sys.stderr = split
         try:
-            yield got
+            yield term, got
         finally:
-            sys.stderr.flush()
-            sys.stderr.close()
-            sys.stderr = old
+            sys.stderr = real
+            term.flush()
+            term.close()
             os.dup2(saved, fd)
             os.close(saved)
             cap.seek(0)
-            got.append(cap.read().decode("utf-8", errors="replace"))
+            got.append("".join(split.log) + split._buf + cap.read().decode("utf-8", errors="replace"))
 
 
 def _sigterm(signum, frame):
@@ -104,13 +137,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f"bxopt: warning: {w}", file=sys.stderr)
     begin_run(out)
     extra = {"warnings": warns}
-    log = (lambda s: print(s, file=sys.stderr)) if not args.quiet else None
     try:
         prev = signal.signal(signal.SIGTERM, _sigterm)
     except ValueError:                        # not the main thread
         prev = None
     try:
-        with _c_stderr() as clog:
+        with _solver_output() as (term, clog):
+            log = (lambda s: print(s, file=term, flush=True)) if not args.quiet else None
             try:
                 traj = simulate(scenario, progress=log)
                 failure = None

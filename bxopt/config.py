@@ -215,7 +215,7 @@ def _finger(d: dict, where: str) -> Finger:
     try:
         return Finger(**kw)
     except InputError as e:
-        raise InputError(e.field.replace("finger", where, 1), e.message) from None
+        raise _relabel(e, "finger", where) from None
 
 
 def _initial(d: dict, where: str) -> Initial:
@@ -228,7 +228,20 @@ def _initial(d: dict, where: str) -> Initial:
         kw["phi_e"] = _deg(d["phi_e_deg"], f"{where}.phi_e_deg")
     if "J5" in d:
         kw["J5"] = check_vec(f"{where}.J5", _list(d["J5"], f"{where}.J5"), 2)
-    return Initial(**kw)
+    try:
+        return Initial(**kw)
+    except InputError as e:
+        raise _relabel(e, "phase.initial", where) from None
+
+
+def _relabel(e: InputError, internal: str, where: str) -> InputError:
+    """``e`` with its field's ``internal`` prefix (a dataclass's name for it) replaced by
+    ``where`` (the file's path, e.g. ``phase[1].initial``); the range is kept."""
+    if not e.field.startswith(internal):
+        return e
+    out = InputError(where + e.field[len(internal):], e.message)
+    out.bounds = e.bounds
+    return out
 
 
 def _phase(d: dict, i: int) -> Phase:
@@ -261,7 +274,7 @@ def _phase(d: dict, i: int) -> Phase:
         try:
             kw["pallet"] = Pallet(**pkw)
         except InputError as e:
-            raise InputError(e.field.replace("phase", where, 1), e.message) from None
+            raise _relabel(e, "phase", where) from None
     ckw: dict[str, Any] = {}
     if "contact" in d:
         ckw["model"] = _str(d["contact"], f"{where}.contact")
@@ -281,11 +294,11 @@ def _phase(d: dict, i: int) -> Phase:
         try:
             kw["contact"] = Contact(**ckw)
         except InputError as e:
-            raise InputError(e.field.replace("phase", where, 1), e.message) from None
+            raise _relabel(e, "phase", where) from None
     try:
         return Phase(**kw)
     except InputError as e:
-        raise InputError(e.field.replace("phase", where, 1), e.message) from None
+        raise _relabel(e, "phase", where) from None
 
 
 def _solver(d: dict) -> Solver:

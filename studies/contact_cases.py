@@ -586,14 +586,14 @@ def _figure_sweep(rows: list[dict], families: Sequence[str], path: Path, title: 
         ax[0].loglog(f, [r["d_end_mm"] for r in rs], "s--", color=c, markerfacecolor="white")
         ax[1].loglog(f, [max(r["e_max_deg"], 1e-6) for r in rs], "o-", color=c)
         ax[1].loglog(f, [max(r["e_end_deg"], 1e-6) for r in rs], "s--", color=c, markerfacecolor="white")
-        ax[2].loglog(f, [r["wall_s"] for r in rs], "o-", color=c)
+        ax[2].loglog(f, [r.get("nsteps", np.nan) for r in rs], "o-", color=c)
     ax[0].set_ylabel("distance to the rigid model's centre path [mm]")
     ax[1].set_ylabel("orientation difference to rigid [deg]")
-    ax[2].set_ylabel("wall time of the compliant run [s]")
+    ax[2].set_ylabel("IDAS steps of the compliant run")
     ax[0].set_title(f"centre distance: solid max over t > td + {SETTLE * 1e3:g} ms, dashed at the end",
                     fontsize="medium")
     ax[1].set_title("orientation: solid max, dashed at the end", fontsize="medium")
-    ax[2].set_title("wall time (simulate, one run)", fontsize="medium")
+    ax[2].set_title("cost: integrator steps (simulate, one run)", fontsize="medium")
     for a in ax:
         a.set_xlabel("stiffness factor f (k_n = 2e4 f N/m, k_rot = 20 f N m/rad)")
         a.grid(True, which="both", color="0.9")
@@ -660,8 +660,7 @@ def run_sweep(base: Scenario, factors: Sequence[float], check_factors: Sequence[
             r = run(f"{fam}_f{f:g}", s)
             c = r.scenario.phases[0].contact
             row = {"family": fam, "f": float(f), "damping": damping, "cap_moment": cap, "mu": mu, "k_n": c.k_n,
-                   "c_n": c.c_n, "k_rot": c.k_rot, "c_rot": c.c_rot, "status": r.status, "note": r.note,
-                   "wall_s": r.wall}
+                   "c_n": c.c_n, "k_rot": c.k_rot, "c_rot": c.c_rot, "status": r.status, "note": r.note}
             if r.ok and ref.ok and tdr is not None:
                 cp = compare_paths(r.traj, ref.traj, tdr["t"] + SETTLE)
                 td = touchdown(r)
@@ -674,13 +673,13 @@ def run_sweep(base: Scenario, factors: Sequence[float], check_factors: Sequence[
             else:
                 row["status"] = "failed" if not r.ok else "no reference"
             rows.append(row)
-            print(f"  sweep {fam} f = {f:g}: {row['status']}"
+            print(f"  sweep {fam} f = {f:g}: {row['status']} ({r.wall:.2f} s)"
                   + (f", end distance {row['d_end_mm']:.3g} mm" if "d_end_mm" in row else ""))
     return rows
 
 
 SWEEP_COLS = ("family", "f", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "mu", "d_max_mm", "d_end_mm",
-              "e_max_deg", "e_end_deg", "flat_ms", "cap_share", "onsets", "N_peak", "E_rel", "nsteps", "wall_s",
+              "e_max_deg", "e_end_deg", "flat_ms", "cap_share", "onsets", "N_peak", "E_rel", "nsteps",
               "status", "note")
 
 
@@ -814,8 +813,8 @@ def _readme(out, runs, vruns, variants, res, rows, why, sweep, refs, figs, facto
     L = ["# Contact cases: rigid and compliant body-shackle contact against the thesis", "",
          "Command (from the repository root): `python -m studies.contact_cases` "
          "(or `python -m studies --only contact_cases`).",
-         f"bxopt {bxopt.__version__} ({_git_describe()}), casadi {casadi.__version__}; output grid "
-         f"{dt_out * 1e3:g} ms; the whole study ran in {wall:.1f} s.", "",
+         f"bxopt {bxopt.__version__}, casadi {casadi.__version__}; output grid "
+         f"{dt_out * 1e3:g} ms.", "",
          "Cases (scenario files in `studies/scenarios/`): `f1_table4-2` = `f1_contact_table4-2.toml` (Table 4-2 "
          "F-1), `sf2b_table4-2` = `sf2b_contact_table4-2.toml` (Table 4-2 SF-2b on its own), `sf2b_table3-5` = "
          "`sf2b_contact_table3-5.toml` (the SF-2b verification case of Table 3-5). Each runs with rigid contact "
@@ -856,10 +855,10 @@ def _readme(out, runs, vruns, variants, res, rows, why, sweep, refs, figs, facto
         body.append([name, r.status + (f" ({r.note})" if r.note else ""), _f(m.get("C_max_m")),
                      _f(m.get("energy_max_relative")), _f(m.get("momentum_max_N")), _f(m.get("t_td")),
                      _f(m.get("n_touch")), _f(m.get("t_release")), _f(m.get("ft_peak")), _f(m.get("fn_peak")),
-                     _f(m.get("N_peak")), _f(r.wall)])
+                     _f(m.get("N_peak"))])
     L += _table(["run", "status", "max |C| [m]", "energy residual (rel.)", "momentum residual [N]",
                  "touch-down [s]", "touch-downs", "release [s]", "peak F_t toe [N]", "peak F_n toe [N]",
-                 "peak N [N]", "wall [s]"], body)
+                 "peak N [N]"], body)
 
     # ---- variants
     L += ["", "## Variants (rigid contact)", ""]
@@ -919,18 +918,19 @@ def _readme(out, runs, vruns, variants, res, rows, why, sweep, refs, figs, facto
           f"{', '.join(f'{x:g}' for x in factors)}, cap_moment off and on, mu = 0.3. Distance of the body-centre "
           f"path to the rigid model's (max over t > rigid touch-down + {SETTLE * 1e3:g} ms, and at the end), "
           "orientation difference, the time after touch-down from which |phi_e - theta| stays below 1 deg "
-          "(\"flat after\"), the share of contact time with |M_c| >= 0.9 N a, and wall time. Check families "
+          "(\"flat after\"), the share of contact time with |M_c| >= 0.9 N a, and IDAS steps. Check families "
           f"(f in {', '.join(f'{x:g}' for x in check_factors)}): mu = 0, and damping ~ sqrt(stiffness) "
-          f"(c_n = 360 sqrt f, c_rot = 0.6 sqrt f). The sweep took {wall_sweep:.1f} s.", ""]
+          "(c_n = 360 sqrt f, c_rot = 0.6 sqrt f).", ""]
+    print(f"contact_cases: the study ran in {wall:.1f} s, its sweep in {wall_sweep:.1f} s ({_git_describe()})")
     body = []
     for r in sweep:
         body.append([FAMILIES[r["family"]][0], f"{r['f']:g}", _f(r.get("d_max_mm")), _f(r.get("d_end_mm")),
                      _f(r.get("e_max_deg")), _f(r.get("e_end_deg")), _f(r.get("flat_ms")), _f(r.get("cap_share")),
                      _f(r.get("onsets")), _f(r.get("N_peak")), _f(r.get("E_rel")), _f(r.get("nsteps")),
-                     _f(r["wall_s"]), r["status"]])
+                     r["status"]])
     L += _table(["family", "f", "max distance [mm]", "end distance [mm]", "max orientation diff [deg]",
                  "end orientation diff [deg]", "flat after [ms]", "|M_c| >= 0.9 N a share", "contact onsets",
-                 "peak N [N]", "energy residual (rel.)", "IDAS steps", "wall [s]", "status"], body)
+                 "peak N [N]", "energy residual (rel.)", "IDAS steps", "status"], body)
     s_lin = _sweep_summary(sweep, "ck_mu0_capoff")
     s_main = _sweep_summary(sweep, main_fams[0])
     s_cap = _sweep_summary(sweep, main_fams[1])

@@ -43,7 +43,7 @@ def main(out: str | Path = "results/core_cases", output_dt: float | None = None,
         try:
             tr = simulate(s)
         except Exception as e:  # noqa: BLE001 - record and carry on
-            rows.append(f"| {name} | failed: {e} | | | | |")
+            rows.append(f"| {name} | failed: {e} | | | |")
             print(f"{name}: failed: {e}")
             continue
         wall = time.perf_counter() - t0
@@ -51,13 +51,13 @@ def main(out: str | Path = "results/core_cases", output_dt: float | None = None,
         pk, res = tr.peaks(), tr.residuals()
         rows.append(f"| {name} | {pk['F_toe']['value']:.2f} N at {pk['F_toe']['t']:.3f} s | "
                     f"{pk['F_toe_t']['value']:.2f} / {pk['F_toe_n']['value']:.2f} N | {res['C_max_m']:.1e} m | "
-                    f"{res['energy_max_J']:.1e} J | {wall * 1e3:.0f} ms |")
-        print(f"{name}: peak shackle force {pk['F_toe']['value']:.2f} N, wrote {out / name}")
+                    f"{res['energy_max_J']:.1e} J |")
+        print(f"{name}: peak shackle force {pk['F_toe']['value']:.2f} N, wrote {out / name} ({wall * 1e3:.0f} ms)")
     md = ["# Core cases (Table 4-2, no body contact yet)", "",
           "Command: `python -m studies.core_cases`. Without the contact model the body passes "
           "through the shackle plane, so these are not yet the thesis's F-1/SF-2b results.", "",
           "| case | peak shackle force | peak tangential / normal | max constraint residual "
-          "| max energy residual | wall time |", "| --- | --- | --- | --- | --- | --- |", *rows, ""]
+          "| max energy residual |", "| --- | --- | --- | --- | --- |", *rows, ""]
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.md").write_text("\n".join(md))
     return out

@@ -17,7 +17,7 @@ Convergence (Fig 3-3): the final SF-2a body orientation beta_e(t_max) against th
 the thesis's fixed-step Butcher RK5 (3-21) (``bxopt.reference.rk5_thesis``) applied to the
 DAE's state-space form x' = [v, qdd(x)], qdd from the exact KKT solve ``model.z_init`` at every
 stage as the thesis solves (3-7), and against IDAS's reltol, each as |relative difference| to
-a tight IDAS reference, with the cost (wall time, right-hand-side evaluations).
+a tight IDAS reference, with the cost (right-hand-side evaluations; wall times are printed only).
 
 ``prepare(output_dt)`` returns the scenarios; ``main(out, quick)`` writes
 ``results/thesis_ch3/``: per case ``<case>/trajectory.csv``, ``summary.json`` (and the standard
@@ -124,7 +124,7 @@ def convergence(s: Scenario, h_ms=H_MS, tols=TOLS, ref_h_ms=REF_H_MS, ref_tol=RE
     each entry with
     the final beta_e (rad), |relative difference| to the reference, the successive relative
     difference |b(h) - b(h_smaller)| / |b(h)| (the thesis's wording: "with respect to the
-    solution evaluated at the current time step"), wall time (s), RHS evaluations and, for
+    solution evaluated at the current time step"), RHS evaluations (wall times printed) and, for
     RK5, the final constraint residual max|C| (m or rad).
     """
     m, p = model_and_params(s)
@@ -164,6 +164,10 @@ def convergence(s: Scenario, h_ms=H_MS, tols=TOLS, ref_h_ms=REF_H_MS, ref_tol=RE
             e["rel_diff"] = abs(e["beta_e"] - ref) / abs(ref)
             e["rel_diff_successive"] = (abs(e["beta_e"] - lst[j - 1]["beta_e"]) / abs(e["beta_e"])
                                         if j else float("nan"))
+    # wall times go to the console only: the committed results are deterministic
+    for name, lst, key in (("RK5 h [ms]", rk, "h_ms"), ("IDAS reltol", idas, "reltol")):
+        print("convergence: " + name + " / wall [s]: "
+              + ", ".join(f"{e[key]:g}: {e.pop('wall_s'):.3g}" for e in lst))
     return {"ref": ref, "ref_h_ms": ref_h_ms, "ref_idas": ref_idas, "ref_tol": ref_tol, "rk5": rk, "idas": idas}
 
 
@@ -171,17 +175,16 @@ def _write_convergence_csv(conv: dict, path: Path) -> None:
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["method", "h [ms] / reltol [-]", "final beta_e [rad]", "|rel diff| to reference [-]",
-                    "|rel diff| to next finer [-]", "wall [s]", "RHS evaluations", "steps", "final max|C|"])
+                    "|rel diff| to next finer [-]", "RHS evaluations", "steps", "final max|C|"])
         for e in conv["rk5"]:
             w.writerow(["RK5 (3-21)", e["h_ms"], f"{e['beta_e']:.15g}", f"{e['rel_diff']:.3e}",
-                        f"{e['rel_diff_successive']:.3e}", f"{e['wall_s']:.4g}", e["rhs_evals"], e["steps"],
-                        f"{e['C_max']:.2e}"])
+                        f"{e['rel_diff_successive']:.3e}", e["rhs_evals"], e["steps"], f"{e['C_max']:.2e}"])
         for e in conv["idas"]:
             w.writerow(["IDAS", e["reltol"], f"{e['beta_e']:.15g}", f"{e['rel_diff']:.3e}",
-                        f"{e['rel_diff_successive']:.3e}", f"{e['wall_s']:.4g}", e["rhs_evals"], e["steps"], ""])
-        w.writerow(["reference RK5", conv["ref_h_ms"], f"{conv['ref']:.15g}", "", "", "", "", "", ""])
+                        f"{e['rel_diff_successive']:.3e}", e["rhs_evals"], e["steps"], ""])
+        w.writerow(["reference RK5", conv["ref_h_ms"], f"{conv['ref']:.15g}", "", "", "", "", ""])
         w.writerow(["check IDAS", conv["ref_tol"], f"{conv['ref_idas']:.15g}",
-                    f"{abs(conv['ref_idas'] - conv['ref']) / abs(conv['ref']):.3e}", "", "", "", "", ""])
+                    f"{abs(conv['ref_idas'] - conv['ref']) / abs(conv['ref']):.3e}", "", "", "", ""])
 
 
 def _floor(y: np.ndarray, lo: float = 1e-17) -> np.ndarray:
@@ -193,8 +196,8 @@ def figure_convergence(conv: dict, conv_rigid: dict | None, path: Path) -> Path:
     vs reltol (IDAS, top axis) on one log-log axes; then accuracy against cost."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(15.0, 5.0), layout="constrained")
-    ax, axc, axw = fig.subplots(1, 3, width_ratios=(1.25, 1.0, 1.0))
+    fig = Figure(figsize=(11.0, 5.0), layout="constrained")
+    ax, axc = fig.subplots(1, 2, width_ratios=(1.25, 1.0))
     rk, ida = conv["rk5"], conv["idas"]
     h = np.array([e["h_ms"] for e in rk])
     tol = np.array([e["reltol"] for e in ida])
@@ -231,7 +234,7 @@ def figure_convergence(conv: dict, conv_rigid: dict | None, path: Path) -> Path:
                  f"reference RK5 h = {conv['ref_h_ms']:g} ms: $\\beta_e$ = {math.degrees(conv['ref']):.6f} deg "
                  f"(IDAS {conv['ref_tol']:g}: rel. diff. "
                  f"{abs(conv['ref_idas'] - conv['ref']) / abs(conv['ref']):.1e})", fontsize="medium")
-    for a, key, xl in ((axc, "rhs_evals", "right-hand-side evaluations"), (axw, "wall_s", "wall time [s]")):
+    for a, key, xl in ((axc, "rhs_evals", "right-hand-side evaluations"),):
         a.loglog([e[key] for e in rk], _floor([e["rel_diff"] for e in rk]), "o-", color=c_rk, label="RK5 (3-21)")
         for e in rk:
             if e["h_ms"] in (0.01, 0.4, 1.0, 10.0):
@@ -250,7 +253,6 @@ def figure_convergence(conv: dict, conv_rigid: dict | None, path: Path) -> Path:
     axc.set_ylabel(r"|relative difference| [-]")
     axc.set_title("accuracy against right-hand-side evaluations\n(RK5: 6 KKT solves a step; IDAS: residuals)",
                   fontsize="medium")
-    axw.set_title("accuracy against wall time\n(RK5: Python loop; IDAS: compiled)", fontsize="medium")
     return savefig(fig, path)
 
 
@@ -323,7 +325,7 @@ def comparison(tr: dict, scen: dict, conv: dict, conv_rigid: dict) -> list[dict]
         rows.append(row(
             "conv_h_04", "convergence: |relative difference| at the thesis's step h = 0.4 ms", None, e04["rel_diff"],
             "-", f"The thesis quotes no value at its chosen step; ours is {fmt(e04['rel_diff'])} with "
-            f"{e04['rhs_evals']} KKT solves in {fmt(e04['wall_s'])} s "
+            f"{e04['rhs_evals']} KKT solves "
             f"(final constraint residual {fmt(e04['C_max'])}).", "§3.5"))
     succ = [e["rel_diff_successive"] for e in below if math.isfinite(e["rel_diff_successive"])]
     if succ:
@@ -337,8 +339,8 @@ def comparison(tr: dict, scen: dict, conv: dict, conv_rigid: dict) -> list[dict]
         rows.append(row(
             "conv_idas_1e-8", "convergence: IDAS at the scenarios' reltol 1e-8, |relative difference|", None,
             e["rel_diff"], "-",
-            f"IDAS needs {e['rhs_evals']} residual evaluations ({e['steps']} steps, {fmt(e['wall_s'] * 1e3)} ms); "
-            + (f"RK5 at h = 0.4 ms needs {e04['rhs_evals']} KKT solves ({fmt(e04['wall_s'] * 1e3)} ms) for "
+            f"IDAS needs {e['rhs_evals']} residual evaluations ({e['steps']} steps); "
+            + (f"RK5 at h = 0.4 ms needs {e04['rhs_evals']} KKT solves for "
                f"{fmt(e04['rel_diff'])}." if e04 else ""), "§3.4"))
     # ---- SF-2a positions quoted for the FEA error maxima
     a, ar = tr["sf2a"], tr["sf2a_rest"]

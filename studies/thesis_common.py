@@ -60,10 +60,13 @@ def row(id_: str, quantity: str, thesis, ours: float, unit: str, reason: str, wh
 
 def write_comparison(out: Path, study: str, command: str, rows: list[dict], figures: list[str],
                      notes: list[str] | None = None, wall_s: float | None = None, extra: dict | None = None) -> Path:
-    """Write ``out/comparison.json``: {study, command, rows, figures (relative to out), notes, wall_s}."""
+    """Write ``out/comparison.json``: {study, command, rows, figures (relative to out), notes}.
+    ``wall_s`` is printed, not written: committed results hold no timings (deterministic)."""
     out.mkdir(parents=True, exist_ok=True)
     doc = {"study": study, "command": command, "rows": rows, "figures": figures, "notes": notes or [],
-           "wall_s": wall_s, **(extra or {})}
+           **(extra or {})}
+    if wall_s is not None:
+        print(f"{study}: {wall_s:.1f} s")
     p = out / "comparison.json"
     p.write_text(json.dumps(doc, indent=2, default=jsonable))
     return p

@@ -1,7 +1,6 @@
 """Figures from simulated runs (F1; F-1 -> SF-2a -> SF-2b): files written, snapshots, 3D, head, GIF (headless)."""
 
 import dataclasses
-import time
 from pathlib import Path
 
 import matplotlib
@@ -107,9 +106,7 @@ def run3():
 
 def test_three_functions_figures(run3, tmp_path):
     s, tr = run3
-    t0 = time.perf_counter()
     paths = plotting.write_figures(tr, s.bird, tmp_path, animation=True)
-    assert time.perf_counter() - t0 < 30.0
     names = [p.name for p in paths]
     assert names == [f"{n}.png" for n in FILES + ("motion3d", "head")] + ["motion.gif"]
     for p in paths[:-1]:
