@@ -114,8 +114,11 @@ def _solver_output() -> Iterator[tuple[object, list[str]]]:
             got.append("".join(split.log) + split._buf + cap.read().decode("utf-8", errors="replace"))
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt
+def _sigterm(signum, frame) -> None:
+    """SIGTERM: the run stops at its next check with its partial trajectory (as Ctrl-C)."""
+    from .simulate import request_stop
+
+    request_stop("terminated (SIGTERM)")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -102,7 +103,11 @@ def stale_files(out: Path) -> list[Path]:
             names |= {n.strip() for n in man.read_text(errors="replace").splitlines() if n.strip()}
         except OSError:
             pass
-    return sorted(out / n for n in names if "/" not in n and n not in (".", "..") and (out / n).is_file())
+    own = [out / n for n in names if "/" not in n and n not in (".", "..") and (out / n).is_file()]
+    # temporary files of a run killed while writing (atomic_write's names)
+    tmps = [f for f in out.glob(".*.tmp") if f.is_file() and f.name[1:].split(".")[0] in {n.split(".")[0]
+                                                                                           for n in names}]
+    return sorted(set(own + tmps))
 
 
 def begin_run(out: Path, note: dict | None = None) -> list[Path]:
@@ -113,6 +118,9 @@ def begin_run(out: Path, note: dict | None = None) -> list[Path]:
     try:
         for f in removed:
             f.unlink()
+        for d in out.glob(".bxopt-stage-*"):        # figures of a run killed while writing them
+            if d.is_dir():
+                shutil.rmtree(d, ignore_errors=True)
         write_manifest(out, ["summary.json"])
         write_json(out / "summary.json", {"status": "incomplete", "message": "the run has not finished (it is "
                                           "running, or was stopped before writing its results)", **(note or {})})

@@ -239,6 +239,8 @@ class _Control:
     last: float = field(default_factory=time.perf_counter)
 
     def check(self) -> None:
+        if STOP_REQUESTS:
+            raise _Stopped(STOP_REQUESTS[-1], signal=True)
         if time.perf_counter() - self.t0 > self.max_wall_s:
             raise _Stopped(f"the run exceeded solver.max_wall_s = {self.max_wall_s:g} s", signal=False)
 
@@ -250,6 +252,15 @@ class _Control:
 
 
 _CONTROL: ContextVar[_Control | None] = ContextVar("bxopt_run_control", default=None)
+#: Reasons a stop was requested (``request_stop``; a signal handler may append): the run
+#: stops at its next check (between phases, chunks of a long phase, blocks of channels).
+STOP_REQUESTS: list[str] = []
+
+
+def request_stop(reason: str) -> None:
+    """Ask the running ``simulate`` to stop at its next check, keeping what it computed
+    (safe from a signal handler: it only appends to a list)."""
+    STOP_REQUESTS.append(reason)
 
 
 class _Stopped(Exception):
@@ -319,10 +330,12 @@ def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np
         ctl, parts = _CONTROL.get(), []
         for a in range(0, n, CHUNK_SAMPLES):
             try:
+                if ctl is not None:
+                    ctl.check()
                 parts.append(channels(model, p, grid[a:a + CHUNK_SAMPLES], x[a:a + CHUNK_SAMPLES],
                                       W[a:a + CHUNK_SAMPLES]))
-            except KeyboardInterrupt:
-                e = _Stopped("interrupted (Ctrl-C)", True)
+            except (KeyboardInterrupt, _Stopped) as ex:
+                e = ex if isinstance(ex, _Stopped) else _Stopped("interrupted (Ctrl-C)", True)
                 e.ch = {name: np.concatenate([c[name] for c in parts]) for name in CHANNELS} if parts else None
                 raise e from None
             if ctl is not None:
@@ -995,9 +1008,16 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
     from .plausibility import check_run_size
 
     check_run_size(scenario)
+    STOP_REQUESTS.clear()
     token = _CONTROL.set(_Control(progress, scenario.solver.max_wall_s))
+    acc: dict = {"parts": [], "events": [], "at": (scenario.phases[0].name, 0.0)}
     try:
-        return _simulate(scenario, progress)
+        return _simulate(scenario, progress, acc)
+    except KeyboardInterrupt:       # outside a phase's integration (between phases, progress)
+        partial = concat(acc["parts"]) if acc["parts"] else None
+        if partial is not None:
+            partial.events = acc["events"]
+        raise _stopped_error(*acc["at"], "interrupted (Ctrl-C)", True, partial) from None
     finally:
         _CONTROL.reset(token)
 
@@ -1011,19 +1031,20 @@ def _stopped_error(phase: str, t: float, reason: str, signal: bool, partial) -> 
     return RunInterrupted(phase, t, reason, hint, partial, signal=signal)
 
 
-def _simulate(scenario: Scenario, progress) -> Trajectory:
+def _simulate(scenario: Scenario, progress, acc: dict) -> Trajectory:
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
     if scenario.solver.formulation == "compiled":
         _prepare_compiled(scenario)
-    parts: list[Trajectory] = []
-    events: list[dict] = []
+    parts: list[Trajectory] = acc["parts"]       # shared with simulate(): kept on an interrupt
+    events: list[dict] = acc["events"]
     carry = _Carry(slope=scenario.shackle.theta)
     t_start = 0.0
     w_off = np.zeros(2)
     e_off = 0.0
     for idx, phase in enumerate(scenario.phases):
+        acc["at"] = (phase.name, t_start)
         xz = phase.kind == "SF2a"
         T = phase_duration(phase, carry.slope)
         n_ev0 = len(events)
