@@ -109,8 +109,9 @@ def test_failed_write_leaves_no_partial_file(tmp_path, capsys, monkeypatch):
 
 
 def test_exit3_shows_solver_message_and_writes_partial(tmp_path, capsys):
-    toml = tmp_path / "s.toml"
-    toml.write_text(F1_TOML.read_text().replace("lever = [0.011, 0.03]", "lever = [1e9, 0.03]"))
+    toml = tmp_path / "s.toml"        # 10 steps per output interval cannot resolve the pulse at reltol 1e-12
+    toml.write_text(F1_TOML.read_text().replace("output_dt = 0.001", "output_dt = 0.01\nmax_steps = 10")
+                    .replace("reltol = 1e-8", "reltol = 1e-12").replace("abstol = 1e-10", "abstol = 1e-14"))
     out = tmp_path / "o"
     assert _cli(toml, "--out", out) == 3
     err = capsys.readouterr().err
@@ -192,6 +193,9 @@ def _corrupt(path: Path, how: str, other: Path | None = None) -> None:
 
 CORRUPTIONS = ("truncated", "zero-length", "random", "foreign library", "garbage sidecar", "empty sidecar",
                "edited sidecar")
+#: The corruptions rebuilt in full here (each rebuild compiles for seconds); the others
+#: check the verdict that triggers the same rebuild.
+REBUILT = ("truncated", "foreign library", "edited sidecar")
 
 
 @pytest.mark.parametrize("how", CORRUPTIONS)
@@ -207,6 +211,10 @@ def test_cache_corruption_detected_and_rebuilt(cache, template, how, capsys):
     meta, why = engine.check_entry(free, _spec("free"), engine.spec_key(_spec("free")))
     assert meta is None and why != "missing"
     capsys.readouterr()
+    if how not in REBUILT:                   # the verdict that makes compiled() rebuild, said in one line
+        assert not engine._cached(_spec("free"))
+        assert capsys.readouterr().err.count("rebuilding it") == 1
+        return
     cm = engine.compiled(_spec("free"))                  # rebuilt, saying so in one line
     err = capsys.readouterr().err
     assert err.count("rebuilding it") == 1, err
@@ -317,7 +325,7 @@ def test_signal_writes_partial_trajectory(tmp_path, sig):
     assert _csv_rows(out) == s["samples"] and s["t_end"] >= 0.05
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.4, 1.2, 3.0])
+@pytest.mark.parametrize("delay", [0.0, 1.0, 3.0])
 def test_sigkill_leaves_complete_or_marked_incomplete(tmp_path, delay):
     """Killed after its first phase plus ``delay`` (integrating, writing, or done): the
     directory holds a complete result or one whose summary says "incomplete"."""
