@@ -32,11 +32,14 @@ def _err(msg: str, code: int) -> int:
 
 
 def _write(traj, scenario, out: Path, plots: bool, animation: bool = False, extra: dict | None = None,
-           solver_log: str = "") -> list[Path]:
-    """The run's files into ``out``, each written atomically, summary.json last (its status
-    marks the set complete), then the manifest of what was written."""
+           solver_log: str = "", manifest: bool = False) -> list[Path]:
+    """The run's files into ``out`` (created if needed), each written atomically,
+    summary.json last (its status marks the set complete); with ``manifest`` the list of
+    what was written first (for the next run's removal of stale files)."""
     from .output import atomic_write, publish, staging, write_manifest
 
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     files = [traj.to_csv(out / "trajectory.csv")]
     if plots and len(traj) > 1:
         import matplotlib
@@ -48,7 +51,8 @@ def _write(traj, scenario, out: Path, plots: bool, animation: bool = False, extr
             files += publish(write_figures(traj, scenario.bird, st, animation=animation), out)
     if solver_log.strip():
         files.append(atomic_write(out / "solver.log", lambda t: t.write_text(solver_log)))
-    write_manifest(out, [f.name for f in files] + ["summary.json"])
+    if manifest:
+        write_manifest(out, [f.name for f in files] + ["summary.json"])
     files.append(traj.write_summary(out / "summary.json", extra))
     return files
 
@@ -160,14 +164,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         code = EXIT_INTERRUPTED if isinstance(failure, RunInterrupted) and failure.signal else 3
         if traj is not None and len(traj):
             try:
-                _write(traj, scenario, out, plots=not args.no_plots, extra=extra, solver_log=solver_log)
+                _write(traj, scenario, out, plots=not args.no_plots, extra=extra, solver_log=solver_log,
+                       manifest=True)
                 print(f"bxopt: partial trajectory (to t = {traj.t[-1]:.6g} s, status {traj.status}) written to "
                       f"{out}", file=sys.stderr)
             except Exception as w:          # noqa: BLE001 - the solver's message must still show
                 print(f"bxopt: the partial trajectory could not be written to {out}: {w}", file=sys.stderr)
         return _err(str(failure), code)
     files = _write(traj, scenario, out, plots=not args.no_plots, animation=args.animate, extra=extra,
-                   solver_log=solver_log)
+                   solver_log=solver_log, manifest=True)
     pk = traj.peaks()
     res = traj.residuals()
     print(f"peak shackle force {pk['F_toe']['value']:.3f} N at t = {pk['F_toe']['t']:.4f} s; "
