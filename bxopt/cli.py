@@ -154,14 +154,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             try:
                 traj = simulate(scenario, progress=log)
                 failure = None
-            except SolverError as e:          # keep what was computed
+            except (SolverError, RunInterrupted) as e:    # keep what was computed
                 traj, failure = e.partial, e
     finally:
         if prev is not None:
             signal.signal(signal.SIGTERM, prev)
     solver_log = "".join(clog)
     if failure is not None:
-        code = EXIT_INTERRUPTED if isinstance(failure, RunInterrupted) and failure.signal else 3
+        code = EXIT_INTERRUPTED if isinstance(failure, RunInterrupted) else 3
         if traj is not None and len(traj):
             try:
                 _write(traj, scenario, out, plots=not args.no_plots, extra=extra, solver_log=solver_log,

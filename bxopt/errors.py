@@ -43,15 +43,16 @@ def solver_reason(msg: str, known: tuple[tuple[str, str], ...], unknown: str) ->
     return (msg.strip().splitlines()[-1][:200] if msg.strip() else unknown), False
 
 
-class RunInterrupted(SolverError):
-    """The run was stopped (Ctrl-C, or a limit such as ``solver.max_wall_s``) before its end;
-    ``partial`` holds what was computed. The CLI writes it marked "incomplete" and exits
-    with status 130 (interrupt) or 3 (a limit)."""
+class RunInterrupted(KeyboardInterrupt):
+    """The run was stopped by Ctrl-C or SIGTERM before its end; ``partial`` holds what was
+    computed (status "incomplete"). A KeyboardInterrupt, so a batch or a caller's loop stops
+    as on any Ctrl-C; the CLI writes the partial trajectory and exits with status 130.
+    (A run past ``solver.max_wall_s`` is a SolverError with such a partial, exit 3.)"""
 
-    def __init__(self, phase: str, t: float, reason: str, hint: str, partial=None, signal: bool = True) -> None:
-        super().__init__(phase, t, reason, hint, partial)
-        self.signal = signal
-        self.args = (f"phase {phase} stopped at t = {t:.6g} s: {reason}. {hint}",)
+    def __init__(self, phase: str, t: float, reason: str, partial=None) -> None:
+        self.phase, self.t, self.reason, self.partial = phase, t, reason, partial
+        super().__init__(f"phase {phase} stopped at t = {t:.6g} s: {reason}; the partial trajectory up to the "
+                         "stop is kept")
 
     def __str__(self) -> str:
         return self.args[0]

@@ -313,8 +313,8 @@ def _integrate_watched(integ, model, p, x0, grid, sol, label: str, t0: float, T:
         ws.append(r["W"][1:] + wacc)
         wacc = wacc + r["W"][-1]
         x = r["x"][-1]
-        for k, v in r["stats"].items():
-            stats[k] = stats.get(k, 0) + v
+        for k, v in r["stats"].items():         # counts and times add up; the rest is the last chunk's
+            stats[k] = stats.get(k, 0) + v if isinstance(v, (int, float)) and not isinstance(v, bool) else v
         if ctl is not None:
             ctl.report(f"{label}: t = {t0 + T * grid[b]:.4g} of {t0 + T:.4g} s")
     return done()
@@ -1000,10 +1000,10 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
     Each phase starts from its ``initial`` state, or else from the previous phase's end
     by the mappings of ``_start_state``. Raises InputError for inconsistent initial data
     or a run above its limits (``bxopt.plausibility.check_run_size``, before any
-    integration), SolverError (with ``partial``) when IDAS fails, and RunInterrupted (a
-    SolverError, with the partial trajectory marked "incomplete") on Ctrl-C or past
-    ``solver.max_wall_s``. ``progress`` gets one line per phase and, in a long phase, one
-    every PROGRESS_EVERY_S seconds.
+    integration), SolverError (with ``partial``) when IDAS fails or the run passes
+    ``solver.max_wall_s``, and RunInterrupted (a KeyboardInterrupt, with the partial
+    trajectory marked "incomplete") on Ctrl-C or ``request_stop``. ``progress`` gets one
+    line per phase and, in a long phase, one every PROGRESS_EVERY_S seconds.
     """
     from .plausibility import check_run_size
 
@@ -1013,6 +1013,8 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
     acc: dict = {"parts": [], "events": [], "at": (scenario.phases[0].name, 0.0)}
     try:
         return _simulate(scenario, progress, acc)
+    except RunInterrupted:
+        raise
     except KeyboardInterrupt:       # outside a phase's integration (between phases, progress)
         partial = concat(acc["parts"]) if acc["parts"] else None
         if partial is not None:
@@ -1022,13 +1024,16 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         _CONTROL.reset(token)
 
 
-def _stopped_error(phase: str, t: float, reason: str, signal: bool, partial) -> RunInterrupted:
+def _stopped_error(phase: str, t: float, reason: str, signal: bool, partial) -> Exception:
+    """RunInterrupted (a signal) or SolverError (a limit), with the partial trajectory
+    marked "incomplete"."""
     if partial is not None:
         partial.status = "incomplete"
         partial.message = f"stopped in phase {phase} at t = {t:.6g} s: {reason}"
-    hint = ("the partial trajectory up to the stop is kept; raise solver.max_wall_s or run a shorter scenario"
-            if not signal else "the partial trajectory up to the stop is kept")
-    return RunInterrupted(phase, t, reason, hint, partial, signal=signal)
+    if signal:
+        return RunInterrupted(phase, t, reason, partial)
+    return SolverError(phase, t, reason, "raise solver.max_wall_s or run a shorter scenario (the partial "
+                       "trajectory up to the stop is kept)", partial)
 
 
 def _simulate(scenario: Scenario, progress, acc: dict) -> Trajectory:
