@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -28,7 +29,15 @@ from . import fast, forces, transitions
 from . import kinematics as kin
 from .cycle import motion_spec, stages
 from .dynamics import CHANNELS, ModelSpec, build_model
-from .errors import COMPILED_EVENT_LIMIT, InputError, SolverError, Status, TransitionError, sundials_reason
+from .errors import (
+    COMPILED_EVENT_LIMIT,
+    InputError,
+    RunInterrupted,
+    SolverError,
+    Status,
+    TransitionError,
+    sundials_reason,
+)
 from .lagrange import Model
 from .param_vector import param_values
 from .params import Phase, Scenario
@@ -55,6 +64,18 @@ _SOLVER_HINT = ("loosen solver.reltol/abstol, raise solver.max_steps, or check t
 #: release (~1e-10 m), far below the body's scale: a body released on the surface does not
 #: touch down again at once, and a real re-contact is still caught.
 REARM_GAP = 1e-7
+
+#: Output samples per integrator call in a long phase (DAE and joint-ode paths): between
+#: the calls a run reports progress, checks solver.max_wall_s and can be stopped (Ctrl-C)
+#: keeping what it computed. Shorter phases are integrated in one call.
+CHUNK_SAMPLES = 2000
+#: Least time between two progress lines of a long phase, s.
+PROGRESS_EVERY_S = 5.0
+
+#: The shortest plan projection of the leg carried into SF-2a, m: below it the plan view's
+#: leg has no length to swing on (degenerate). A negative projection (the hip beyond the toe
+#: horizontally) is a real configuration and runs, with the "short leg" warning.
+PLAN_LEG_MIN = 1e-3
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -155,7 +176,8 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
             r = F(x0=x0, z0=z0, p=p)
     except RuntimeError:
         F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=not calc_ic)
-        r = F(x0=x0, z0=z0, p=p)
+        with _quiet_stderr():   # its failure is raised as RuntimeError with the reason
+            r = F(x0=x0, z0=z0, p=p)
     wall = time.perf_counter() - t0
     X = np.hstack([x0[:, None], np.asarray(r["xf"])])
     W = np.hstack([np.zeros((2, 1)), np.asarray(r["qf"])])
@@ -208,12 +230,118 @@ def _integrate_partial(integ, model, p, x0, grid, reltol, abstol, max_steps, n_s
     return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[-1], grid[-1]
 
 
+@dataclass
+class _Control:
+    """A run's progress callback, start and wall-clock limit (``simulate`` sets it)."""
+
+    progress: Callable[[str], None] | None
+    max_wall_s: float
+    t0: float = field(default_factory=time.perf_counter)
+    last: float = field(default_factory=time.perf_counter)
+
+    def check(self) -> None:
+        if STOP_REQUESTS:
+            raise _Stopped(STOP_REQUESTS[-1], signal=True)
+        if time.perf_counter() - self.t0 > self.max_wall_s:
+            raise _Stopped(f"the run exceeded solver.max_wall_s = {self.max_wall_s:g} s", signal=False)
+
+    def report(self, msg: str) -> None:
+        now = time.perf_counter()
+        if self.progress and now - self.last >= PROGRESS_EVERY_S:
+            self.last = now
+            self.progress(f"{msg} ({now - self.t0:.0f} s)")
+
+
+_CONTROL: ContextVar[_Control | None] = ContextVar("bxopt_run_control", default=None)
+#: Reasons a stop was requested (``request_stop``; a signal handler may append): the run
+#: stops at its next check (between phases, chunks of a long phase, blocks of channels).
+STOP_REQUESTS: list[str] = []
+
+
+def request_stop(reason: str) -> None:
+    """Ask the running ``simulate`` to stop at its next check, keeping what it computed
+    (safe from a signal handler: it only appends to a list)."""
+    STOP_REQUESTS.append(reason)
+
+
+class _Stopped(Exception):
+    """A run stopped before its end (Ctrl-C or a limit); ``res`` what a phase computed."""
+
+    def __init__(self, reason: str, signal: bool, res: dict | None = None, s_end: float = 0.0) -> None:
+        super().__init__(reason)
+        self.reason, self.signal, self.res, self.s_end = reason, signal, res, s_end
+
+
+class _ChunkFailed(Exception):
+    def __init__(self, res: dict, sa: float, sb: float, error: RuntimeError) -> None:
+        super().__init__(str(error))
+        self.res, self.sa, self.sb, self.error = res, sa, sb, error
+
+
+def _integrate_watched(integ, model, p, x0, grid, sol, label: str, t0: float, T: float) -> dict:
+    """``integ`` over ``grid``; a long grid (> CHUNK_SAMPLES) in chunks with progress lines,
+    the wall-clock limit and Ctrl-C checked between them (_Stopped with what was done; a
+    chunk's failure is _ChunkFailed with the partial result)."""
+    n = len(grid)
+    if n <= CHUNK_SAMPLES + 1:
+        return integ(model, p, x0, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+    ctl = _CONTROL.get()
+    xs, ws = [x0[None, :]], [np.zeros((1, 2))]
+    wacc, x = np.zeros(2), x0
+    stats: dict = {}
+
+    def done() -> dict:
+        return {"x": np.vstack(xs), "W": np.vstack(ws), "stats": stats}
+
+    for a in range(0, n - 1, CHUNK_SAMPLES):
+        b = min(a + CHUNK_SAMPLES, n - 1)
+        try:
+            if ctl is not None:
+                ctl.check()
+            r = integ(model, p, x, grid[a:b + 1], sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+        except KeyboardInterrupt:
+            raise _Stopped("interrupted (Ctrl-C)", True, done(), float(grid[a])) from None
+        except _Stopped as e:
+            e.res, e.s_end = done(), float(grid[a])
+            raise
+        except RuntimeError as e:
+            part, sa, sb = _integrate_partial(integ, model, p, x, grid[a:b + 1], sol.reltol, sol.abstol,
+                                              sol.max_steps)
+            xs.append(part["x"][1:])
+            ws.append(part["W"][1:] + wacc)
+            raise _ChunkFailed(done(), sa, sb, e) from None
+        xs.append(r["x"][1:])
+        ws.append(r["W"][1:] + wacc)
+        wacc = wacc + r["W"][-1]
+        x = r["x"][-1]
+        for k, v in r["stats"].items():         # counts and times add up; the rest is the last chunk's
+            stats[k] = stats.get(k, 0) + v if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+        if ctl is not None:
+            ctl.report(f"{label}: t = {t0 + T * grid[b]:.4g} of {t0 + T:.4g} s")
+    return done()
+
+
 def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np.ndarray) -> dict[str, np.ndarray]:
     """Channels at the states ``x`` (n, nx) on ``grid`` (n,). z (accelerations,
     multipliers) is recomputed from x by the exact KKT solve rather than taken from
     IDAS's interpolant, so the reported forces satisfy the equations of motion of the
     reported state to round-off."""
     n = x.shape[0]
+    if n > CHUNK_SAMPLES:                   # blocks: bounded work memory, the same values
+        ctl, parts = _CONTROL.get(), []
+        for a in range(0, n, CHUNK_SAMPLES):
+            try:
+                if ctl is not None:
+                    ctl.check()
+                parts.append(channels(model, p, grid[a:a + CHUNK_SAMPLES], x[a:a + CHUNK_SAMPLES],
+                                      W[a:a + CHUNK_SAMPLES]))
+            except (KeyboardInterrupt, _Stopped) as ex:
+                e = ex if isinstance(ex, _Stopped) else _Stopped("interrupted (Ctrl-C)", True)
+                e.ch = {name: np.concatenate([c[name] for c in parts]) for name in CHANNELS} if parts else None
+                raise e from None
+            if ctl is not None:
+                ctl.report(f"channels: sample {min(a + CHUNK_SAMPLES, n)} of {n}")
+        return {name: np.concatenate([c[name] for c in parts]) for name in CHANNELS}
     P = np.tile(p[:, None], (1, n))
     S = np.asarray(grid)[None, :n]
     Zx = model.z_init.map(n)(x.T, P, S)
@@ -374,22 +502,43 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         #      ODE in the joint angles (CVODES); the same states, W and channels come back
         if sol.formulation == "joint-ode" and contact.model == "none" and fast.supports(model.spec):
             integ = fast.integrate
-            fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+            if len(grid) <= CHUNK_SAMPLES + 1:      # build errors: not IDAS's
+                fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps,
+                                                            sol.jit)
         else:
             integ = integrate
-            model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)  # build errors: not IDAS's
+            if len(grid) <= CHUNK_SAMPLES + 1:      # build errors: not IDAS's
+                model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
         # ---- end of the joint-ode branch
         try:
-            res = integ(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
-        except RuntimeError as e:
-            res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+            res = _integrate_watched(integ, model, p, x, grid, sol, f"phase {phase.name}", t_global0 + t_cur, Tseg)
+        except _Stopped as e:
+            res = e.res
+            n = res["x"].shape[0]
+            ch = channels(model, p, grid[:n], res["x"], res["W"])
+            segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": e.reason},
+                                 book.pending_loss))
+            t_stop = t_global0 + t_cur + Tseg * e.s_end
+            raise _PhaseFailure(segs, t_stop, t_stop, e.reason, mode, stopped=e) from None
+        except (RuntimeError, _ChunkFailed) as e:
+            if isinstance(e, _ChunkFailed):
+                res, sa, sb, e = e.res, e.sa, e.sb, e.error
+            else:
+                res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
             n = res["x"].shape[0]
             ch = channels(model, p, grid[:n], res["x"], res["W"])
             segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, book.pending_loss))
             raise _PhaseFailure(segs, t_global0 + t_cur + Tseg * sa, t_global0 + t_cur + Tseg * sb,
                                 _idas_reason(str(e)), mode) from None
         tt = t_cur + Tseg * grid
-        ch = channels(model, p, grid, res["x"], res["W"])
+        try:
+            ch = channels(model, p, grid, res["x"], res["W"])
+        except _Stopped as e:
+            m = len(next(iter(e.ch.values()))) if e.ch else 0
+            if m:
+                segs.append(_Segment(mode, tt[:m], e.ch, res["x"][m - 1], {"error": e.reason}, book.pending_loss))
+            raise _PhaseFailure(segs, t_global0 + tt[max(m - 1, 0)], t_global0 + tt[max(m - 1, 0)], e.reason, mode,
+                                stopped=e) from None
         # ---- look for the first event on the output grid
         k_ev, i_ev = None, None
         if any(tg in phase_modes(phase) for _, tg in model.events):
@@ -624,9 +773,11 @@ def _release_record(phase: Phase, target: str, t_global: float) -> dict:
 
 
 class _PhaseFailure(Exception):
-    def __init__(self, segs, ta, tb, reason, mode, status: Status = Status.SOLVER_FAILURE):
+    def __init__(self, segs, ta, tb, reason, mode, status: Status = Status.SOLVER_FAILURE,
+                 stopped: _Stopped | None = None):
         super().__init__(reason)
         self.segs, self.ta, self.tb, self.reason, self.mode, self.status = segs, ta, tb, reason, mode, status
+        self.stopped = stopped
 
 
 def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
@@ -776,6 +927,10 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[0] if carry.plan_lengths else (b.L[0] + b.L[1] + b.L[2]) * cp),
                    phase.pallet.L_b if phase.pallet.L_b is not None else
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
+        if abs(lengths[0]) < PLAN_LEG_MIN:   # carried from the previous end; a given L_t is checked by Pallet
+            raise InputError(f"phase[{idx}].L_t", f"the leg's plan projection from the previous phase's end is "
+                                                  f"{lengths[0] * 1e3:.3g} mm (|L_t| < {PLAN_LEG_MIN * 1e3:g} mm: "
+                                                  "no plan-view dynamics): give L_t and L_b (m, > 0)")
     note = "plastic map of the velocities onto the new phase's constraints"
     extra = {}
     moving = phase.motion is not None          # a motion law: the pallet is at rest before the start
@@ -800,11 +955,16 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
             _check_initial(phase, idx, x0)
         if phase.contact.model != "none":
             g0 = float(model.mech(x0, p, 0.0)[6])
+            if g0 < 0 and xz:
+                w = phase.pallet.walls
+                raise InputError(f"phase[{idx}].walls",
+                                 f"the sidewalls ({w[0]:g}, {w[1]:g}) m leave the body {-g0 * 1e3:.2f} mm inside one "
+                                 f"at the phase's start (body half-width c = {b.c:g} m); widen the walls or "
+                                 "change initial.phi_deg")
             if g0 < 0:
                 raise InputError(f"phase[{idx}].initial.phi_deg",
-                                 f"the body starts {-g0 * 1e3:.2f} mm inside the "
-                                 f"{'sidewall' if xz else 'shackle surface'}; choose angles with the body clear "
-                                 "of it (gap >= 0)")
+                                 f"the body starts {-g0 * 1e3:.2f} mm inside the shackle surface; choose angles "
+                                 "with the body clear of it (gap >= 0)")
         if not moving:
             return model, mode, x0, theta0, lengths
         note = "the given state with the pallet at rest, then " + note
@@ -971,41 +1131,89 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
 
     Each phase starts from its ``initial`` state, or else from the previous phase's end
     by the mappings of ``_start_state``; ``on_phase_start`` (if given) is called with
-    each phase's ``PhaseStart`` before it is integrated. Raises InputError for
-    inconsistent initial data and SolverError (with ``partial``) when IDAS fails.
+    each phase's ``PhaseStart`` before it is integrated. Raises InputError for inconsistent initial data
+    or a run above its limits (``bxopt.plausibility.check_run_size``, before any
+    integration), SolverError (with ``partial``) when IDAS fails or the run passes
+    ``solver.max_wall_s``, and RunInterrupted (a KeyboardInterrupt, with the partial
+    trajectory marked "incomplete") on Ctrl-C or ``request_stop``. ``progress`` gets one
+    line per phase and, in a long phase, one every PROGRESS_EVERY_S seconds.
     """
+    from .plausibility import check_run_size
+
+    check_run_size(scenario)
+    STOP_REQUESTS.clear()
+    token = _CONTROL.set(_Control(progress, scenario.solver.max_wall_s))
+    acc: dict = {"parts": [], "events": [], "at": (scenario.phases[0].name, 0.0)}
+    try:
+        return _simulate(scenario, progress, acc, on_phase_start)
+    except RunInterrupted:
+        raise
+    except KeyboardInterrupt:       # outside a phase's integration (between phases, progress)
+        partial = concat(acc["parts"], events=acc["events"]) if acc["parts"] else None
+        raise _stopped_error(*acc["at"], "interrupted (Ctrl-C)", True, partial) from None
+    finally:
+        _CONTROL.reset(token)
+
+
+def _stopped_error(phase: str, t: float, reason: str, signal: bool, partial) -> Exception:
+    """RunInterrupted (a signal) or SolverError (a limit), with the partial trajectory
+    marked "incomplete"."""
+    if partial is not None:
+        partial = replace(partial, status=Status.INTERRUPTED, message=f"stopped in phase {phase} at t = {t:.6g} s: "
+                                                                       f"{reason}")
+    if signal:
+        return RunInterrupted(phase, t, reason, partial)
+    return SolverError(phase, t, reason, "raise solver.max_wall_s or run a shorter scenario (the partial "
+                       "trajectory up to the stop is kept)", partial)
+
+
+def _simulate(scenario: Scenario, progress, acc: dict, on_phase_start=None) -> Trajectory:
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
     if scenario.solver.formulation == "compiled":
         _prepare_compiled(scenario)
-    parts: list[Trajectory] = []
-    events: list[dict] = []
+    parts: list[Trajectory] = acc["parts"]       # shared with simulate(): kept on an interrupt
+    events: list[dict] = acc["events"]
     carry = _Carry(slope=scenario.shackle.theta)
     t_start = 0.0
     w_off = np.zeros(2)
     e_off = 0.0
     for idx, phase in enumerate(scenario.phases):
+        acc["at"] = (phase.name, t_start)
         xz = phase.kind == "SF2a"
         T = phase_duration(phase, carry.slope)
         n_ev0 = len(events)
+        ctl = _CONTROL.get()
         try:
-            model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
-        except TransitionError as e:
-            partial = concat(parts, events=events) if parts else None
-            raise SolverError(phase.name, t_start, f"the start map failed: {e}", _SOLVER_HINT, partial) from None
-        if on_phase_start is not None:
-            on_phase_start(PhaseStart(idx, phase, mode, np.array(x0, dtype=float), T, theta0, carry.yaw,
-                                      carry.slope, lengths, t_start))
-        t0 = time.perf_counter()
-        try:
+            if ctl is not None:
+                ctl.check()
+            try:
+                model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
+            except TransitionError as e:
+                partial = concat(parts, events=events) if parts else None
+                raise SolverError(phase.name, t_start, f"the start map failed: {e}", _SOLVER_HINT, partial) from None
+            if on_phase_start is not None:
+                on_phase_start(PhaseStart(idx, phase, mode, np.array(x0, dtype=float), T, theta0, carry.yaw,
+                                          carry.slope, lengths, t_start))
+            t0 = time.perf_counter()
             if phase.motion is not None:
                 segs, mode_end = _run_stages(scenario, phase, theta0, x0, mode, events, t_start, carry.yaw,
                                              carry.slope, lengths)
             else:
                 segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
                                             slope=carry.slope, plan=lengths)
+        except (KeyboardInterrupt, _Stopped) as e:
+            partial = concat(parts, events=events) if parts else None
+            sig = isinstance(e, KeyboardInterrupt) or e.signal
+            raise _stopped_error(phase.name, t_start, "interrupted (Ctrl-C)" if isinstance(e, KeyboardInterrupt)
+                                 else e.reason, sig, partial) from None
         except _PhaseFailure as f:
+            if f.stopped is not None:
+                done = parts + ([_segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason},
+                                                         sdict)] if f.segs else [])
+                partial = concat(done, events=events) if done else None
+                raise _stopped_error(phase.name, f.ta, f.reason, f.stopped.signal, partial) from None
             part = _segments_to_trajectory(
                 f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict, status=f.status,
                 message=(f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
