@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import ModelSpec
-from .errors import TransitionError, compiled_reason
+from .errors import InputError, TransitionError, compiled_reason
 from .transitions import PROJECTION_MAXIT, PROJECTION_TOL
 
 #: Compiler flags (stated, measured in this session): -O1 for both units; -O2 ran the
@@ -46,6 +46,14 @@ _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.p
             "transitions.py", "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c", "csrc/hybrid.c")
 
 _D = _I = _L = ctypes.c_void_p      # arrays are passed as their data addresses
+
+#: The compiled phase loop's fixed buffer sizes (the one source: csrc/hybrid.c is compiled
+#: with them as -D flags): the largest full or reduced state, number of constraints, of a
+#: mode's indicators and of reduced coordinates. ``check_sizes`` turns a model past them
+#: into an InputError instead of an overflow.
+_MAXX, _MAXC, _MAXI, _MAXIDX = 32, 16, 4, 8
+_EVD = 1 + 3 * _MAXX + _MAXC + 4
+_SIZE_FLAGS = (f"-DBX_MAXX={_MAXX}", f"-DBX_MAXC={_MAXC}", f"-DBX_MAXI={_MAXI}", f"-DBX_MAXIDX={_MAXIDX}")
 
 
 class EngineUnavailable(RuntimeError):
@@ -75,7 +83,7 @@ def _source_digest() -> str:
     for n in _SOURCES:
         h.update((here / n).read_bytes())
     h.update(casadi.__version__.encode())
-    h.update(" ".join(HOT_FLAGS + COLD_FLAGS).encode())
+    h.update(" ".join(HOT_FLAGS + COLD_FLAGS + _SIZE_FLAGS).encode())
     return h.hexdigest()
 
 
@@ -271,6 +279,12 @@ class CModel:
         lib.bx_project.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D, _I]
         lib.bx_impact.restype = ctypes.c_int
         lib.bx_impact.argtypes = [_D] * 5
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, CModel) and (self.spec, str(self.path)) == (other.spec, str(other.path))
+
+    def __hash__(self) -> int:
+        return hash((self.spec, str(self.path)))
 
     def __reduce__(self):
         # the library travels with the object: a worker without it (another machine, an
@@ -509,7 +523,7 @@ def util() -> _Util | None:
             return None
         tmp = path.with_suffix(f".{os.getpid()}.tmp.so")
         csrc = Path(__file__).parent / "csrc"
-        r = subprocess.run([cc, *HOT_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"),
+        r = subprocess.run([cc, *HOT_FLAGS, *_SIZE_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"),
                             str(csrc / "hybrid.c"), "-lm"], capture_output=True, text=True)
         if r.returncode != 0:
             return None
@@ -517,9 +531,6 @@ def util() -> _Util | None:
     return _Util(path)
 
 
-#: Sizes fixed in csrc/hybrid.c.
-_MAXX, _MAXC, _MAXI = 32, 16, 4
-_EVD = 1 + 3 * _MAXX + _MAXC + 4
 
 
 class _Mode(ctypes.Structure):
@@ -527,20 +538,29 @@ class _Mode(ctypes.Structure):
                 ("touchdown", ctypes.c_void_p), ("p", ctypes.c_void_p),
                 ("nxr", ctypes.c_int), ("nch", ctypes.c_int), ("nq", ctypes.c_int), ("nc", ctypes.c_int),
                 ("nind", ctypes.c_int), ("nidx", ctypes.c_int), ("i_gap", ctypes.c_int),
-                ("idx", ctypes.c_int * 8), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI)]
+                ("idx", ctypes.c_int * _MAXIDX), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI)]
 
 
 
 
 
-_TABLES: dict = {}
+def check_sizes(models) -> None:
+    """InputError if a mode's sizes exceed the compiled phase loop's buffers (``_MAXX`` ...)."""
+    for cm in models:
+        for what, n, lim in (("full state 2 nq", cm.nx, _MAXX), ("reduced state", cm.nxr, _MAXX),
+                             ("constraints", cm.nc, _MAXC), ("event indicators", cm.nind, _MAXI),
+                             ("reduced coordinates", len(cm.idx), _MAXIDX)):
+            if n > lim:
+                raise InputError("solver.formulation", f"the {cm.spec.plane} {cm.spec.mode} model has {n} {what}, "
+                                                       f"more than the compiled engine's {lim}; use \"dae\"")
 
 
+@lru_cache(maxsize=64)
 def _mode_table(models: tuple) -> ctypes.Array:
-    """The C table of a phase's modes (function addresses, sizes, events), built once."""
-    key = tuple(id(m) for m in models)
-    if key in _TABLES:
-        return _TABLES[key][1]
+    """The C table of a phase's modes (function addresses, sizes, events), built once per
+    tuple of models (keyed by value: spec and library; the cache keeps the models' libraries
+    loaded while their addresses are in use)."""
+    check_sizes(models)
     arr = (_Mode * len(models))()
     names = [m.spec.mode for m in models]
     for md, cm in zip(arr, models):
@@ -553,7 +573,6 @@ def _mode_table(models: tuple) -> ctypes.Array:
         for i, (kind, target) in enumerate(cm.events):
             md.ev_kind[i] = 0 if kind == "touchdown" else 1
             md.ev_target[i] = names.index(target) if target in names else -1
-    _TABLES[key] = (models, arr)             # the models are kept alive with their ids
     return arr
 
 

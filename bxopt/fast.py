@@ -67,8 +67,8 @@ from .dynamics import ModelSpec, build_model, param_names
 from .errors import sundials_reason
 from .lagrange import Sym, in_jit_directory
 from .laws import SHACKLE_LAWS
-from .reduced import _ldl
-from .reduced import _ldl_solve as _ldl_vec
+from .reduced import ldl
+from .reduced import ldl_solve as ldl_vec
 
 __all__ = ["DEFAULT_METHOD", "FALLBACK_METHOD", "METHODS", "JointODE", "build_joint_ode", "integrate",
            "solver_stats", "supports"]
@@ -143,8 +143,8 @@ class JointODE:
 
 def _ldl_solve(A, b):
     """x = A^-1 b for a small symmetric positive definite SX matrix A, by LDL^T."""
-    L, D = _ldl(A)
-    return _ldl_vec(L, D, b)
+    L, D = ldl(A)
+    return ldl_vec(L, D, b)
 
 
 @lru_cache(maxsize=32)

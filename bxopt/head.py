@@ -185,10 +185,10 @@ def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float |
     slope = np.diff(bb) / h
     g0 = bb[0] if gamma0 is None else check_range("gamma0", gamma0)
     v0 = slope[0] if dgamma0 is None else check_range("dgamma0", dgamma0)
-    return _response(h, bb, slope, neck.k / neck.J, neck.b / neck.J, float(g0), float(v0))
+    return response_recurrence(h, bb, slope, neck.k / neck.J, neck.b / neck.J, float(g0), float(v0))
 
 
-def _response(h: np.ndarray, bb: np.ndarray, slope: np.ndarray, kJ: float, bJ: float, g0: float,
+def response_recurrence(h: np.ndarray, bb: np.ndarray, slope: np.ndarray, kJ: float, bJ: float, g0: float,
               v0: float) -> tuple[np.ndarray, np.ndarray]:
     """The exact recurrence of ``head_response`` for validated steps h, samples bb and
     their slopes (no checks: also called by ``bxopt.simulate`` on its own grid)."""

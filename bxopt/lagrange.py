@@ -21,6 +21,8 @@ from functools import lru_cache
 
 import casadi as ca
 
+from .channels import CHANNELS
+
 
 class Sym:
     """Named symbols of the parameter vector p, accessed as attributes."""
@@ -189,8 +191,6 @@ def assemble(spec, tm: Terms) -> Model:
     vals = dict(tm.channels)
     vals["W_diss"], vals["W_in"] = W[0], W[1]
     vals["C_res"], vals["Cd_res"] = ca.norm_inf(tm.C), ca.norm_inf(Cd)
-    from .dynamics import CHANNELS
-
     missing = [n for n in CHANNELS if n not in vals]
     assert not missing, missing
     out = ca.Function("out", [x, z, P.vec, s, W], [ca.vertcat(*[vals[n] for n in CHANNELS])],

@@ -69,7 +69,6 @@ def _perp(a):
 
 def build_plan_model(spec) -> Model:
     """The SF-2a DAE of ``spec.mode`` by AD (see the module docstring)."""
-    from .dynamics import CHANNELS  # noqa: F401  (channel set shared with the XY model)
 
     P = Sym(plan_param_names(spec))
     q = ca.SX.sym("q", NQ)

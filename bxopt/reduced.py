@@ -41,7 +41,7 @@ from .laws import SHACKLE_LAWS
 N_BASE = 5
 
 
-def _ldl(A):
+def ldl(A):
     """LDL^T factors (L unit lower as nested lists, D list) of a small SPD SX matrix."""
     n = A.shape[0]
     L = [[None] * n for _ in range(n)]
@@ -53,7 +53,7 @@ def _ldl(A):
     return L, D
 
 
-def _ldl_solve(L, D, b):
+def ldl_solve(L, D, b):
     n = len(D)
     y = [None] * n
     for i in range(n):
@@ -87,7 +87,8 @@ def _q_of(spec: ModelSpec, P: Sym, phi, s, nq: int):
     t = P.t_off + P.T * s
     q = ca.SX.zeros(nq)
     if spec.plane == "XZ":
-        from .plan import IDX_B1, IDX_B4, IDX_BE, _u
+        from .kinematics import u as _u
+        from .plan import IDX_B1, IDX_B4, IDX_BE
 
         thy = P.theta0 + P.omega * t
         b1, b4 = phi[0], phi[1]
@@ -161,12 +162,12 @@ def build_reduced(spec: ModelSpec) -> Reduced:
     w = ca.vertcat(phidd, lam_c)
     A = ca.jacobian(E, w)
     b = ca.substitute(E, w, ca.SX.zeros(n + k))
-    Lf, Df = _ldl(A[0:n, 0:n])
-    y_b = _ldl_solve(Lf, Df, -b[0:n])
+    Lf, Df = ldl(A[0:n, 0:n])
+    y_b = ldl_solve(Lf, Df, -b[0:n])
     if k:
         B = A[0:n, n:]
         Gr = A[n:, 0:n]
-        Y_B = ca.horzcat(*[_ldl_solve(Lf, Df, B[:, j]) for j in range(k)])
+        Y_B = ca.horzcat(*[ldl_solve(Lf, Df, B[:, j]) for j in range(k)])
         lam_sol = _small_solve(ca.mtimes(Gr, Y_B), b[n:] + ca.mtimes(Gr, y_b))
         phidd_sol = y_b - ca.mtimes(Y_B, lam_sol)
     else:

@@ -888,7 +888,7 @@ def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
     J5 - a u(beta_e) - l u(gamma), at the body centre's height."""
-    from .head import _response
+    from .head import response_recurrence
 
     neck = scenario.head
     n = len(traj.t)
@@ -912,7 +912,7 @@ def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     tk, bk = t[keep], beta[keep]
     h = np.diff(tk)
     slope = np.diff(bk) / h
-    g_u, _ = _response(h, bk, slope, neck.k / neck.J, neck.b / neck.J, float(bk[0]), float(slope[0]))
+    g_u, _ = response_recurrence(h, bk, slope, neck.k / neck.J, neck.b / neck.J, float(bk[0]), float(slope[0]))
     gamma = np.interp(t, tk, g_u)
     # the hip lies along +u(beta) from the centre (J5 = J4 - L_b u(beta_e)), so the front
     # of the body, where the neck sits, is along u(beta + pi), and so is the neck at rest;

@@ -14,7 +14,7 @@ Cases (scenario files in ``studies/scenarios/``):
   time (studies/contact_cases.py analyses these cases in depth).
 
 Convergence (Fig 3-3): the final SF-2a body orientation beta_e(t_max) against the step h of
-the thesis's fixed-step Butcher RK5 (3-21) (``bxopt.reference.rk5_thesis``) applied to the
+the thesis's fixed-step Butcher RK5 (3-21) (``studies.bench.peers.reference.rk5_thesis``) applied to the
 DAE's state-space form x' = [v, qdd(x)], qdd from the exact KKT solve ``model.z_init`` at every
 stage as the thesis solves (3-7), and against IDAS's reltol, each as |relative difference| to
 a tight IDAS reference, with the cost (wall time, right-hand-side evaluations).
@@ -40,8 +40,8 @@ import numpy as np
 
 from bxopt import Scenario, load_scenario
 from bxopt.plotting import plot_centre, plot_snapshots, write_figures
-from bxopt.reference import rk5_thesis
 from bxopt.simulate import integrate
+from studies.bench.peers.reference import rk5_thesis
 
 from .thesis_common import (
     fmt,

@@ -1,5 +1,5 @@
-"""The plain-numpy peer of the hybrid Table 4-2 run (``studies/bench/peer_hybrid.py``)
-against ``bxopt.reference`` and bxopt's CasADi/IDAS model.
+"""The plain-numpy peer of the hybrid Table 4-2 run (``studies/bench/peers/peer_hybrid.py``)
+against ``studies.bench.peers.reference`` and bxopt's CasADi/IDAS model.
 
 What is compared, and the measured agreement (stated next to each tolerance):
 
@@ -24,9 +24,8 @@ import pytest
 
 from bxopt import kinematics as kin
 from bxopt.config import load_scenario
-from bxopt.reference import ReferenceModel, rk5_thesis
 from bxopt.simulate import build_model, impact, model_spec, pack_params, project
-from studies.bench.peer_hybrid import (
+from studies.bench.peers.peer_hybrid import (
     HYBRID_TOML,
     RK5_EVENT_XTOL,
     S_INV,
@@ -41,6 +40,7 @@ from studies.bench.peer_hybrid import (
     run_peer_rk5,
     to_chi,
 )
+from studies.bench.peers.reference import ReferenceModel, rk5_thesis
 
 PHI = list(kin.PHI_IDX)
 
@@ -294,7 +294,7 @@ def rk5(scenario):
 
 
 def test_rk5_step_is_rk5_thesis(scenario):
-    """``rk5_step`` is one step of ``bxopt.reference.rk5_thesis``, bit for bit (a1 given or not)."""
+    """``rk5_step`` is one step of ``studies.bench.peers.reference.rk5_thesis``, bit for bit (a1 given or not)."""
     ph = scenario.phases[0]
     rng = np.random.default_rng(4)
     for t, y in _random_states(ph, rng, 5):

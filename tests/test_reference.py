@@ -1,5 +1,5 @@
 """bxopt's constrained Lagrange DAE (CasADi AD + IDAS) against the independent
-minimal-coordinate Newton-Euler/Kane model in ``bxopt.reference`` (numpy + scipy).
+minimal-coordinate Newton-Euler/Kane model in ``studies.bench.peers.reference`` (numpy + scipy).
 
 Tolerance (stated): bxopt integrates at reltol 1e-8 / abstol 1e-10, the reference at
 rtol 1e-11 / atol 1e-12, so the difference is bxopt's global integration error. It
@@ -22,7 +22,7 @@ import pytest
 from scipy.integrate import cumulative_simpson, solve_ivp
 
 import bxopt
-from bxopt.reference import ReferenceModel, rk5_thesis, solve_scipy
+from studies.bench.peers.reference import ReferenceModel, rk5_thesis, solve_scipy
 
 SCENARIO = Path(__file__).resolve().parents[1] / "studies" / "scenarios" / "f1_table4-2.toml"
 K_TOL = 20.0

@@ -14,9 +14,12 @@
 #include <math.h>
 #include <string.h>
 
-#define BX_MAXX 32          /* largest full state (2 nq) and reduced state */
-#define BX_MAXC 16          /* largest number of constraints */
-#define BX_MAXI 4           /* largest number of indicators of a mode */
+/* Buffer sizes, given by bxopt/engine.py as -D flags (its _MAXX, _MAXC, _MAXI, _MAXIDX: one
+ * source; engine.check_sizes refuses a model past them): the largest full state (2 nq) and
+ * reduced state, number of constraints, of indicators of a mode, of reduced coordinates. */
+#if !defined(BX_MAXX) || !defined(BX_MAXC) || !defined(BX_MAXI) || !defined(BX_MAXIDX)
+#error "compile with -DBX_MAXX= -DBX_MAXC= -DBX_MAXI= -DBX_MAXIDX= (bxopt/engine.py)"
+#endif
 /* per event record: [gap, x_ev (2 nq), x_flat (2 nq), x_after (2 nq), Lam (nc), T-, V-, T+, V+] */
 #define BX_EVD (1 + 3 * BX_MAXX + BX_MAXC + 4)
 
@@ -35,7 +38,7 @@ typedef struct {
     bx_td_fn touchdown;
     const double* p;        /* the mode's parameter vector for the whole phase */
     int nxr, nch, nq, nc, nind, nidx, i_gap;
-    int idx[8];             /* positions of the reduced coordinates in q */
+    int idx[BX_MAXIDX];     /* positions of the reduced coordinates in q */
     int ev_kind[BX_MAXI];   /* 0 touch-down, 1 release */
     int ev_target[BX_MAXI]; /* index of the target mode in the phase's table, -1: not in this phase */
 } bx_mode;

@@ -9,12 +9,12 @@ What is measured, in one process:
 * Cases: "F1 free chain 0.3 s" (Table 4-2's F-1 scenario, duration 0.3 s), "SF2b"
   (the shackle turning at 8.73 rad/s from 30 deg to vertical, from the F-1 start angles),
   and the full Table 4-2 run "F1 -> SF2a -> SF2b with contact" (``hybrid``).
-* Reference of the single-phase cases: the independent numpy model of ``bxopt.reference``
+* Reference of the single-phase cases: the independent numpy model of ``studies.bench.peers.reference``
   integrated by scipy DOP853 at rtol 1e-12, atol 1e-13 on the case's output grid (1 ms).
   bxopt's ``integrate`` at reltol 1e-12 / abstol 1e-14 is run against it and the
   difference printed (both must agree far below the 1e-6 rad target, else a warning).
 * Reference of the hybrid run: bxopt's DAE at reltol 1e-11, cross-checked against the
-  independent numpy peer of ``studies/bench/peer_hybrid.py`` (joint angles, hand-written
+  independent numpy peer of ``studies/bench/peers/peer_hybrid.py`` (joint angles, hand-written
   contact modes, scipy DOP853 at rtol 1e-11; the difference is printed).
 * Error of a run: the largest absolute joint-angle error (phi1..phi4, rad) over the whole
   output trajectory, and the one at the end, against the reference (hybrid: over the
@@ -89,10 +89,10 @@ from bxopt import engine, fast
 from bxopt import kinematics as kin
 from bxopt.batch import run_batch
 from bxopt.params import Phase, Scenario
-from bxopt.reference import ReferenceModel, rk5_thesis, solve_scipy
 from bxopt.simulate import build_model, integrate, model_spec, output_grid, pack_params
+from studies.bench.peers.reference import ReferenceModel, rk5_thesis, solve_scipy
 
-from . import peer_hybrid
+from .peers import peer_hybrid
 
 ROOT = Path(__file__).resolve().parents[2]
 F1_TOML = ROOT / "studies" / "scenarios" / "f1_table4-2.toml"
@@ -241,7 +241,7 @@ HYBRID_METHODS = [
 def hybrid(rounds: int, quick: bool) -> dict:
     """The three-function run of Table 4-2 with contact events: bxopt's compiled engine and
     DAE (the whole ``simulate``) against scipy's ``solve_ivp`` on the numpy peer of
-    ``studies/bench/peer_hybrid.py`` (terminal events, the same transitions) and the
+    ``studies/bench/peers/peer_hybrid.py`` (terminal events, the same transitions) and the
     thesis's RK5 at 0.4 ms on it. Reference: bxopt DAE at reltol 1e-11, cross-checked
     against the peer at rtol 1e-11 (independent formulation). Error: max |phi_i -
     phi_i,ref| (i = 1..4) over the regular output samples (event samples sit at slightly
@@ -1089,7 +1089,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
           f"Machine: {platform.machine()}, {n_cores()} cores, Python {platform.python_version()}, "
           f"casadi {casadi.__version__}, numpy {np.__version__}, scipy {scipy.__version__}.", "",
           f"Error = max |phi_i - phi_i,ref| (i = 1..4, rad) over the whole trajectory (1 ms output grid; "
-          f"RK5 at its own steps) and at the end. Reference: the numpy model of bxopt/reference.py with "
+          f"RK5 at its own steps) and at the end. Reference: the numpy model of studies/bench/peers/reference.py with "
           f"scipy DOP853 at rtol {REF_RTOL:g}, atol {REF_ATOL:g}. Target of the scans: <= {TARGET:g} rad, "
           f"atol = rtol x {ATOL_FACTOR:g}; the pick is the loosest value meeting it whose next tighter value "
           f"meets it too. Time: median of {rounds} interleaved round(s), ms per run "

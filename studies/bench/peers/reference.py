@@ -30,7 +30,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .params import Phase, Scenario
+from bxopt.params import Phase, Scenario
 
 #: psi = theta + S @ phi (absolute link angles from the joint angles).
 S = np.array([[1.0, 0.0, 0.0, 0.0],

@@ -2,7 +2,7 @@
 
 Command (from the repository root)::
 
-    python -m studies.bench.peer_hybrid [--scenario TOML] [--rounds 3]
+    python -m studies.bench.peers.peer_hybrid [--scenario TOML] [--rounds 3]
 
 It checks the peer against ``bxopt.simulate`` at tight tolerances and times one peer run
 per scipy method (LSODA, DOP853, Radau) at rtol 1e-8, and the thesis's fixed-step RK5 on the
@@ -16,7 +16,7 @@ constraints left. The right-hand sides use small numpy arrays and solve their 4 
 ``scipy.linalg.lapack`` (under 1 us a call here, against 4-5 us for ``np.linalg.solve``,
 whose checks and wrapping dominate at this size).
 
-Side plane (F1, SF2b): ``SidePlane`` (extends ``bxopt.reference.ReferenceModel``, whose
+Side plane (F1, SF2b): ``SidePlane`` (extends ``studies.bench.peers.reference.ReferenceModel``, whose
 parameters, finger load and free-chain model it reuses). State y = [phi1..4, dphi1..4],
 phase-local time t, theta(t) = theta0 + omega t. With chi = S phi (link angles relative
 to the shackle), psi = theta + chi, link vectors e_j = s_j L_j u(psi_j) and their
@@ -76,7 +76,7 @@ u(theta_y)), ms1 = sum_i m_i s_i:
   - k1 (b1 - r1) - c1 b1', f2 = -m4 L_b (kappa sin(b1 - b4) + L_t w1^2 sin b4) - k4 (b4 - r4) - c4 b4'.
 
 Fixed-step RK5 (``run_peer_rk5``): the same phases, transitions and event rules with
-``bxopt.reference.rk5_thesis``'s stage formula (``rk5_step``). Each output interval is cut into
+``studies.bench.peers.reference.rk5_thesis``'s stage formula (``rk5_step``). Each output interval is cut into
 ceil(dt / h) equal steps (h' = 1/3 ms for h = 0.4 ms on the 1 ms grid; no interpolation), the
 load's kinks and dwell ends are step ends; the indicators are checked at each step end and a
 sign change is located by bisection with RK5 steps from the step's start, to 1e-10 s.
@@ -101,10 +101,10 @@ from scipy.integrate import solve_ivp
 from scipy.linalg.lapack import dgesv, dposv
 
 from bxopt.params import Phase, Scenario
-from bxopt.reference import C5, SIGN, ReferenceModel, W
-from bxopt.reference import rk5_step as _ref_rk5_step
+from studies.bench.peers.reference import C5, SIGN, ReferenceModel, W
+from studies.bench.peers.reference import rk5_step as _ref_rk5_step
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 HYBRID_TOML = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
 
 #: chi = S phi is inverted by phi = S_INV chi (phi1 = chi1, phi2 = chi1 - chi2, ...).
@@ -602,8 +602,8 @@ RK5_TIME_TOL = 1e-12
 
 
 def rk5_step(f, t: float, y: np.ndarray, hh: float, a1: np.ndarray | None = None) -> np.ndarray:
-    """One step of length hh of ``bxopt.reference.rk5_thesis`` (Butcher's fifth-order
-    Runge-Kutta, thesis eq 3-21): ``bxopt.reference.rk5_step``, the step rk5_thesis takes
+    """One step of length hh of ``studies.bench.peers.reference.rk5_thesis`` (Butcher's fifth-order
+    Runge-Kutta, thesis eq 3-21): ``studies.bench.peers.reference.rk5_step``, the step rk5_thesis takes
     (``test_rk5_step_is_rk5_thesis``). ``a1`` = f(t, y) when already known."""
     return _ref_rk5_step(f, t, y, hh, a1)
 
