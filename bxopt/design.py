@@ -121,8 +121,12 @@ class PhaseSetup:
         """The entries of p in order, with units, sources and values."""
         m = self.model(mode)
         decl = declared(m.spec)
-        return [ParamInfo(n, decl[n].unit, decl[n].source, float(v), decl[n].doc)
-                for n, v in zip(m.names, self.p(mode))]
+        out = []
+        for n, v in zip(m.names, self.p(mode)):
+            e = decl.get(n)
+            out.append(ParamInfo(n, e.unit, e.source, float(v), e.doc) if e is not None else
+                       ParamInfo(n, "", "undeclared", float(v), "not declared in bxopt.param_vector.PARAMS"))
+        return out
 
     def _mode(self, mode: str | None) -> str:
         mode = self.mode if mode is None else mode

@@ -43,7 +43,8 @@ HOT_FLAGS = ("-O1", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
-            "transitions.py", "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c", "csrc/hybrid.c")
+            "transitions.py", "channels.py", "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c",
+            "csrc/hybrid.c")
 
 _D = _I = _L = ctypes.c_void_p      # arrays are passed as their data addresses
 

@@ -88,6 +88,8 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
     during an XY phase (after an SF-2a), rad. The entries and their values are declared
     once in ``bxopt.design.PARAMS``."""
     vals = param_values(model.spec, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
+    # other modules' entry families join here, one call each (e.g. the motion laws':
+    # vals.update(motion_params(phase, theta0))); declare them with param_vector.register
     return np.array([vals[n] for n in model.names], dtype=float)
 
 
