@@ -191,3 +191,22 @@ def test_phase_api_compiled_formulation_gives_the_same_starts():
         assert np.max(np.abs(x.p() - y.p())) < 1e-5         # the carried start values
         # two integrators' end states (reltol 1e-8, global error up to ~100 x reltol)
         assert np.all(np.abs(x.x0 - y.x0) <= 1e-6 * np.maximum(1.0, np.abs(x.x0)))
+
+
+def test_register_adds_an_entry_family_once():
+    """Another module declares its p entries with register (a toy family here): they are
+    declared for their plane, and a second declaration of a name is refused."""
+    from bxopt import param_vector as pv
+
+    toy = pv.Entry("toy{n}", "1", "phase", ("XY",), lambda sc, ph, st, n: float(n), "a toy family",
+                   count=lambda spec: 2)
+    pv.register(toy)
+    try:
+        assert {"toy0", "toy1"} <= set(pv.declared(ModelSpec())) and "toy0" not in pv.declared(ModelSpec(plane="XZ"))
+        sc = bxopt.load_scenario(THREE)
+        vals = pv.param_values(ModelSpec(), sc, sc.phases[0], 0.5, 0.1)
+        assert vals["toy1"] == 1.0
+        with pytest.raises(ValueError):
+            pv.register(toy)
+    finally:
+        pv.PARAMS.remove(toy)
