@@ -123,6 +123,8 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
     during an XY phase (after an SF-2a), rad. The entries and their values are declared
     once in ``bxopt.param_vector.PARAMS`` (the motion laws' by ``bxopt.cycle``)."""
     vals = param_values(model.spec, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
+    # other modules' entry families join here, one call each (e.g. the motion laws':
+    # vals.update(motion_params(phase, theta0))); declare them with param_vector.register
     return np.array([vals[n] for n in model.names], dtype=float)
 
 
@@ -1261,7 +1263,7 @@ def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
     J5 - a u(beta_e) - l u(gamma), at the body centre's height."""
-    from .head import _response
+    from .head import response_recurrence
 
     neck = scenario.head
     n = len(traj.t)
@@ -1285,7 +1287,7 @@ def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     tk, bk = t[keep], beta[keep]
     h = np.diff(tk)
     slope = np.diff(bk) / h
-    g_u, _ = _response(h, bk, slope, neck.k / neck.J, neck.b / neck.J, float(bk[0]), float(slope[0]))
+    g_u, _ = response_recurrence(h, bk, slope, neck.k / neck.J, neck.b / neck.J, float(bk[0]), float(slope[0]))
     gamma = np.interp(t, tk, g_u)
     # the hip lies along +u(beta) from the centre (J5 = J4 - L_b u(beta_e)), so the front
     # of the body, where the neck sits, is along u(beta + pi), and so is the neck at rest;
