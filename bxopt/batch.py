@@ -1,24 +1,66 @@
-"""Many runs of one kind: a map of ``simulate`` over scenarios on a local pool.
+"""Many runs of one kind: a map of one pure function over tasks, on a pool, nothing lost.
 
-Each worker process builds each model once (the build cache is per process) and then
-only packs parameters and calls the same integrators. Results are reduced to a small
-record per run (status, peaks, residuals, events) and streamed to a JSON-lines file, so
-memory stays flat in the number of runs; a failing run is recorded and the batch goes on.
-The executor is injected: ``workers=1`` runs in this process, ``workers>1`` uses a
-``multiprocessing`` pool, and any ``concurrent.futures.Executor`` (for example a Dask
-``Client``'s ``get_executor()``) can be passed as ``executor``.
+``map_tasks(fn, tasks)`` is the one engine behind ``run_batch`` (scenarios -> records,
+JSON lines) and ``bxopt.sweep`` (design values -> rows). ``fn`` turns one task into one
+record and never raises (``guarded`` wraps a function so that any exception becomes a
+record with its type and message). Tasks travel in chunks; records come back per chunk
+in completion order. Where they run:
+
+* ``workers <= 1`` and no executor: in this process.
+* ``workers > 1``: a local ``ProcessPoolExecutor`` on a *fork* context (POSIX), so it
+  works from a script without an ``if __name__ == "__main__":`` guard (spawn would re-run
+  the script in every worker). Where fork is missing, spawn is used and a worker that is
+  started by an unguarded script fails at once with :data:`GUARD_MESSAGE`.
+* ``executor``: any ``concurrent.futures``-like executor with ``submit`` (for example a
+  Dask ``Client.get_executor()``, see ``bxopt.sweep.dask_executor``).
+
+Each worker process keeps simulate's per-process caches (built models, loaded compiled
+engines), so a model is built once per worker and reused for every task it gets.
+
+A chunk whose future fails (a worker died: ``BrokenProcessPool``, Dask's ``KilledWorker``)
+does not lose its tasks: once the chunks in flight have drained, each of its tasks is
+retried once, alone (so a task that kills its worker is known); a task whose retry fails
+too becomes the record ``died(task, message)``.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import multiprocessing as mp
+import sys
+import threading
 import time
+import traceback
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import InputError, SolverError
 from .params import Scenario
+
+GUARD_MESSAGE = ("bxopt.batch: this platform has no fork start method, and the pool's spawn workers re-run the "
+                 "calling script: put the call under `if __name__ == \"__main__\":` or use workers=1")
+
+
+def one_line(msg: str, limit: int = 500) -> str:
+    """A message as one line (rows and records stay one line each), at most ``limit`` chars."""
+    s = " | ".join(x.strip() for x in str(msg).splitlines() if x.strip())
+    return s if len(s) <= limit else s[:limit - 3] + "..."
+
+
+def error_record(e: BaseException) -> dict:
+    """Status and message of an exception raised by a task: ``failed`` (SolverError),
+    ``invalid`` (InputError) or ``error`` (anything else, with its type and place)."""
+    if isinstance(e, SolverError):
+        return {"status": "failed", "message": one_line(str(e))}
+    if isinstance(e, InputError):
+        return {"status": "invalid", "message": one_line(str(e))}
+    tb = traceback.extract_tb(e.__traceback__)
+    where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+    return {"status": "error", "message": one_line(f"{type(e).__name__}: {e}{where}")}
 
 
 def summarize(tr) -> dict:
@@ -28,23 +70,237 @@ def summarize(tr) -> dict:
             "nsteps": sum(int(p.stats.get("nsteps", 0)) for p in tr.phases)}
 
 
+#: ``simulate`` is not thread-safe: threads of one process gave wrong results (the
+#: per-process caches of built models and compiled set-ups are shared), so runs in threads
+#: of one process (a Dask worker with several threads) take turns. Run Dask workers as
+#: processes with one thread each (``dask worker --nworkers N --nthreads 1``).
+SIMULATE_LOCK = threading.Lock()
+
+
 def run_one(job: tuple[int, Scenario], reduce: Callable = summarize) -> dict:
-    """Simulate one scenario; never raises: failures become records."""
-    from .simulate import simulate
+    """Simulate one scenario; never raises: any exception becomes the record's status and
+    message. SUNDIALS's own lines are kept off stderr."""
+    from .simulate import quiet_stderr, simulate
 
     i, sc = job
     t0 = time.perf_counter()
     try:
-        rec = reduce(simulate(sc))
-    except SolverError as e:
-        rec = {"status": "failed", "message": str(e)}
-    except InputError as e:
-        rec = {"status": "invalid", "message": str(e)}
+        with SIMULATE_LOCK, quiet_stderr():
+            rec = reduce(simulate(sc))
+    except Exception as e:  # noqa: BLE001 - a batch records every failure and goes on
+        rec = error_record(e)
     rec["index"] = i
     rec["wall_s"] = time.perf_counter() - t0
     return rec
 
 
+def run_chunk(fn: Callable, chunk: list) -> list:
+    """``fn`` over a chunk of tasks (the unit sent to a worker)."""
+    return [fn(t) for t in chunk]
+
+
+# ---------------------------------------------------------------------------- pools
+def start_method() -> str:
+    """The start method of the local pool: fork where the platform has it, else spawn."""
+    return "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+
+
+class LocalPool:
+    """A ``ProcessPoolExecutor`` on the fork context (see the module docstring) that can be
+    restarted after a worker died."""
+
+    def __init__(self, workers: int, initializer: Callable | None = None, initargs: tuple = ()) -> None:
+        if mp.parent_process() is not None and start_method() == "spawn":
+            raise RuntimeError(GUARD_MESSAGE)      # we are a spawn worker re-running an unguarded script
+        self.workers, self.initializer, self.initargs = workers, initializer, initargs
+        self.ex = self._new()
+
+    def _new(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(self.workers, mp_context=mp.get_context(start_method()),
+                                   initializer=self.initializer, initargs=self.initargs)
+
+    def submit(self, fn, *args):
+        return self.ex.submit(fn, *args)
+
+    def restart(self) -> None:
+        self.ex.shutdown(wait=False, cancel_futures=True)
+        self.ex = self._new()
+
+    def shutdown(self) -> None:
+        self.ex.shutdown(wait=True, cancel_futures=True)
+
+
+class _Inline:
+    """Runs a chunk when its result is asked for (workers = 1: this process)."""
+
+    class _Done:
+        def __init__(self, fn, args):
+            self.fn, self.args = fn, args
+
+        def result(self):
+            return self.fn(*self.args)
+
+    def submit(self, fn, *args):
+        return self._Done(fn, args)
+
+
+def default_workers() -> int:
+    """All cores of this machine (the CPUs this process may run on)."""
+    try:
+        import os
+
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        import os
+
+        return max(1, os.cpu_count() or 1)
+
+
+def map_tasks(fn: Callable, tasks: Iterable, *, workers: int = 1, executor=None, chunksize: int = 8,
+              died: Callable[[object, str], dict] | None = None, initializer: Callable | None = None,
+              initargs: tuple = ()) -> Iterator[list]:
+    """Yield the records of ``fn`` over ``tasks``, one list per finished chunk, in
+    completion order. ``fn`` must not raise (see ``guarded``); a chunk lost with its
+    worker is retried task by task once, then each lost task gives ``died(task, msg)``."""
+    chunksize = max(1, int(chunksize))
+    it = iter(tasks)
+    if executor is None and workers <= 1:
+        while chunk := _take(it, chunksize):
+            yield run_chunk(fn, chunk)
+        return
+    own = executor is None
+    pool = LocalPool(workers, initializer, initargs) if own else executor
+    inflight = 2 * (workers if own else max(1, _n_workers(executor)))
+    pending: dict = {}
+    suspects: deque = deque()
+    exhausted = False
+    try:
+        while True:
+            while not suspects and not exhausted and len(pending) < inflight:
+                chunk = _take(it, chunksize)
+                if not chunk:
+                    exhausted = True
+                    break
+                pending[pool.submit(run_chunk, fn, chunk)] = chunk
+            if not pending:
+                if not suspects:
+                    return
+                task = suspects.popleft()        # alone, so a task that kills its worker is known
+                try:
+                    yield pool.submit(run_chunk, fn, [task]).result()
+                except Exception as e:  # noqa: BLE001 - the worker died again
+                    if own:
+                        pool.restart()
+                    yield [_died(died, task, e)]
+                continue
+            done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+            broken = False
+            for f in done:
+                chunk = pending.pop(f)
+                try:
+                    recs = f.result()
+                except Exception:  # noqa: BLE001 - a lost worker: retry its tasks once, alone
+                    suspects.extend(chunk)
+                    broken = True
+                    continue
+                yield recs
+            if broken and own:
+                for f in list(pending):          # the whole local pool is broken: all in flight are suspects
+                    try:
+                        recs = f.result()
+                    except Exception:  # noqa: BLE001
+                        suspects.extend(pending.pop(f))
+                        continue
+                    pending.pop(f)
+                    yield recs
+                pool.restart()
+    finally:
+        if own:
+            pool.shutdown()
+
+
+def _died(died, task, e: BaseException) -> dict:
+    msg = one_line(f"worker died twice running this task ({type(e).__name__}: {e})")
+    if died is None:
+        return {"status": "died", "message": msg}
+    return died(task, msg)
+
+
+def _n_workers(executor) -> int:
+    for attr in ("_max_workers", "workers"):
+        n = getattr(executor, attr, None)
+        if isinstance(n, int):
+            return n
+    client = getattr(executor, "_client", None)
+    if client is not None:
+        try:
+            return max(1, sum(client.nthreads().values()))
+        except Exception:  # noqa: BLE001 - a guess only sets how many chunks are in flight
+            return 4
+    return 4
+
+
+def _take(it, n: int) -> list:
+    out = []
+    for x in it:
+        out.append(x)
+        if len(out) >= n:
+            break
+    return out
+
+
+# ---------------------------------------------------------------------------- progress
+class Progress:
+    """Progress of ``n`` tasks on stderr: a tqdm bar (rate, time left) on a terminal, else
+    one plain line every ``every`` seconds and one at the end."""
+
+    def __init__(self, n: int, label: str = "cases", every: float = 10.0, stream=None, enabled: bool = True) -> None:
+        self.n, self.label, self.every = n, label, every
+        self.stream = stream if stream is not None else sys.stderr
+        self.done = self.bad = 0
+        self.t0 = self.t_last = time.perf_counter()
+        self.bar = None
+        self.enabled = enabled and n > 0
+        if self.enabled and getattr(self.stream, "isatty", lambda: False)():
+            try:
+                import tqdm
+
+                tqdm.tqdm.monitor_interval = 0       # no monitor thread (the local pool forks)
+                self.bar = tqdm.tqdm(total=n, unit=label.rstrip("s") or "it", file=self.stream, dynamic_ncols=True)
+            except ImportError:
+                self.bar = None
+
+    def update(self, k: int, bad: int = 0) -> None:
+        self.done += k
+        self.bad += bad
+        if not self.enabled:
+            return
+        if self.bar is not None:
+            self.bar.update(k)
+            if bad:
+                self.bar.set_postfix(not_ok=self.bad)
+            return
+        t = time.perf_counter()
+        if t - self.t_last >= self.every:
+            self.t_last = t
+            print(self.line(), file=self.stream, flush=True)
+
+    def line(self) -> str:
+        el = time.perf_counter() - self.t0
+        rate = self.done / el if el > 0 else float("nan")
+        left = (self.n - self.done) / rate if rate and rate == rate and rate > 0 else float("nan")
+        pct = 100.0 * self.done / self.n if self.n else 100.0
+        return (f"bxopt: {self.done}/{self.n} {self.label} ({pct:.0f} %), {rate:.1f} {self.label}/s, "
+                f"{'?' if math.isnan(left) else f'{left:.0f}'} s left, {self.bad} not ok")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        elif self.enabled:
+            print(self.line(), file=self.stream, flush=True)
+
+
+# ---------------------------------------------------------------------------- run_batch
 @dataclass
 class BatchResult:
     """Records of a batch (or only counts, when streamed to ``path``), with timings."""
@@ -60,47 +316,39 @@ class BatchResult:
         return self.n / self.wall_s if self.wall_s > 0 else float("inf")
 
 
+def _died_record(job, msg: str) -> dict:
+    return {"status": "died", "message": msg, "index": job[0], "wall_s": float("nan")}
+
+
 def run_batch(scenarios: Iterable[Scenario], *, workers: int = 1, executor=None, out: str | Path | None = None,
-              reduce: Callable = summarize, chunksize: int = 8,
+              reduce: Callable = summarize, chunksize: int = 8, force: bool = False,
               progress: Callable[[int], None] | None = None) -> BatchResult:
-    """Simulate every scenario; keep records in memory or stream them to ``out`` (JSONL)."""
-    jobs = enumerate(scenarios)
+    """Simulate every scenario; keep records in memory or stream them to ``out`` (JSON
+    lines, one record per finished run, flushed before it is reported, in completion
+    order: sort by ``index``). An existing ``out`` is refused unless ``force``."""
+    from functools import partial
+
     t0 = time.perf_counter()
     path = Path(out) if out is not None else None
+    if path is not None and path.exists() and not force:
+        raise InputError(str(path), "exists; remove it or pass force=True to overwrite")
     fh = path.open("w") if path is not None else None
     records: list[dict] = []
     n = n_ok = 0
     try:
-        for rec in _map(jobs, workers, executor, reduce, chunksize):
-            n += 1
-            n_ok += rec["status"] == "ok"
+        for recs in map_tasks(partial(run_one, reduce=reduce), enumerate(scenarios), workers=workers,
+                              executor=executor, chunksize=chunksize, died=_died_record):
             if fh is not None:
-                fh.write(json.dumps(rec, default=float) + "\n")
+                fh.write("".join(json.dumps(r, default=float) + "\n" for r in recs))
+                fh.flush()
             else:
-                records.append(rec)
-            if progress is not None:
-                progress(n)
+                records.extend(recs)
+            for r in recs:
+                n += 1
+                n_ok += r["status"] == "ok"
+                if progress is not None:
+                    progress(n)
     finally:
         if fh is not None:
             fh.close()
     return BatchResult(n=n, n_ok=n_ok, wall_s=time.perf_counter() - t0, records=records, path=path)
-
-
-def _map(jobs, workers, executor, reduce, chunksize) -> Iterator[dict]:
-    from functools import partial
-
-    fn = partial(run_one, reduce=reduce)
-    if executor is not None:
-        try:
-            it = executor.map(fn, jobs, chunksize=chunksize)
-        except TypeError:                   # an executor whose map takes no chunksize
-            it = executor.map(fn, jobs)
-        yield from it
-    elif workers <= 1:
-        for job in jobs:
-            yield fn(job)
-    else:
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(workers) as pool:
-            yield from pool.imap(fn, jobs, chunksize=chunksize)

@@ -82,6 +82,17 @@ def cmd_damping(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import sweep
+
+    r = sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+              force=args.force, progress=not args.quiet)
+    counts = ", ".join(f"{v} {k}" for k, v in sorted(r.counts.items()))
+    print(f"{r.ran} of {r.n} cases run in {r.wall_s:.2f} s ({r.cases_per_s:.1f} cases/s); rows: {counts}")
+    print(f"wrote {r.path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bxopt", description="Shackle-force simulation of live-broiler transfer.")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -100,6 +111,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("xn", type=float, help="n-th peak amplitude (0 < xn < x1)")
     d.add_argument("--n", type=int, default=2, help="peak index of xn, x1 being 1 (integer >= 2; default 2)")
     d.set_defaults(func=cmd_damping)
+    w = sub.add_parser("sweep", help="run a parameter sweep file: one row per case in DIR/rows.csv")
+    w.add_argument("sweep", help="sweep TOML file (base scenario, parameters, method, outputs)")
+    w.add_argument("--out", required=True, help="output directory (rows.csv, sweep.json)")
+    w.add_argument("--workers", type=int, default=None, help="local processes (default: the file's, else all cores)")
+    w.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler (tcp://host:port)")
+    w.add_argument("--resume", action="store_true", help="run only the cases missing from DIR/rows.csv")
+    w.add_argument("--force", action="store_true", help="overwrite an existing DIR/rows.csv")
+    w.add_argument("--quiet", action="store_true", help="no progress")
+    w.set_defaults(func=cmd_sweep)
     return ap
 
 

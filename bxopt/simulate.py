@@ -200,6 +200,10 @@ def _quiet_stderr():
         os.close(null)
 
 
+#: Public name of the stderr silencer (batch and sweep workers keep SUNDIALS's lines off stderr).
+quiet_stderr = _quiet_stderr
+
+
 def _integrate_partial(integ, model, p, x0, grid, reltol, abstol, max_steps, n_seg=16):
     """After a failure: integrate segment by segment with ``integ`` (``integrate`` or
     ``fast.integrate``) to keep what succeeds. Returns (the result up to the last good

@@ -22,7 +22,8 @@ def test_batch_in_process_and_pool_agree(tmp_path):
     a = run_batch(_birds(6))
     b = run_batch(_birds(6), workers=2, out=tmp_path / "runs.jsonl", chunksize=2)
     assert a.n == b.n == 6 and a.n_ok == 6
-    recs = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    recs = sorted((json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()),
+                  key=lambda r: r["index"])           # written in completion order
     assert [r["index"] for r in recs] == list(range(6))
     for ra, rb in zip(a.records, recs):
         assert ra["peaks"]["F_toe"]["value"] == rb["peaks"]["F_toe"]["value"]
@@ -35,3 +36,18 @@ def test_batch_records_failures_and_goes_on():
     r = run_batch([s, bad, s])
     assert [x["status"] for x in r.records] == ["ok", "failed", "ok"]
     assert "phase F1 failed" in r.records[1]["message"]
+
+
+def test_batch_records_any_exception_and_refuses_to_overwrite(tmp_path):
+    import pytest
+
+    from bxopt.errors import InputError
+
+    s = f1(output_dt=0.01)
+    r = run_batch([s, "not a scenario", s], out=tmp_path / "r.jsonl")
+    recs = [json.loads(x) for x in (tmp_path / "r.jsonl").read_text().splitlines()]
+    assert [x["status"] for x in recs] == ["ok", "error", "ok"] and r.n == 3
+    assert recs[1]["message"].startswith("TypeError")
+    with pytest.raises(InputError, match="force"):
+        run_batch([s], out=tmp_path / "r.jsonl")
+    assert run_batch([s], out=tmp_path / "r.jsonl", force=True).n_ok == 1

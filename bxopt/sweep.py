@@ -1,0 +1,855 @@
+"""Parameter sweeps: a base scenario, design values by name, one row per case on disk.
+
+A sweep file (TOML)::
+
+    base = "three_functions_table4-2.toml"   # a scenario file (relative to this file), or a [base] table
+    method = "lhs"                           # grid | lhs | mc | population
+    n = 64                                   # cases (lhs, mc, population)
+    seed = 1
+    outputs = ["peak.F_toe", "touchdown[0].t", "touchdown.count", "summary.residuals.C_max_m"]
+    format = "csv"                           # or "parquet" (pyarrow; the CSV is kept too)
+    # workers = 2, scheduler = "tcp://host:8786", chunksize = 16   (optional)
+
+    [fixed]                                  # set on the base for every case (any value)
+    "solver.formulation" = "compiled"
+
+    [parameters]                             # design names (docs: /NAMES): values, or a range
+    "shackle.D" = { low = 0.16, high = 0.20 }            # lhs/mc/population: uniform (scale = "log")
+    "phase[2].omega" = { values = [6.0, 8.73, 10.0] }    # grid: values, or low/high/num
+
+    [population]                             # method = "population": birds between Table 4-1's small and large
+    size = { dist = "uniform", low = 0.0, high = 1.0 }   # or { dist = "normal", mean = 0.5, sd = 0.15 }
+    posture_phase = 0                        # the phase whose start posture follows the bird
+    phi_deg_small = [...]                    # explicit start angles of the small (s = 0) and large (s = 1)
+    phi_deg_large = [...]                    # birds, interpolated in s (see BIRD_SIZE)
+
+Design names are the scenario file's own keys as paths (``shackle.D``, ``phase[0].omega``,
+``bird.L[2]``, ``joints.k[1]``, ``phase[0].finger.peak``; coordination note NAMES.md): a value
+is applied by setting that key in the scenario's dict form and re-validating it with
+``bxopt.config.scenario_from_dict``, so every check of a scenario file applies to a case.
+A list entry the file leaves to a preset (``bird.L[2]`` under ``preset = "medium"``) starts
+from the resolved value. Two derived names: ``bird.m`` (a number) is the total mass, the
+four segment masses scaled in proportion; ``bird.size`` is the population's size (below).
+
+Outputs: ``peak.<channel>`` (max |channel| over the run, with ``.t`` and ``.phase``
+columns; ``peak.F_toe`` is the toe force magnitude), ``end.<channel>`` (value at the end),
+``<event>.count`` and ``<event>[k].<field>`` for event kinds touchdown, release,
+phase_start, zeno_guard (``touchdown[0].avg_force_toe_N``, ``touchdown[0].t``), and
+``summary.<path>``: any scalar of ``summary.json`` by its key path
+(``summary.residuals.C_max_m``, ``summary.phases[0].stats.nsteps``).
+
+Files in the output directory: ``rows.csv`` (one row per case: ``case``, the inputs, the
+outputs, ``status`` and ``error``), ``sweep.json`` (the sweep echoed, columns, counts) and
+``rows.parquet`` with ``format = "parquet"``. While running, rows.csv is a journal: each
+finished case is appended as a whole line and flushed before it is reported; at the end it
+is rewritten sorted by case (atomically). ``resume`` runs only the cases missing from it.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import re
+import time
+import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import partial
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+METHODS = ("grid", "lhs", "mc", "population")
+FORMATS = ("csv", "parquet")
+EVENT_KINDS = ("touchdown", "release", "phase_start", "zeno_guard")
+DEFAULT_OUTPUTS = ("peak.F_toe", "peak.F_toe_n", "touchdown.count", "touchdown[0].t",
+                   "touchdown[0].avg_force_toe_N", "summary.residuals.C_max_m")
+_TOP_KEYS = {"title", "base", "method", "n", "seed", "outputs", "format", "workers", "scheduler", "chunksize",
+             "fixed", "parameters", "population", "sensitivity"}
+_PARAM_KEYS = {"values", "low", "high", "num", "scale"}
+_POP_KEYS = {"size", "posture_phase", "phi_deg_small", "phi_deg_large", "rest_follows"}
+
+#: The population's size parameter s: every mass, length and semi-axis of the bird is
+#: interpolated piecewise-linearly between Table 4-1's three birds, s = 0 small,
+#: s = 0.5 medium, s = 1 large (the thesis's own three sizes lie on the path; phi5 is
+#: 37 deg for all of them; rod and body inertias follow from m, L, a, b by the defaults
+#: of ``bxopt.params.default_inertia``).
+BIRD_SIZE = {"knots": (0.0, 0.5, 1.0), "presets": ("small", "medium", "large")}
+
+
+# ---------------------------------------------------------------------------- names
+_TOKEN = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
+
+
+def parse_name(name: str, where: str = "parameters") -> list[tuple[str, int | None]]:
+    """``"phase[0].finger.peak"`` -> [("phase", 0), ("finger", None), ("peak", None)]."""
+    if not isinstance(name, str) or not name:
+        raise InputError(where, f"a design name must be a non-empty string, got {name!r}")
+    out = []
+    for part in name.split("."):
+        m = _TOKEN.match(part)
+        if not m:
+            raise InputError(f"{where}.{name}", "not a design name: keys separated by '.', list entries as "
+                                                "key[i] (e.g. phase[0].omega, bird.L[2])")
+        out.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
+    return out
+
+
+def _resolved_list(base, path: list[tuple[str, int | None]]) -> list | None:
+    """The value a scenario file left out (a preset's list, a default) from the validated
+    base scenario, in the file's units (degrees for ``_deg`` keys)."""
+    keys = [k for k, _ in path]
+    deg = [math.degrees(x) for x in (base.joints.rest or ())]
+    top = {("bird", "m"): base.bird.m, ("bird", "L"): base.bird.L, ("bird", "I"): base.bird.I,
+           ("joints", "k"): base.joints.k, ("joints", "damping"): base.joints.damping,
+           ("joints", "rest_deg"): deg}
+    if tuple(keys) in top:
+        return list(top[tuple(keys)])
+    if keys[0] == "phase" and path[0][1] is not None and path[0][1] < len(base.phases):
+        ph = base.phases[path[0][1]]
+        rest = tuple(keys[1:])
+        if rest == ("initial", "phi_deg") and ph.initial is not None:
+            return [math.degrees(x) for x in ph.initial.phi]
+        if rest == ("initial", "dphi") and ph.initial is not None:
+            return list(ph.initial.dphi)
+        if rest == ("finger", "lever"):
+            return list(ph.finger.lever)
+        if rest == ("rest_deg",):
+            return [math.degrees(x) for x in ph.pallet.rest]
+        if rest == ("walls",) and ph.pallet.walls is not None:
+            return list(ph.pallet.walls)
+    return None
+
+
+def set_value(d: dict, name: str, value: Any, base=None) -> dict:
+    """A copy of the scenario dict ``d`` with design ``name`` set to ``value`` (the containers
+    along the path are copied, the rest shared). ``base`` (the validated base Scenario) fills
+    list entries the file leaves to a preset or default."""
+    if name == "bird.m" and not isinstance(value, list):
+        return _set_total_mass(d, value, base)
+    if name == "bird.size":
+        return _set_size(d, value)
+    path = parse_name(name)
+    root = dict(d)
+    node: Any = root
+    for depth, (key, idx) in enumerate(path):
+        last = depth == len(path) - 1
+        if not isinstance(node, dict):
+            raise InputError(name, f"{'.'.join(k for k, _ in path[:depth])} is not a table")
+        if idx is None:
+            if last:
+                node[key] = value
+            else:
+                child = node.get(key, {})
+                if not isinstance(child, dict):
+                    raise InputError(name, f"{key} is not a table")
+                node[key] = dict(child)
+                node = node[key]
+            continue
+        lst = node.get(key)
+        if lst is None and base is not None:
+            lst = _resolved_list(base, path[:depth + 1])
+        if not isinstance(lst, list):
+            raise InputError(name, f"{key} is not a list in the base scenario (give it there, or drop [{idx}])")
+        if idx >= len(lst):
+            raise InputError(name, f"index {idx} out of range: {key} has {len(lst)} entries")
+        lst = list(lst)
+        node[key] = lst
+        if last:
+            lst[idx] = value
+        else:
+            if not isinstance(lst[idx], dict):
+                raise InputError(name, f"{key}[{idx}] is not a table")
+            lst[idx] = dict(lst[idx])
+            node = lst[idx]
+    return root
+
+
+def _set_total_mass(d: dict, total, base) -> dict:
+    if base is None:
+        raise InputError("bird.m", "the total mass needs the base scenario's segment masses")
+    if isinstance(total, bool) or not isinstance(total, (int, float)) or not total > 0:
+        raise InputError("bird.m", f"a total mass must be a number > 0 kg, got {total!r}")
+    m = base.bird.m
+    return set_value(d, "bird", {**d.get("bird", {}), "m": [x * total / sum(m) for x in m]})
+
+
+def bird_of_size(s: float) -> dict:
+    """The bird table (TOML form) of population size ``s`` in [0, 1] (see ``BIRD_SIZE``)."""
+    from .presets import preset
+
+    if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0.0 <= s <= 1.0:
+        raise InputError("bird.size", f"must be in [0, 1] (0 small, 0.5 medium, 1 large), got {s!r}")
+    knots = BIRD_SIZE["knots"]
+    birds = [preset(n) for n in BIRD_SIZE["presets"]]
+    k = 0 if s <= knots[1] else 1
+    w = (s - knots[k]) / (knots[k + 1] - knots[k])
+    lo, hi = birds[k], birds[k + 1]
+
+    def mix(a, b):
+        return (1 - w) * a + w * b
+
+    return {"m": [mix(a, b) for a, b in zip(lo.m, hi.m)], "L": [mix(a, b) for a, b in zip(lo.L, hi.L)],
+            "a": mix(lo.a, hi.a), "b": mix(lo.b, hi.b), "c": mix(lo.c, hi.c),
+            "phi5_deg": math.degrees(mix(lo.phi5, hi.phi5))}
+
+
+def _set_size(d: dict, s) -> dict:
+    out = dict(d)
+    out["bird"] = bird_of_size(s)
+    return out
+
+
+# ---------------------------------------------------------------------------- the sweep file
+@dataclass(frozen=True)
+class Param:
+    """A varied design name: explicit ``values`` (grid) or a range [low, high] (linear or log)."""
+
+    name: str
+    values: tuple[float, ...] = ()
+    low: float | None = None
+    high: float | None = None
+    num: int | None = None
+    scale: str = "linear"
+
+    def grid(self) -> tuple[float, ...]:
+        if self.values:
+            return self.values
+        if self.num is None:
+            raise InputError(f"parameters.{self.name}.num", "a grid over a range needs num (>= 1)")
+        u = np.linspace(0.0, 1.0, self.num) if self.num > 1 else np.array([0.5])
+        return tuple(float(x) for x in self.at(u))
+
+    def at(self, u: np.ndarray) -> np.ndarray:
+        """Values at unit-interval points u."""
+        if self.low is None or self.high is None:
+            raise InputError(f"parameters.{self.name}", "this method needs a range: give low and high")
+        if self.scale == "log":
+            return self.low * (self.high / self.low) ** u
+        return self.low + (self.high - self.low) * u
+
+
+@dataclass(frozen=True)
+class Population:
+    """Birds between Table 4-1's small and large (``BIRD_SIZE``), with their start postures."""
+
+    dist: str = "uniform"
+    low: float = 0.0
+    high: float = 1.0
+    mean: float = 0.5
+    sd: float = 0.15
+    posture_phase: int = 0
+    phi_deg_small: tuple[float, ...] | None = None
+    phi_deg_large: tuple[float, ...] | None = None
+    rest_follows: bool = True
+
+    def sizes(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        if self.dist == "uniform":
+            return self.low + (self.high - self.low) * rng.random(n)
+        out = np.empty(0)
+        while out.size < n:                        # truncated to [0, 1] by rejection
+            x = rng.normal(self.mean, self.sd, 2 * n)
+            out = np.concatenate([out, x[(x >= 0) & (x <= 1)]])
+        return out[:n]
+
+    def posture(self, s: float) -> list[float] | None:
+        """Start angles (deg) of the bird of size s: linear in s between the two given
+        (explicit angles: the cycle branch's resting postures are not merged yet)."""
+        if self.phi_deg_small is None:
+            return None
+        return [(1 - s) * a + s * b for a, b in zip(self.phi_deg_small, self.phi_deg_large)]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed sweep file (see the module docstring)."""
+
+    base: dict
+    params: tuple[Param, ...]
+    method: str = "grid"
+    n: int = 0
+    seed: int = 0
+    outputs: tuple[str, ...] = DEFAULT_OUTPUTS
+    format: str = "csv"
+    workers: int | None = None
+    scheduler: str | None = None
+    chunksize: int | None = None
+    fixed: tuple[tuple[str, Any], ...] = ()
+    population: Population | None = None
+    title: str = ""
+    raw: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        pop = ("bird.size",) if self.method == "population" else ()
+        return pop + tuple(p.name for p in self.params)
+
+    def base_dict(self) -> dict:
+        d = self.base
+        base = None
+        for name, v in self.fixed:
+            if base is None:
+                base = _validate(d, "base")
+            d = set_value(d, name, v, base)
+        return d
+
+
+def _validate(d: dict, where: str):
+    from .config import scenario_from_dict
+
+    try:
+        return scenario_from_dict(d)
+    except InputError as e:
+        raise InputError(f"{where}: {e.field}", e.message) from None
+
+
+def _num(x, where: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        raise InputError(where, f"must be a finite number, got {x!r}")
+    return float(x)
+
+
+def _int(x, where: str, lo: int = 0) -> int:
+    if isinstance(x, bool) or not isinstance(x, int) or x < lo:
+        raise InputError(where, f"must be an integer >= {lo}, got {x!r}")
+    return x
+
+
+def parse_spec(d: dict, root: str | Path = ".") -> SweepSpec:
+    """A SweepSpec from the parsed sweep file ``d`` (paths relative to ``root``)."""
+    if not isinstance(d, dict):
+        raise InputError("sweep", "must be a table")
+    for k in d:
+        if k not in _TOP_KEYS:
+            raise InputError(k, f"unknown key; allowed: {', '.join(sorted(_TOP_KEYS))}")
+    if "base" not in d:
+        raise InputError("base", "missing: a scenario file name, or a [base] table with the scenario")
+    base = d["base"]
+    if isinstance(base, str):
+        p = Path(root) / base
+        try:
+            base = tomllib.loads(p.read_text())
+        except OSError as e:
+            raise InputError("base", f"cannot read {p}: {e.strerror}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise InputError("base", f"{p} is not valid TOML: {e}") from None
+    elif not isinstance(base, dict):
+        raise InputError("base", "must be a scenario file name or a table")
+    method = d.get("method", "grid")
+    if method not in METHODS:
+        raise InputError("method", f"must be one of {list(METHODS)}, got {method!r}")
+    params = []
+    ptab = d.get("parameters", {})
+    if not isinstance(ptab, dict):
+        raise InputError("parameters", "must be a table of design name = {values = [...]} or {low, high}")
+    for name, v in ptab.items():
+        where = f"parameters.{name}"
+        parse_name(name)
+        if isinstance(v, list):
+            v = {"values": v}
+        if not isinstance(v, dict):
+            raise InputError(where, "must be a list of values or a table {values}, {low, high[, num]}")
+        for k in v:
+            if k not in _PARAM_KEYS:
+                raise InputError(f"{where}.{k}", f"unknown key; allowed: {', '.join(sorted(_PARAM_KEYS))}")
+        vals = tuple(_num(x, f"{where}.values") for x in v.get("values", ()))
+        lo = _num(v["low"], f"{where}.low") if "low" in v else None
+        hi = _num(v["high"], f"{where}.high") if "high" in v else None
+        if (lo is None) != (hi is None):
+            raise InputError(where, "give both low and high")
+        if lo is not None and not lo < hi:
+            raise InputError(f"{where}.high", f"must exceed low = {lo:g}, got {hi:g}")
+        scale = v.get("scale", "linear")
+        if scale not in ("linear", "log"):
+            raise InputError(f"{where}.scale", f"must be linear or log, got {scale!r}")
+        if scale == "log" and lo is not None and lo <= 0:
+            raise InputError(f"{where}.low", "a log scale needs low > 0")
+        num = _int(v["num"], f"{where}.num", 1) if "num" in v else None
+        if not vals and lo is None:
+            raise InputError(where, "give values = [...] or low and high")
+        if method != "grid" and lo is None:
+            raise InputError(where, f"method {method!r} samples a range: give low and high")
+        params.append(Param(name, vals, lo, hi, num, scale))
+    pop = None
+    if method == "population":
+        pt = d.get("population", {})
+        if not isinstance(pt, dict):
+            raise InputError("population", "must be a table")
+        for k in pt:
+            if k not in _POP_KEYS:
+                raise InputError(f"population.{k}", f"unknown key; allowed: {', '.join(sorted(_POP_KEYS))}")
+        kw: dict[str, Any] = {}
+        size = pt.get("size", {"dist": "uniform"})
+        if not isinstance(size, dict) or size.get("dist", "uniform") not in ("uniform", "normal"):
+            raise InputError("population.size", "must be {dist = \"uniform\", low, high} or "
+                                                "{dist = \"normal\", mean, sd}")
+        kw["dist"] = size.get("dist", "uniform")
+        for k in ("low", "high", "mean", "sd"):
+            if k in size:
+                kw[k] = _num(size[k], f"population.size.{k}")
+        if not (0 <= kw.get("low", 0.0) < kw.get("high", 1.0) <= 1):
+            raise InputError("population.size", "needs 0 <= low < high <= 1")
+        if "posture_phase" in pt:
+            kw["posture_phase"] = _int(pt["posture_phase"], "population.posture_phase")
+        if ("phi_deg_small" in pt) != ("phi_deg_large" in pt):
+            raise InputError("population.phi_deg_large", "give both phi_deg_small and phi_deg_large")
+        for k in ("phi_deg_small", "phi_deg_large"):
+            if k in pt:
+                v = pt[k]
+                if not isinstance(v, list) or len(v) != 4:
+                    raise InputError(f"population.{k}", "must be a list of 4 angles in deg")
+                kw[k] = tuple(_num(x, f"population.{k}") for x in v)
+        if "rest_follows" in pt:
+            if not isinstance(pt["rest_follows"], bool):
+                raise InputError("population.rest_follows", "must be true or false")
+            kw["rest_follows"] = pt["rest_follows"]
+        pop = Population(**kw)
+    n = _int(d.get("n", 0), "n")
+    if method != "grid" and n < 1:
+        raise InputError("n", f"method {method!r} needs n >= 1 cases")
+    if method == "grid" and not params:
+        raise InputError("parameters", "a grid needs at least one parameter")
+    outputs = d.get("outputs", list(DEFAULT_OUTPUTS))
+    if not isinstance(outputs, list) or not outputs or not all(isinstance(o, str) for o in outputs):
+        raise InputError("outputs", "must be a non-empty list of output names")
+    for i, o in enumerate(outputs):
+        output_columns(o, f"outputs[{i}]")
+    fmt = d.get("format", "csv")
+    if fmt not in FORMATS:
+        raise InputError("format", f"must be one of {list(FORMATS)}, got {fmt!r}")
+    fixed = d.get("fixed", {})
+    if not isinstance(fixed, dict):
+        raise InputError("fixed", "must be a table of design name = value")
+    for name in fixed:
+        parse_name(name, "fixed")
+    sched = d.get("scheduler")
+    if sched is not None and not isinstance(sched, str):
+        raise InputError("scheduler", "must be an address string, e.g. \"tcp://127.0.0.1:8786\"")
+    spec = SweepSpec(base=base, params=tuple(params), method=method, n=n, seed=_int(d.get("seed", 0), "seed"),
+                     outputs=tuple(outputs), format=fmt,
+                     workers=_int(d["workers"], "workers", 1) if "workers" in d else None,
+                     scheduler=sched, chunksize=_int(d["chunksize"], "chunksize", 1) if "chunksize" in d else None,
+                     fixed=tuple(fixed.items()), population=pop, title=str(d.get("title", "")), raw=d)
+    _validate(spec.base_dict(), "base")
+    return spec
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and check a sweep file."""
+    path = Path(path)
+    try:
+        d = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise InputError(str(path), f"cannot read: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(str(path), f"not valid TOML: {e}") from None
+    return parse_spec(d, path.parent)
+
+
+# ---------------------------------------------------------------------------- cases
+def cases(spec: SweepSpec) -> list[tuple[float, ...]]:
+    """The case values, in the order of ``spec.names``; the same spec and seed give the same cases."""
+    rng = np.random.default_rng(spec.seed)
+    if spec.method == "grid":
+        return [tuple(c) for c in product(*(p.grid() for p in spec.params))]
+    d = len(spec.params)
+    if spec.method == "lhs":
+        u = (np.array([rng.permutation(spec.n) for _ in range(d)]).T + rng.random((spec.n, d))) / spec.n
+    else:
+        u = rng.random((spec.n, d))
+    cols = [p.at(u[:, j]) for j, p in enumerate(spec.params)]
+    if spec.method == "population":
+        cols = [spec.population.sizes(spec.n, rng)] + cols
+    return [tuple(float(c[i]) for c in cols) for i in range(spec.n)]
+
+
+def case_dict(spec: SweepSpec, values: tuple[float, ...], base_d: dict | None = None, base=None) -> dict:
+    """The scenario dict of one case."""
+    d = spec.base_dict() if base_d is None else base_d
+    if base is None:
+        base = _validate(d, "base")
+    for name, v in zip(spec.names, values):
+        d = set_value(d, name, v, base)
+        if name == "bird.size" and spec.population is not None:
+            pop = spec.population
+            phi = pop.posture(v)
+            if phi is not None:
+                d = set_value(d, f"phase[{pop.posture_phase}].initial.phi_deg", phi, base)
+                if pop.rest_follows:
+                    d = set_value(d, "joints.rest_deg", phi, base)
+    return d
+
+
+# ---------------------------------------------------------------------------- outputs
+def output_columns(name: str, where: str = "outputs") -> list[str]:
+    """The row columns of an output name (checks its form)."""
+    head, _, rest = name.partition(".")
+    if head == "peak" and rest:
+        return [name, f"{name}.t", f"{name}.phase"]
+    if head in ("end", "summary") and rest:
+        if head == "summary":
+            parse_name(rest, where)
+        return [name]
+    m = re.match(r"^([a-z_]+)(?:\[(\d+)\])?\.(.+)$", name)
+    if m and m.group(1) in EVENT_KINDS and (m.group(2) is not None or m.group(3) == "count"):
+        return [name]
+    raise InputError(where, f"unknown output {name!r}: peak.<channel>, end.<channel>, "
+                            f"<event>.count or <event>[k].<field> ({', '.join(EVENT_KINDS)}), "
+                            "summary.<key path>")
+
+
+def _lookup(obj, path: list[tuple[str, int | None]]):
+    for key, idx in path:
+        obj = obj[key]
+        if idx is not None:
+            obj = obj[idx]
+    return obj
+
+
+def _scalar(v):
+    if isinstance(v, (bool, np.bool_)):
+        return int(v)
+    if isinstance(v, (int, float, np.floating, np.integer)):
+        return float(v)
+    if v is None:
+        return None
+    if isinstance(v, str):
+        return v
+    return json.dumps(v, default=str)
+
+
+def extract(tr, outputs: tuple[str, ...]) -> dict:
+    """The output columns of one trajectory."""
+    row: dict[str, Any] = {}
+    summary = None
+    peaks = None
+    for name in outputs:
+        head, _, rest = name.partition(".")
+        if head == "peak":
+            if peaks is None:
+                peaks = tr.peaks()
+            v, t = (peaks[rest]["value"], peaks[rest]["t"]) if rest in peaks else tr.peak(rest)
+            y = np.hypot(tr["F_toe_x"], tr["F_toe_y"]) if rest == "F_toe" else np.abs(tr[rest])
+            j = np.flatnonzero((tr.t == t) & (y == v))
+            row[name], row[f"{name}.t"] = v, t
+            row[f"{name}.phase"] = str(tr.phase[j[0]]) if j.size else ""
+        elif head == "end":
+            row[name] = float(tr[rest][-1])
+        elif head == "summary":
+            if summary is None:
+                summary = tr.summary()
+            try:
+                row[name] = _scalar(_lookup(summary, parse_name(rest, "outputs")))
+            except (KeyError, IndexError, TypeError):
+                row[name] = None
+        else:
+            m = re.match(r"^([a-z_]+)(?:\[(\d+)\])?\.(.+)$", name)
+            evs = [e for e in tr.events if e.get("kind") == m.group(1)]
+            if m.group(2) is None:
+                row[name] = float(len(evs))
+            else:
+                k = int(m.group(2))
+                row[name] = _scalar(evs[k].get(m.group(3))) if k < len(evs) else None
+    return row
+
+
+# ---------------------------------------------------------------------------- one case (in a worker)
+_CTX: dict[str, tuple] = {}
+
+
+def _context(ctx: dict) -> tuple:
+    """(spec, base dict, base Scenario) of a sweep, built once per process."""
+    key = ctx["key"]
+    if key not in _CTX:
+        spec = parse_spec(ctx["raw"], ctx["root"])
+        d = spec.base_dict()
+        _CTX.clear()
+        _CTX[key] = (spec, d, _validate(d, "base"))
+    return _CTX[key]
+
+
+def evaluate(ctx: dict, task: tuple[int, tuple[float, ...]]) -> dict:
+    """One case -> its row; never raises (any exception becomes the status and error)."""
+    from .batch import SIMULATE_LOCK, error_record
+    from .config import scenario_from_dict
+    from .simulate import quiet_stderr, simulate
+
+    i, values = task
+    row: dict[str, Any] = {"case": i}
+    try:
+        spec, d, base = _context(ctx)
+        row.update(zip(spec.names, values))
+        sc = scenario_from_dict(case_dict(spec, values, d, base))
+        with SIMULATE_LOCK, quiet_stderr():
+            tr = simulate(sc)
+            row.update(extract(tr, spec.outputs))
+        row["status"], row["error"] = "ok", ""
+    except Exception as e:  # noqa: BLE001 - a sweep records every failure and goes on
+        rec = error_record(e)
+        row["status"], row["error"] = rec["status"], rec["message"]
+    return row
+
+
+# ---------------------------------------------------------------------------- rows on disk
+ROWS = "rows.csv"
+MANIFEST = "sweep.json"
+
+
+def columns(spec: SweepSpec) -> list[str]:
+    """The row's columns: case, inputs, outputs, status, error."""
+    return ["case", *spec.names, *[c for o in spec.outputs for c in output_columns(o)], "status", "error"]
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+    return str(v)
+
+
+def _line(cols: list[str], row: dict) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_fmt(row.get(c)) for c in cols])
+    return buf.getvalue()
+
+
+def read_rows(path: str | Path) -> list[dict]:
+    """The rows of a rows.csv (complete lines only), sorted by case; numbers as floats,
+    empty cells as None."""
+    path = Path(path)
+    text = path.read_text()
+    if text and not text.endswith("\n"):
+        text = text[:text.rfind("\n") + 1]
+    rows = list(csv.DictReader(io.StringIO(text)))
+    out = []
+    for r in rows:
+        o: dict[str, Any] = {}
+        for k, v in r.items():
+            if k in ("status", "error") or k.endswith(".phase"):
+                o[k] = v
+            elif v == "":
+                o[k] = None
+            else:
+                try:
+                    o[k] = float(v)
+                except ValueError:
+                    o[k] = v
+        o["case"] = int(o["case"])
+        out.append(o)
+    return sorted(out, key=lambda r: r["case"])
+
+
+def _cases_sha(cols: list[str], cs: list[tuple[float, ...]]) -> str:
+    h = hashlib.sha256(json.dumps(cols).encode())
+    for c in cs:
+        h.update(repr(c).encode())
+    return h.hexdigest()[:16]
+
+
+@dataclass
+class SweepResult:
+    """A finished sweep: where its rows are, counts by status, wall time (s)."""
+
+    out: Path
+    n: int
+    ran: int
+    counts: dict
+    wall_s: float
+
+    @property
+    def path(self) -> Path:
+        return self.out / ROWS
+
+    @property
+    def n_ok(self) -> int:
+        return self.counts.get("ok", 0)
+
+    @property
+    def cases_per_s(self) -> float:
+        return self.ran / self.wall_s if self.wall_s > 0 else float("inf")
+
+    def rows(self) -> list[dict]:
+        return read_rows(self.path)
+
+
+@contextmanager
+def dask_executor(address: str | None = None, cluster=None) -> Iterator:
+    """A ``concurrent.futures`` executor on a Dask distributed cluster: an existing
+    scheduler ``address`` or a ``cluster`` object (e.g. ``LocalCluster``)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError("scheduler", "needs dask.distributed: pip install 'bxopt[sweep]'") from None
+    try:
+        client = Client(cluster if cluster is not None else address, timeout=30)
+    except (OSError, TimeoutError) as e:
+        raise InputError("scheduler", f"cannot connect to {address!r}: {e}") from None
+    try:
+        yield client.get_executor(pure=False)
+    finally:
+        client.close()
+
+
+def sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int | None = None, executor=None,
+          scheduler: str | None = None, resume: bool = False, force: bool = False, progress: bool = True,
+          chunksize: int | None = None, stream=None) -> SweepResult:
+    """Run a sweep into directory ``out`` (see the module docstring); returns counts and time.
+
+    workers: local processes (default: the file's, else all cores; 1 = this process).
+    executor / scheduler: a ready executor, or a Dask scheduler address (default: the file's).
+    resume: run only the cases missing from ``out``'s rows.csv. force: start over.
+    """
+    from .batch import Progress, default_workers, map_tasks
+
+    if not isinstance(spec, SweepSpec):
+        spec = load_spec(spec)
+    out = Path(out)
+    cols = columns(spec)
+    cs = cases(spec)
+    sha = _cases_sha(cols, cs)
+    rows_path, man_path = out / ROWS, out / MANIFEST
+    done: set[int] = set()
+    if rows_path.exists() and not (resume or force):
+        raise InputError("--out", f"{rows_path} exists: --resume to finish that sweep, --force to start over")
+    if resume and rows_path.exists():
+        try:
+            man = json.loads(man_path.read_text())
+        except (OSError, ValueError):
+            raise InputError("--resume", f"{man_path} is missing or unreadable: cannot check it is the same "
+                                         "sweep; use --force to start over") from None
+        if man.get("cases_sha") != sha:
+            raise InputError("--resume", f"{out} holds a different sweep (other cases or columns); "
+                                         "use --force to start over or another --out")
+        text = rows_path.read_text()
+        keep = text[:text.rfind("\n") + 1] if not text.endswith("\n") else text
+        if keep != text:                             # a line cut by a kill: drop it
+            with rows_path.open("r+") as f:
+                f.truncate(len(keep.encode()))
+        head = keep.splitlines()[0] if keep else ""
+        if head and next(csv.reader([head])) != cols:
+            raise InputError("--resume", f"{rows_path} has other columns than this sweep")
+        done = {r["case"] for r in read_rows(rows_path)} if head else set()
+    out.mkdir(parents=True, exist_ok=True)
+    man = {"title": spec.title, "method": spec.method, "n_cases": len(cs), "seed": spec.seed,
+           "names": list(spec.names), "outputs": list(spec.outputs), "columns": cols, "cases_sha": sha,
+           "sweep": spec.raw}
+    man_path.write_text(json.dumps(man, indent=2, default=str))
+    fresh = not (resume and rows_path.exists() and rows_path.stat().st_size > 0)
+    ctx = {"key": sha, "raw": dict(spec.raw, base=spec.base), "root": "."}   # the base inline: workers read no files
+    todo = [(i, c) for i, c in enumerate(cs) if i not in done]
+    _warm_up(ctx, todo)
+    scheduler = scheduler if scheduler is not None else spec.scheduler
+    if workers is None:
+        workers = spec.workers if spec.workers is not None else default_workers()
+    nw = workers if executor is None and scheduler is None else 4
+    if chunksize is None:
+        chunksize = spec.chunksize or max(1, min(32, len(todo) // (8 * max(1, nw)) or 1))
+    prog = Progress(len(todo), "cases", enabled=progress, stream=stream)
+    counts: dict[str, int] = {}
+    for r in read_rows(rows_path) if not fresh else []:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    t0 = time.perf_counter()
+    died = partial(_died_row, spec.names)
+    with open(rows_path, "w" if fresh else "a", newline="") as fh:
+        if fresh:
+            fh.write(_line(cols, {c: c for c in cols}))
+            fh.flush()
+        with _executor(executor, scheduler) as ex:
+            for rows in map_tasks(partial(evaluate, ctx), todo, workers=workers, executor=ex,
+                                  chunksize=chunksize, died=died):
+                fh.write("".join(_line(cols, r) for r in rows))
+                fh.flush()
+                bad = 0
+                for r in rows:
+                    counts[r["status"]] = counts.get(r["status"], 0) + 1
+                    bad += r["status"] != "ok"
+                prog.update(len(rows), bad)
+    wall = time.perf_counter() - t0
+    prog.close()
+    _finish(out, spec, cols, man, counts, wall, len(todo))
+    return SweepResult(out=out, n=len(cs), ran=len(todo), counts=counts, wall_s=wall)
+
+
+@contextmanager
+def _executor(executor, scheduler):
+    if executor is not None or scheduler is None:
+        yield executor
+        return
+    with dask_executor(scheduler) as ex:
+        yield ex
+
+
+def _died_row(names, task, msg: str) -> dict:
+    i, values = task
+    return {"case": i, **dict(zip(names, values)), "status": "died", "error": msg}
+
+
+def _warm_up(ctx: dict, todo: list) -> None:
+    """Build the models (and load the compiled engines) of the first case in this process,
+    so forked workers inherit them, and check that the outputs name channels that exist."""
+    if not todo:
+        return
+    spec, d, base = _context(ctx)
+    from .config import scenario_from_dict
+    from .simulate import quiet_stderr, simulate
+
+    try:
+        sc = scenario_from_dict(case_dict(spec, todo[0][1], d, base))
+        with quiet_stderr():
+            tr = simulate(sc)
+    except Exception:  # noqa: BLE001 - the case itself records what is wrong with it
+        return
+    for i, o in enumerate(spec.outputs):
+        head, _, rest = o.partition(".")
+        if head in ("peak", "end") and rest not in tr.channels and not (head == "peak" and rest == "F_toe"):
+            raise InputError(f"outputs[{i}]", f"no channel {rest!r}; channels: {', '.join(tr.channels)}")
+
+
+def _finish(out: Path, spec: SweepSpec, cols: list[str], man: dict, counts: dict, wall: float, ran: int) -> None:
+    """Rows sorted by case (atomic rewrite), the Parquet copy, counts in the manifest."""
+    rows_path = out / ROWS
+    text = rows_path.read_text()
+    lines = text.splitlines(keepends=True)
+    head, body = lines[0], lines[1:]
+    ids = [int(next(csv.reader([ln]))[0]) for ln in body]
+    order = sorted(range(len(body)), key=ids.__getitem__)
+    tmp = rows_path.with_suffix(".csv.tmp")
+    tmp.write_text(head + "".join(body[k] for k in order))
+    os.replace(tmp, rows_path)
+    if spec.format == "parquet":
+        write_parquet(rows_path, out / "rows.parquet")
+    man = dict(man, counts=counts, complete=len(body) == man["n_cases"], last_run={"cases": ran, "wall_s": wall})
+    (out / MANIFEST).write_text(json.dumps(man, indent=2, default=str))
+
+
+def write_parquet(csv_path: Path, pq_path: Path) -> Path:
+    """The rows as Parquet (needs pyarrow: ``pip install 'bxopt[sweep]'``)."""
+    try:
+        import pyarrow.csv as pcsv
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise InputError("format", "parquet needs pyarrow: pip install 'bxopt[sweep]' (rows.csv is written)") from None
+    names = next(csv.reader([Path(csv_path).read_text().split("\n", 1)[0]]))
+    import pyarrow as pa
+
+    types = {c: pa.string() for c in names if c in ("status", "error") or c.endswith(".phase")}
+    types["case"] = pa.int64()
+    conv = pcsv.ConvertOptions(column_types=types, strings_can_be_null=False)
+    pq.write_table(pcsv.read_csv(csv_path, convert_options=conv), pq_path)
+    return pq_path
+
+
+__all__ = ["SweepSpec", "Param", "Population", "SweepResult", "parse_spec", "load_spec", "cases", "case_dict",
+           "set_value", "bird_of_size", "extract", "evaluate", "columns", "read_rows", "sweep", "dask_executor",
+           "write_parquet", "BIRD_SIZE", "METHODS", "DEFAULT_OUTPUTS"]
+

@@ -1,0 +1,219 @@
+"""Sweeps: design names applied by re-validation, rows on disk, nothing lost, pools agree."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+from problems import ROOT
+
+from bxopt.batch import map_tasks
+from bxopt.config import scenario_from_dict
+from bxopt.errors import InputError
+from bxopt.sweep import bird_of_size, cases, load_spec, parse_spec, read_rows, set_value, sweep
+
+BASE = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
+
+
+def _spec_text(method="lhs", n=24, extra=""):
+    return textwrap.dedent(f"""
+        base = "{BASE}"
+        method = "{method}"
+        n = {n}
+        seed = 5
+        outputs = ["peak.F_toe", "peak.F_toe_n", "touchdown.count", "touchdown[0].t",
+                   "touchdown[0].avg_force_toe_N", "summary.residuals.C_max_m", "end.theta"]
+        [fixed]
+        "solver.formulation" = "compiled"
+        [parameters]
+        "shackle.D" = {{low = 0.165, high = 0.19}}
+        "phase[2].omega" = {{low = 7.0, high = 10.0}}
+        "bird.L[3]" = {{low = 0.058, high = 0.062}}
+        {extra}
+        """)
+
+
+def _write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_design_names_set_the_file_keys_and_revalidate():
+    import tomllib
+
+    d = tomllib.loads(BASE.read_text())
+    base = scenario_from_dict(d)
+    s = scenario_from_dict(set_value(d, "bird.L[2]", 0.085, base))      # a preset's list entry
+    assert s.bird.L == (base.bird.L[0], base.bird.L[1], 0.085, base.bird.L[3])
+    assert s.bird.I[2] == pytest.approx(s.bird.m[2] * 0.085 ** 2 / 12, rel=1e-14)   # inertia recomputed
+    s = scenario_from_dict(set_value(d, "bird.m", 2.0, base))           # total mass, in proportion
+    assert sum(s.bird.m) == pytest.approx(2.0, rel=1e-14)
+    assert s.bird.m[0] / s.bird.m[3] == pytest.approx(base.bird.m[0] / base.bird.m[3], rel=1e-14)
+    s = scenario_from_dict(set_value(d, "phase[2].omega", 7.5, base))
+    assert s.phases[2].omega == 7.5 and d["phase"][2]["omega"] == 8.73   # the base dict is not touched
+    with pytest.raises(InputError, match=r"phase\[0\].finger.peak"):     # every check of the file applies
+        scenario_from_dict(set_value(d, "phase[0].finger.peak", -1.0, base))
+    with pytest.raises(InputError, match="out of range"):
+        set_value(d, "bird.L[4]", 0.1, base)
+    with pytest.raises(InputError, match="shackle.Dx"):
+        scenario_from_dict(set_value(d, "shackle.Dx", 0.1, base))
+
+
+def test_bird_size_passes_through_table_4_1():
+    from bxopt.presets import PRESETS
+
+    for s, name in ((0.0, "small"), (0.5, "medium"), (1.0, "large")):
+        b = bird_of_size(s)
+        assert b["m"] == pytest.approx(list(PRESETS[name].m), rel=1e-14)
+        assert b["L"] == pytest.approx(list(PRESETS[name].L), rel=1e-14)
+    with pytest.raises(InputError, match="bird.size"):
+        bird_of_size(1.2)
+
+
+def test_spec_errors_name_the_field(tmp_path):
+    with pytest.raises(InputError, match="outputs"):
+        parse_spec({"base": str(BASE), "method": "grid", "parameters": {"shackle.D": [0.17]}, "outputs": ["pk.x"]})
+    with pytest.raises(InputError, match="parameters.shackle.D"):
+        parse_spec({"base": str(BASE), "method": "lhs", "n": 3, "parameters": {"shackle.D": [0.17]}})
+    with pytest.raises(InputError, match="n"):
+        parse_spec({"base": str(BASE), "method": "mc", "parameters": {"shackle.D": {"low": 0.1, "high": 0.2}}})
+
+
+def test_same_seed_same_cases_lhs_strata(tmp_path):
+    spec = load_spec(_write(tmp_path, _spec_text(n=40)))
+    a, b = cases(spec), cases(spec)
+    assert a == b and len(set(a)) == 40
+    import numpy as np
+
+    u = (np.array([c[0] for c in a]) - 0.165) / 0.025          # one sample per stratum of each dimension
+    assert sorted(np.floor(u * 40).astype(int).tolist()) == list(range(40))
+
+
+def test_any_exception_is_recorded_and_the_others_finish(tmp_path):
+    """Bad cases from the issue's own report: a 1e-12 s phase (an IndexError inside
+    simulate), a degenerate plan view (the integrator fails), a rejected start."""
+    text = textwrap.dedent(f"""
+        base = "{BASE}"
+        outputs = ["peak.F_toe"]
+        [fixed]
+        "solver.formulation" = "compiled"
+        [parameters]
+        "phase[1].L_t" = [0.0, 0.1725]
+        "phase[0].duration" = [1e-12, 0.22]
+        "shackle.D" = [0.178, 0.21]
+        """)
+    r = sweep(_write(tmp_path, text), tmp_path / "o", workers=1, progress=False)
+    rows = r.rows()
+    assert [x["case"] for x in rows] == list(range(8))
+    by = {(x["phase[1].L_t"], x["phase[0].duration"], x["shackle.D"]): x for x in rows}
+    ok = by[(0.1725, 0.22, 0.178)]
+    assert ok["status"] == "ok" and ok["error"] == "" and ok["peak.F_toe"] > 0
+    short = by[(0.1725, 1e-12, 0.178)]
+    assert short["status"] != "ok" and short["error"] and short["peak.F_toe"] is None
+    flat = by[(0.0, 0.22, 0.178)]
+    assert flat["status"] == "failed" and "phase SF2a failed" in flat["error"]
+    assert sum(x["status"] == "ok" for x in rows) >= 2 and r.counts == {
+        s: sum(x["status"] == s for x in rows) for s in {x["status"] for x in rows}}
+
+
+def test_pool_and_in_process_rows_identical_and_refuse_overwrite(tmp_path):
+    p = _write(tmp_path, _spec_text(n=24))
+    a = sweep(p, tmp_path / "a", workers=1, progress=False)
+    sweep(p, tmp_path / "b", workers=2, progress=False, chunksize=3)
+    assert a.n_ok > 12
+    assert (tmp_path / "a" / "rows.csv").read_bytes() == (tmp_path / "b" / "rows.csv").read_bytes()
+    with pytest.raises(InputError, match="--force"):
+        sweep(p, tmp_path / "a", workers=1, progress=False)
+    c = sweep(p, tmp_path / "a", workers=1, progress=False, resume=True)       # nothing missing
+    assert c.ran == 0 and len(read_rows(tmp_path / "a" / "rows.csv")) == 24
+    other = _write(tmp_path, _spec_text(n=25), "t.toml")
+    with pytest.raises(InputError, match="different sweep"):
+        sweep(other, tmp_path / "a", workers=1, progress=False, resume=True)
+
+
+def test_dask_local_cluster_gives_the_pool_rows(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    from bxopt.sweep import dask_executor
+
+    p = _write(tmp_path, _spec_text(n=12))
+    sweep(p, tmp_path / "pool", workers=2, progress=False, chunksize=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, dask_executor(cluster=cluster) as ex:
+        sweep(p, tmp_path / "dask", executor=ex, progress=False, chunksize=2)
+    assert (tmp_path / "dask" / "rows.csv").read_bytes() == (tmp_path / "pool" / "rows.csv").read_bytes()
+
+
+def _cli(args, **kw):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "bxopt", *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True, **kw)
+
+
+def _rows_in(path):
+    try:
+        return max(0, path.read_text().count("\n") - 1)
+    except OSError:
+        return 0
+
+
+def test_killed_twice_and_resumed_gives_the_uninterrupted_rows(tmp_path):
+    p = _write(tmp_path, _spec_text(n=400))
+    full = _cli(["sweep", str(p), "--out", str(tmp_path / "full"), "--workers", "2"])
+    assert full.wait(120) == 0, full.stderr.read().decode()
+    rows = tmp_path / "part" / "rows.csv"
+    for stop_at, extra in ((40, []), (160, ["--resume"])):
+        job = _cli(["sweep", str(p), "--out", str(tmp_path / "part"), "--workers", "2", *extra])
+        t0 = time.monotonic()
+        while _rows_in(rows) < stop_at and job.poll() is None and time.monotonic() - t0 < 120:
+            time.sleep(0.005)
+        assert job.poll() is None, "the sweep finished before it could be killed"
+        os.killpg(job.pid, signal.SIGKILL)
+        job.wait(30)
+    n_killed = _rows_in(rows)
+    assert 0 < n_killed < 400
+    done = _cli(["sweep", str(p), "--out", str(tmp_path / "part"), "--resume", "--workers", "2"])
+    out, err = done.communicate(timeout=120)
+    assert done.returncode == 0, err.decode()
+    assert (tmp_path / "part" / "rows.csv").read_bytes() == (tmp_path / "full" / "rows.csv").read_bytes()
+    assert b"IDA" not in err                                       # no raw IDAS lines
+
+
+def test_pool_works_from_a_script_without_main_guard(tmp_path):
+    p = _write(tmp_path, _spec_text(n=16))
+    script = tmp_path / "unguarded.py"
+    script.write_text(textwrap.dedent(f"""
+        from bxopt.sweep import sweep
+        r = sweep({str(p)!r}, {str(tmp_path / 'o')!r}, workers=2, progress=False)
+        print("rows", r.ran)
+        """))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, timeout=120)
+    assert res.returncode == 0, res.stderr.decode()
+    assert b"rows 16" in res.stdout
+    assert len(read_rows(tmp_path / "o" / "rows.csv")) == 16
+
+
+def _maybe_die(task):
+    """Dies (the whole worker process) on task 3 always, on task 5 only on its first try."""
+    i, flag = task
+    if i == 3 or (i == 5 and not Path(flag).exists()):
+        if i == 5:
+            Path(flag).write_text("died once")
+        os._exit(1)
+    return {"i": i, "pid": os.getpid()}
+
+
+def test_a_dying_worker_is_retried_once_then_recorded(tmp_path):
+    flag = str(tmp_path / "flag")
+    recs = [r for chunk in map_tasks(_maybe_die, [(i, flag) for i in range(10)], workers=2, chunksize=2,
+                                     died=lambda task, msg: {"i": task[0], "died": msg})
+            for r in chunk]
+    by = {r["i"]: r for r in recs}
+    assert sorted(by) == list(range(10)) and len(recs) == 10          # none lost, none twice
+    assert "died" in by[3] and "worker died twice" in by[3]["died"]
+    assert "died" not in by[5] and all("died" not in by[i] for i in range(10) if i != 3)
