@@ -3,8 +3,9 @@
 A sweep file (TOML)::
 
     base = "three_functions_table4-2.toml"   # a scenario file (relative to this file), or a [base] table
-    method = "lhs"                           # grid | lhs | mc | population
-    n = 64                                   # cases (lhs, mc, population)
+    method = "lhs"                           # grid | list | lhs | mc | population | sobol | morris
+    n = 64                                   # cases (lhs, mc, population); sobol: base samples
+                                             # (n (d + 2) cases), morris: trajectories (n (d + 1))
     seed = 1
     outputs = ["peak.F_toe", "touchdown[0].t", "touchdown.count", "summary.residuals.C_max_m"]
     format = "csv"                           # or "parquet" (pyarrow; the CSV is kept too)
@@ -68,7 +69,7 @@ import numpy as np
 
 from .errors import InputError
 
-METHODS = ("grid", "lhs", "mc", "population")
+METHODS = ("grid", "list", "lhs", "mc", "population", "sobol", "morris")
 FORMATS = ("csv", "parquet")
 EVENT_KINDS = ("touchdown", "release", "phase_start", "zeno_guard")
 DEFAULT_OUTPUTS = ("peak.F_toe", "peak.F_toe_n", "touchdown.count", "touchdown[0].t",
@@ -376,7 +377,7 @@ def parse_spec(d: dict, root: str | Path = ".") -> SweepSpec:
         num = _int(v["num"], f"{where}.num", 1) if "num" in v else None
         if not vals and lo is None:
             raise InputError(where, "give values = [...] or low and high")
-        if method != "grid" and lo is None:
+        if method not in ("grid", "list") and lo is None:
             raise InputError(where, f"method {method!r} samples a range: give low and high")
         params.append(Param(name, vals, lo, hi, num, scale))
     pop = None
@@ -414,10 +415,16 @@ def parse_spec(d: dict, root: str | Path = ".") -> SweepSpec:
             kw["rest_follows"] = pt["rest_follows"]
         pop = Population(**kw)
     n = _int(d.get("n", 0), "n")
-    if method != "grid" and n < 1:
-        raise InputError("n", f"method {method!r} needs n >= 1 cases")
-    if method == "grid" and not params:
-        raise InputError("parameters", "a grid needs at least one parameter")
+    if method not in ("grid", "list") and n < 1:
+        raise InputError("n", f"method {method!r} needs n >= 1 (cases; base samples for sobol, "
+                              "trajectories for morris)")
+    if method in ("grid", "list", "sobol", "morris") and not params:
+        raise InputError("parameters", f"method {method!r} needs at least one parameter")
+    if method == "list":
+        lens = {len(p.values) for p in params}
+        if len(lens) != 1 or 0 in lens:
+            raise InputError("parameters", "method \"list\" takes values = [...] of one length for every "
+                                           "parameter (case k takes the k-th of each)")
     outputs = d.get("outputs", list(DEFAULT_OUTPUTS))
     if not isinstance(outputs, list) or not outputs or not all(isinstance(o, str) for o in outputs):
         raise InputError("outputs", "must be a non-empty list of output names")
@@ -461,7 +468,14 @@ def cases(spec: SweepSpec) -> list[tuple[float, ...]]:
     rng = np.random.default_rng(spec.seed)
     if spec.method == "grid":
         return [tuple(c) for c in product(*(p.grid() for p in spec.params))]
+    if spec.method == "list":
+        return list(zip(*(p.values for p in spec.params)))
     d = len(spec.params)
+    if spec.method in ("sobol", "morris"):
+        from .sensitivity import sample
+
+        u = sample(spec.method, spec.params, spec.n, spec.seed)
+        return [tuple(float(p.at(u[i:i + 1, j])[0]) for j, p in enumerate(spec.params)) for i in range(len(u))]
     if spec.method == "lhs":
         u = (np.array([rng.permutation(spec.n) for _ in range(d)]).T + rng.random((spec.n, d))) / spec.n
     else:

@@ -138,13 +138,12 @@ def test_pool_and_in_process_rows_identical_and_refuse_overwrite(tmp_path):
 
 def test_dask_local_cluster_gives_the_pool_rows(tmp_path):
     distributed = pytest.importorskip("distributed")
-    from bxopt.sweep import dask_executor
 
     p = _write(tmp_path, _spec_text(n=12))
     sweep(p, tmp_path / "pool", workers=2, progress=False, chunksize=2)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster, dask_executor(cluster=cluster) as ex:
-        sweep(p, tmp_path / "dask", executor=ex, progress=False, chunksize=2)
+                                  dashboard_address=None) as cluster:
+        sweep(p, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False, chunksize=2)
     assert (tmp_path / "dask" / "rows.csv").read_bytes() == (tmp_path / "pool" / "rows.csv").read_bytes()
 
 

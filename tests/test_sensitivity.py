@@ -1,0 +1,73 @@
+"""Sensitivities: exact local ones against central differences; Sobol indices of Ishigami."""
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+from problems import F1_TOML
+
+from bxopt.sweep import Param, set_value
+
+pytest.importorskip("SALib")
+
+
+def test_sobol_indices_of_ishigami_within_their_confidence_intervals():
+    """Ishigami y = sin x1 + 7 sin^2 x2 + 0.1 x3^4 sin x1 on [-pi, pi]^3, exact indices
+    (Ishigami & Homma 1990; Saltelli et al. 2008): through our sampling (the unit design
+    mapped by Param) and our analysis (SALib, 95 % bootstrap intervals), fixed seed."""
+    from bxopt.sensitivity import analyze, problem, sample
+
+    a, b = 7.0, 0.1
+    V = a ** 2 / 8 + b * math.pi ** 4 / 5 + b ** 2 * math.pi ** 8 / 18 + 0.5
+    V1 = 0.5 * (1 + b * math.pi ** 4 / 5) ** 2
+    V2 = a ** 2 / 8
+    V13 = b ** 2 * math.pi ** 8 * (1 / 18 - 1 / 50)
+    S1 = [V1 / V, V2 / V, 0.0]
+    ST = [(V1 + V13) / V, V2 / V, V13 / V]
+    ps = [Param(f"x{i}", low=-math.pi, high=math.pi) for i in range(1, 4)]
+    u = sample("sobol", ps, 2048, seed=11)
+    X = np.column_stack([p.at(u[:, j]) for j, p in enumerate(ps)])
+    Y = np.sin(X[:, 0]) + a * np.sin(X[:, 1]) ** 2 + b * X[:, 2] ** 4 * np.sin(X[:, 0])
+    r = analyze("sobol", problem(ps), X, Y, seed=11)
+    for k in range(3):
+        assert abs(r["S1"][k] - S1[k]) <= r["S1_conf"][k], (k, r["S1"][k], S1[k], r["S1_conf"][k])
+        assert abs(r["ST"][k] - ST[k]) <= r["ST_conf"][k], (k, r["ST"][k], ST[k], r["ST_conf"][k])
+        assert r["S1_conf"][k] < 0.06 and r["ST_conf"][k] < 0.06          # intervals tight enough to mean it
+    Yp = np.sin(X[:, 1]) + a * np.sin(X[:, 0]) ** 2 + b * X[:, 2] ** 4 * np.sin(X[:, 1])   # x1, x2 swapped
+    rp = analyze("sobol", problem(ps), X, Yp, seed=11)
+    assert abs(rp["S1"][0] - S1[0]) > rp["S1_conf"][0]                   # a mixed-up column would fail
+
+
+def test_local_sensitivities_agree_with_central_differences():
+    """Exact (IDAS forward sensitivities on MX) against central differences of simulate, on
+    Table 4-2's F-1 without contact (one event-free phase). Tolerances tight (reltol 1e-10)
+    so the differences' noise, ~reltol / h = 1e-6, is small: 1e-5 of each output's largest
+    derivative; the finger's start moves the pulse's edges (an if_else in the force) that
+    IDAS steps over without error control of the sensitivities (CasADi 3.8.2 never reads
+    fsens_err_con), so it is held to 3e-4. The duration is 0.2205 s so that +-h does not
+    change the number of output samples (a sampled peak is differentiated at its fixed
+    normalized sample)."""
+    from bxopt.sensitivity import local_sensitivities
+
+    d = tomllib.loads(F1_TOML.read_text())
+    for k, v in (("phase[0].duration", 0.2205), ("phase[0].finger.start", 0.002), ("solver.reltol", 1e-10),
+                 ("solver.abstol", 1e-12)):
+        d = set_value(d, k, v)
+    names = ["shackle.D", "shackle.theta_deg", "phase[0].finger.peak", "phase[0].finger.start",
+             "phase[0].duration", "bird.m[3]", "bird.L[1]", "bird.a", "joints.k[0]", "joints.damping[3]",
+             "joints.rest_deg[2]"]
+    ex = local_sensitivities(d, names, method="idas")
+    fd = local_sensitivities(d, names, method="fd", h=1e-4)
+    assert ex.method == "idas" and fd.method == "fd"
+    np.testing.assert_allclose(ex.y, fd.y, rtol=1e-12)                    # the same nominal peaks as simulate
+    for k, o in enumerate(ex.outputs):
+        scale = np.abs(ex.J[k]).max()
+        err = np.abs(ex.J[k] - fd.J[k]) / scale
+        for i, n in enumerate(names):
+            assert err[i] <= (3e-4 if n == "phase[0].finger.start" else 1e-5), (o, n, ex.J[k, i], fd.J[k, i])
+    top = ex.ranked("peak.F_toe")
+    assert abs(top[0][1]) >= abs(top[-1][1])
+    e = ex.elasticity[0]
+    i = names.index("phase[0].finger.peak")
+    assert e[i] == pytest.approx(ex.J[0, i] * 25.35 / ex.y[0], rel=1e-12)
