@@ -1,0 +1,540 @@
+"""Exact derivatives of a run's sampled outputs with respect to design variables.
+
+``DifferentiableRun(base, names)`` simulates the scenario ``base`` at its design (the
+event-driven DAE simulator, ``bxopt.simulate``), takes the sequence of mode segments it
+went through and builds, along that sequence, one CasADi graph
+
+    graph: (d, tau) -> (y, r, imp)
+
+d: the design values (``names``, /work/coord/NAMES.md; SI or ``_deg`` as in the TOML),
+tau: the event times (phase-local, s), y: the requested channels at every sample,
+r: the event residuals (the gap at a touch-down, m; the normal force at a release, N;
+or the dwell's end), imp: the average toe forces of the touch-downs' impacts, N.
+Each mode segment is one call of the mode's IDAS integrator (the cached one of
+``Model.integrator``: calc_ic, suppress_algebraic, ad_weight 0, so its derivatives are
+forward sensitivities) on MX symbols, from the segment's start to its event; the
+transition between segments is the flattening projection (a Newton rootfinder on the
+nearest-point KKT system, as ``simulate.project``) and the plastic impact (a KKT solve,
+as ``simulate.impact``). The samples are fixed in normalized time per segment: at the
+base design they are exactly simulate's samples, and they move with the event times.
+
+``function`` is the same map with the event times implicit (r(d, tau) = 0 solved by
+Newton, derivatives by the implicit-function theorem): a CasADi Function d -> y with a
+Jacobian. The optimizer uses ``graph`` with tau as NLP variables; the sensitivity report
+uses ``jacobian``. Both are valid near the base design, as long as the sequence of modes
+does not change (``same_sequence`` checks a design).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .config import scenario_from_dict
+from .dynamics import build_model
+from .errors import InputError
+from .params import Scenario
+from .simulate import PROJECTION_MAXIT, PROJECTION_TOL, model_spec, pack_params, phase_modes, simulate
+
+__all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "DEFAULT_CHANNELS"]
+
+#: The channels a run samples unless told otherwise.
+DEFAULT_CHANNELS = ("F_toe_x", "F_toe_y", "F_toe_t", "F_toe_n", "gap", "N", "theta")
+#: Channels that need the integrated work (not offered: the graph does not carry W).
+_W_CHANNELS = {"W_diss", "W_in", "E_res", "W_events"}
+#: Relative step of the finite-difference check that a design variable enters p affinely,
+#: and the tolerance of that check (relative to the entry's scale).
+_AFFINE_STEP = 1e-3
+_AFFINE_TOL = 1e-7
+#: Newton tolerance on the event residuals (m or N), on the step of the event times (s,
+#: as simulate's EVENT_T_TOL) and iteration limit of ``evaluate``.
+EVENT_NEWTON_TOL = 1e-12
+EVENT_STEP_TOL = 1e-10
+EVENT_NEWTON_MAXIT = 30
+
+_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
+
+
+def load_raw(path: str | Path) -> dict:
+    """A scenario file's TOML tables (the dict form designs are applied to)."""
+    path = Path(path)
+    try:
+        d = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise InputError(str(path), f"cannot read: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(str(path), f"not valid TOML: {e}") from None
+    scenario_from_dict(d)
+    return d
+
+
+def _path(name: str) -> list:
+    parts: list = []
+    for tok in name.split("."):
+        m = _TOKEN.fullmatch(tok)
+        if not m:
+            raise InputError(name, "not a design-variable name (e.g. shackle.D, phase[1].finger.start)")
+        parts.append(m.group(1))
+        if m.group(2) is not None:
+            parts.append(int(m.group(2)))
+    return parts
+
+
+def _set(raw: dict, name: str, value: float) -> None:
+    parts = _path(name)
+    node = raw
+    for a, b in zip(parts[:-1], parts[1:]):
+        if isinstance(a, int):
+            if not isinstance(node, list) or a >= len(node):
+                raise InputError(name, "index out of range in the scenario")
+            node = node[a]
+            continue
+        if not isinstance(node, dict):
+            raise InputError(name, "does not name a key of the scenario")
+        if a not in node:
+            if isinstance(b, int):
+                raise InputError(name, f"the scenario has no list {a!r} to index (write it out in the file)")
+            node[a] = {}
+        node = node[a]
+    last = parts[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise InputError(name, "index out of range in the scenario")
+        node[last] = float(value)
+    else:
+        if not isinstance(node, dict):
+            raise InputError(name, "does not name a key of the scenario")
+        node[last] = float(value)
+
+
+def design_value(raw: dict, name: str, scenario: Scenario | None = None) -> float:
+    """The current value of a design variable in the dict form; a key the file leaves
+    out is read from the validated scenario (its default), in the file's units."""
+    parts = _path(name)
+    node = raw
+    try:
+        for a in parts:
+            node = node[a]
+        return float(node)
+    except (KeyError, IndexError, TypeError):
+        pass
+    s = scenario if scenario is not None else scenario_from_dict(raw)
+    obj: object = s
+    conv = 1.0
+    for a in parts:
+        if a == "phase":
+            obj = s.phases
+        elif isinstance(a, int):
+            obj = obj[a]                               # type: ignore[index]
+        else:
+            key = a
+            if key.endswith("_deg"):
+                key, conv = key[:-4], 180.0 / math.pi
+            key = {"damping": "damping"}.get(key, key)
+            if not hasattr(obj, key):
+                raise InputError(name, "not a key of the scenario")
+            obj = getattr(obj, key)
+    return float(obj) * conv                           # type: ignore[arg-type]
+
+
+def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
+    """The scenario with the design ``values`` set in a copy of its dict form and
+    re-validated (``scenario_from_dict``), so every check of the file applies."""
+    d = copy.deepcopy(raw)
+    for n, v in values.items():
+        _set(d, n, v)
+    return scenario_from_dict(d)
+
+
+@dataclass
+class _Seg:
+    phase: int
+    mode: str
+    t_start: float        # phase-local, at the base design
+    t_end: float
+    s_grid: np.ndarray    # normalized sample points in [0, 1]
+
+
+class DifferentiableRun:
+    """The sampled outputs of a run as CasADi Functions of design values (module doc).
+
+    base: the scenario's dict form (``load_raw``) or a file path; names: design
+    variables; channels: the channels to sample (``bxopt.dynamics.CHANNELS``, those of
+    the work integrals excluded); values: the design to build at (default: the base's).
+
+    Attributes: ``names``, ``channels``, ``d0`` (design), ``tau0`` (event times at d0,
+    phase-local s), ``events`` (per event: phase index, kind, time), ``t0`` (global
+    sample times at d0, s), ``mode_of_sample``, ``phase_of_sample``, ``impacts``
+    (per touch-down: phase index), ``graph``, ``function``, ``trajectory`` (the
+    simulation at d0).
+    """
+
+    def __init__(self, base: dict | str | Path, names: list[str] | tuple[str, ...],
+                 channels: tuple[str, ...] = DEFAULT_CHANNELS, values: dict[str, float] | None = None) -> None:
+        raw = load_raw(base) if isinstance(base, (str, Path)) else copy.deepcopy(base)
+        raw.setdefault("solver", {})["formulation"] = "dae"     # the DAE is the reference
+        self.raw = raw
+        self.names = tuple(names)
+        bad = [c for c in channels if c in _W_CHANNELS]
+        if bad:
+            raise InputError("channels", f"{', '.join(bad)} need the work integrals, which the graph does not carry")
+        self.channels = tuple(channels)
+        s0 = scenario_from_dict(raw)
+        d0 = {n: design_value(raw, n, s0) for n in self.names}
+        if values:
+            unknown = set(values) - set(self.names)
+            if unknown:
+                raise InputError("values", f"{', '.join(sorted(unknown))} not among the design names")
+            d0.update(values)
+        self.d0 = np.array([d0[n] for n in self.names], dtype=float)
+        self.scenario = apply_design(raw, dict(zip(self.names, self.d0)))
+        self.trajectory = simulate(self.scenario)
+        self._segments()
+        self._build()
+        self._cache: tuple | None = None
+        self.function = _ImplicitFunction(self)
+
+    # ------------------------------------------------------------------ structure
+    def _segments(self) -> None:
+        sc, tr = self.scenario, self.trajectory
+        segs: list[_Seg] = []
+        events: list[tuple[int, str, float]] = []
+        for k, ph in enumerate(sc.phases):
+            if k > 0 and ph.initial is None:
+                raise InputError(f"phase[{k}].initial", "the differentiable run needs an initial state for every "
+                                                       "phase (continuing phases are not supported yet)")
+            sel = np.flatnonzero(tr.phase == ph.name)
+            tg = tr.t[sel]
+            t_loc = tg - tg[0]
+            evs = [e for e in tr.events if e["phase"] == ph.name and e["kind"] in ("touchdown", "release")]
+            cuts = np.flatnonzero(np.diff(tg) == 0.0) + 1       # an event duplicates its time
+            if len(cuts) != len(evs):
+                raise InputError("scenario", f"phase {ph.name}: {len(evs)} events but {len(cuts)} segment "
+                                             "boundaries in the trajectory")
+            modes = phase_modes(ph)
+            mode = modes[0]
+            bounds = np.r_[0, cuts, len(tg)]
+            for j in range(len(bounds) - 1):
+                tt = t_loc[bounds[j]:bounds[j + 1]]
+                ta, tb = float(tt[0]), float(tt[-1])
+                segs.append(_Seg(k, mode, ta, tb, (tt - ta) / (tb - ta)))
+                if j < len(evs):
+                    e = evs[j]
+                    events.append((k, e["kind"], e["t"] - float(tg[0])))
+                    mode = e["mode"]
+        self.segs = segs
+        self.events = events
+        self.tau0 = np.array([e[2] for e in events], dtype=float)
+
+    def _affine(self, k: int):
+        """p of phase k's models, its duration and omega as affine maps of d (checked)."""
+        sc = self.scenario
+        ph0 = sc.phases[k]
+        models = {m: build_model(model_spec(sc, ph0, m)) for m in phase_modes(ph0)}
+
+        if ph0.kind == "SF2a" and (ph0.pallet.L_t is None or ph0.pallet.L_b is None):
+            raise InputError(f"phase[{k}].L_t", "the differentiable run needs L_t and L_b given for an SF2a phase")
+
+        def vec(d):
+            s = apply_design(self.raw, dict(zip(self.names, d)))
+            ph = s.phases[k]
+            plan = (ph.pallet.L_t, ph.pallet.L_b) if ph.kind == "SF2a" else None
+            out = [np.array([ph.duration, ph.omega, ph.contact.impact_duration, ph.contact.min_dwell])]
+            for m in models.values():
+                out.append(pack_params(m, s, ph, 0.0, 1.0, slope=s.shackle.theta, plan=plan))
+            return np.concatenate(out)
+
+        v0 = vec(self.d0)
+        J = np.zeros((v0.size, self.d0.size))
+        for j, n in enumerate(self.names):
+            h = _AFFINE_STEP * max(1.0, abs(self.d0[j]))
+            e = np.zeros_like(self.d0)
+            e[j] = h
+            vp, vm = vec(self.d0 + e), vec(self.d0 - e)
+            fwd, bwd = (vp - v0) / h, (v0 - vm) / h
+            scale = np.maximum(np.abs(v0), 1.0)
+            if np.any(np.abs(fwd - bwd) * h > _AFFINE_TOL * scale):
+                raise InputError(n, "enters the model nonlinearly; the differentiable run supports design "
+                                    "variables that enter the parameters affinely (D, omega, durations, finger, "
+                                    "mu, joint constants)")
+            J[:, j] = 0.5 * (fwd + bwd)
+        return models, v0, J
+
+    # ------------------------------------------------------------------ graph
+    def _build(self) -> None:
+        sc, sol = self.scenario, self.scenario.solver
+        nd, ne = self.d0.size, self.tau0.size
+        d = ca.MX.sym("d", nd)
+        tau = ca.MX.sym("tau", ne)
+        dd = d - ca.DM(self.d0)
+        ys: list[list] = [[] for _ in self.channels]
+        tglob: list = []
+        resid: list = []
+        imps: list = []
+        self.mode_of_sample: list[str] = []
+        self.phase_of_sample: list[int] = []
+        self.impacts: list[int] = []
+        self.phase_T: list = []
+        slope = ca.MX(sc.shackle.theta) + self._shift(dd, "shackle.theta_deg", math.pi / 180)
+        yaw = ca.MX(0.0)
+        t_glob0 = ca.MX(0.0)
+        ie = 0
+        for k, ph in enumerate(sc.phases):
+            models, v0, J = self._affine(k)
+            vk = ca.DM(v0) + ca.mtimes(ca.DM(J), dd)
+            dur, omg, imp_dur, dwell = vk[0], vk[1], vk[2], vk[3]
+            xz = ph.kind == "SF2a"
+            theta0 = yaw if xz else slope
+            theta0_num = float(self._num_theta0(k))
+            if ph.kind == "SF2b" and ph.duration > (math.pi / 2 - theta0_num) / ph.omega:
+                T = (math.pi / 2 - theta0) / omg                # ends at vertical
+            else:
+                T = dur
+            self.phase_T.append(T)
+            off = 4
+            pvec: dict[str, ca.MX] = {}
+            for m, model in models.items():
+                n = len(model.names)
+                pvec[m] = vk[off:off + n]
+                off += n
+            segs = [sg for sg in self.segs if sg.phase == k]
+            t_a = ca.MX(0.0)
+            x = None
+            t_touch = None
+            theta_end = None
+            for j, sg in enumerate(segs):
+                model = models[sg.mode]
+                t_b = T if j == len(segs) - 1 else tau[ie]
+                p = self._with(model, pvec[sg.mode], T=t_b - t_a, t_off=t_a, theta0=theta0, yaw=yaw,
+                               theta_p=slope)
+                if x is None:
+                    ini = ph.initial
+                    x = model.init(ca.DM(ini.phi), ca.DM(ini.dphi), p)
+                Fi = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+                z0 = model.z_init(x, p, 0.0)
+                r = Fi(x0=x, z0=z0, p=p)
+                X = ca.horzcat(x, r["xf"])
+                n = len(sg.s_grid)
+                S = ca.DM(sg.s_grid).T
+                Z = model.z_init.map(n)(X, ca.repmat(p, 1, n), S)
+                Y = model.out.map(n)(X, Z, ca.repmat(p, 1, n), S, ca.DM.zeros(2, n))
+                for c, name in enumerate(self.channels):
+                    ys[c].append(Y[model.channel_names.index(name), :].T)
+                tglob.append(t_glob0 + t_a + (t_b - t_a) * ca.DM(sg.s_grid))
+                self.mode_of_sample += [sg.mode] * n
+                self.phase_of_sample += [k] * n
+                if "theta" in model.channel_names:
+                    theta_end = Y[model.channel_names.index("theta"), n - 1]
+                x_end = X[:, n - 1]
+                if j == len(segs) - 1:
+                    break
+                kind = self.events[ie][1]
+                target = segs[j + 1].mode
+                if kind == "touchdown":
+                    i_ind = [e[0] for e in model.events].index("touchdown")
+                    resid.append(model.indicator(x_end, p, 1.0)[i_ind])
+                    new = models[target]
+                    pn = self._with(new, pvec[target], T=T - t_b, t_off=t_b, theta0=theta0, yaw=yaw, theta_p=slope)
+                    x, lam = self._touchdown(new, x_end, pn)
+                    imps.append(ca.norm_2(lam[0:2]) / imp_dur)
+                    self.impacts.append(k)
+                    t_touch = t_b
+                else:
+                    i_ind = [e[0] for e in model.events].index("release")
+                    t_rel = self.events[ie][2]
+                    t_dw = (self._event_time(ie - 1) + ph.contact.min_dwell) if ie > 0 else None
+                    if t_touch is not None and t_dw is not None and abs(t_rel - t_dw) < 1e-9:
+                        resid.append(t_b - t_touch - dwell)        # released when the dwell ends
+                    else:
+                        resid.append(model.indicator(x_end, p, 1.0)[i_ind])
+                    x = x_end
+                t_a = t_b
+                ie += 1
+            if theta_end is not None:
+                if xz:
+                    yaw = theta_end
+                else:
+                    slope = theta_end
+            t_glob0 = t_glob0 + T
+        y = ca.vertcat(*[ca.vertcat(*c) for c in ys])
+        self.n_samples = int(sum(len(sg.s_grid) for sg in self.segs))
+        self.t0 = np.asarray(self.trajectory.t, dtype=float).copy()
+        self.graph = ca.Function("run_graph", [d, tau], [y, ca.vertcat(*resid) if resid else ca.MX(0, 1),
+                                                          ca.vertcat(*imps) if imps else ca.MX(0, 1),
+                                                          ca.vertcat(*tglob), ca.vertcat(*self.phase_T)],
+                                 ["d", "tau"], ["y", "r", "imp", "t", "T"])
+        self.mode_of_sample = np.array(self.mode_of_sample)
+        self.phase_of_sample = np.array(self.phase_of_sample)
+        self._fwd = self.graph.forward(nd + ne)
+
+    def _event_time(self, i: int) -> float:
+        return self.events[i][2]
+
+    def _num_theta0(self, k: int) -> float:
+        """The phase's initial shackle angle at d0 (its first sample's theta)."""
+        ph = self.scenario.phases[k]
+        if ph.kind == "SF2a":
+            return 0.0
+        sel = np.flatnonzero(self.trajectory.phase == ph.name)
+        return float(self.trajectory["theta"][sel[0]])
+
+    def _shift(self, dd, name: str, scale: float):
+        if name in self.names:
+            return scale * dd[self.names.index(name)]
+        return ca.MX(0.0)
+
+    @staticmethod
+    def _with(model, pv, **over):
+        parts = [pv[i] for i in range(len(model.names))]
+        for n, v in over.items():
+            if n in model.names:
+                parts[model.index(n)] = v
+        return ca.vertcat(*parts)
+
+    @staticmethod
+    def _touchdown(new, x_ev, pn):
+        """Flattening projection (rootfinder on the nearest-point KKT system, seeded by
+        the numeric projection at d0) and plastic impact onto ``new``'s constraints."""
+        nq = new.nq
+        xs = ca.MX.sym("x", 2 * nq)
+        ps = ca.MX.sym("p", pn.shape[0])
+        M0 = new.mech(xs, ps, 0.0)[0]
+        nc = new.mech(ca.DM.zeros(2 * nq), ca.DM.zeros(pn.shape[0]), 0.0)[1].shape[0]
+        w = ca.MX.sym("w", nq + nc)
+        y = w[:nq]
+        _, G, C, *_ = new.mech(ca.vertcat(y, xs[nq:]), ps, 0.0)
+        res = ca.vertcat(ca.mtimes(M0, y - xs[:nq]) - ca.mtimes(G.T, w[nq:]), C)
+        rf = ca.rootfinder("flatten", "newton", ca.Function("kkt", [w, xs, ps], [res]),
+                           {"abstol": PROJECTION_TOL, "max_iter": PROJECTION_MAXIT, "error_on_fail": True})
+        # Newton from the pre-event configuration, as simulate.project starts
+        wf = rf(ca.vertcat(x_ev[:nq], ca.MX.zeros(nc)), x_ev, pn)
+        xf = ca.vertcat(wf[:nq], x_ev[nq:])
+        M, G, _, Ct, *_ = new.mech(xf, pn, 0.0)
+        K = ca.blockcat([[M, -G.T], [G, ca.MX.zeros(nc, nc)]])
+        sol = ca.solve(K, ca.vertcat(ca.mtimes(M, xf[nq:]), -Ct))
+        return ca.vertcat(xf[:nq], sol[:nq]), sol[nq:]
+
+    # ------------------------------------------------------------------ evaluation
+    def split(self, y: np.ndarray) -> dict[str, np.ndarray]:
+        """The flat output vector as channel -> samples."""
+        y = np.asarray(y, dtype=float).ravel()
+        n = self.n_samples
+        return {c: y[i * n:(i + 1) * n] for i, c in enumerate(self.channels)}
+
+    def _solve_tau(self, d: np.ndarray) -> np.ndarray:
+        tau = self.tau0.copy()
+        ne = tau.size
+        if ne == 0:
+            return tau
+        fw = self.graph.forward(ne)
+        for _ in range(EVENT_NEWTON_MAXIT):
+            out = self.graph(d, tau)
+            r = np.asarray(out[1]).ravel()
+            if np.max(np.abs(r)) < EVENT_NEWTON_TOL:
+                return tau
+            seeds = fw(d, tau, *out, ca.DM.zeros(d.size, ne), ca.DM.eye(ne))
+            Rt = np.asarray(seeds[1]).reshape(ne, ne, order="F") if ne > 1 else np.asarray(seeds[1]).reshape(1, 1)
+            step = np.linalg.solve(Rt, -r)
+            tau = tau + step
+            if np.max(np.abs(step)) < EVENT_STEP_TOL:
+                return tau
+        raise RuntimeError(f"event times did not converge (|r| = {np.max(np.abs(r)):.2e})")
+
+    def evaluate(self, values: np.ndarray | None = None, jacobian: bool = False) -> dict:
+        """At design ``values`` (default d0): y (flat), tau, imp, t (global sample times),
+        T (phase durations); with ``jacobian`` also dy, dtau, dimp, dt, dT (d/d values,
+        columns in ``names`` order), by forward sensitivities and the implicit-function
+        theorem on the event residuals."""
+        d = self.d0.copy() if values is None else np.asarray(values, dtype=float).ravel()
+        key = (d.tobytes(), jacobian)
+        if self._cache is not None and self._cache[0] in (key, (d.tobytes(), True)):
+            return self._cache[1]
+        tau = self._solve_tau(d)
+        out = self.graph(d, tau)
+        res = {n: np.asarray(v).ravel() for n, v in zip(("y", "r", "imp", "t", "T"), out)}
+        res["tau"] = tau
+        if jacobian:
+            nd, ne = d.size, tau.size
+            seeds = self._fwd(d, tau, *out, ca.horzcat(ca.DM.eye(nd), ca.DM.zeros(nd, ne)),
+                              ca.horzcat(ca.DM.zeros(ne, nd), ca.DM.eye(ne)))
+            Jf = [np.asarray(s).reshape(-1, nd + ne) for s in seeds]
+            Rd, Rt = Jf[1][:, :nd], Jf[1][:, nd:]
+            dtau = -np.linalg.solve(Rt, Rd) if ne else np.zeros((0, nd))
+            res["dtau"] = dtau
+            for n, Jo in zip(("y", "imp", "t", "T"), (Jf[0], Jf[2], Jf[3], Jf[4])):
+                res["d" + n] = Jo[:, :nd] + Jo[:, nd:] @ dtau
+        self._cache = (key, res)
+        return res
+
+    def jacobian(self, values: np.ndarray | None = None) -> np.ndarray:
+        """d y / d values (samples x design), at ``values`` (default d0)."""
+        return self.evaluate(values, jacobian=True)["dy"]
+
+    def same_sequence(self, values: np.ndarray) -> bool:
+        """Whether a simulation at ``values`` goes through the same events as at d0."""
+        tr = simulate(apply_design(self.raw, dict(zip(self.names, values))))
+        seq = [(e["phase"], e["kind"]) for e in tr.events if e["kind"] in ("touchdown", "release")]
+        return seq == [(self.scenario.phases[k].name, kind) for k, kind, _ in self.events]
+
+
+class _ImplicitFunction(ca.Callback):
+    """d -> y with the event times solved implicitly; Jacobian by ``evaluate``."""
+
+    def __init__(self, run: DifferentiableRun, name: str = "run") -> None:
+        ca.Callback.__init__(self)
+        self.run = run
+        self.nd = run.d0.size
+        self.ny = run.n_samples * len(run.channels)
+        self._jac = None
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.nd, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.ny, 1)
+
+    def eval(self, arg):
+        return [ca.DM(self.run.evaluate(np.asarray(arg[0]).ravel())["y"])]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _JacobianFunction(self.run, name, self.nd, self.ny, opts)
+        return self._jac
+
+
+class _JacobianFunction(ca.Callback):
+    def __init__(self, run, name, nd, ny, opts):
+        ca.Callback.__init__(self)
+        self.run, self.nd, self.ny = run, nd, ny
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.nd, 1) if i == 0 else ca.Sparsity.dense(self.ny, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.ny, self.nd)
+
+    def eval(self, arg):
+        return [ca.DM(self.run.jacobian(np.asarray(arg[0]).ravel()))]

@@ -1,0 +1,111 @@
+"""bxopt.gradients: the differentiable run against the event-driven simulator.
+
+Central differences of ``simulate`` are compared at tight tolerances (reltol 1e-11,
+abstol 1e-13): at the shipped 1e-8 the simulator's adaptive steps make its outputs
+non-smooth in the design at the 1e-8 level, i.e. 1e-3 relative noise in a difference
+quotient of step 1e-5. With the step h = 1e-4 (relative) the truncation error of the
+central difference is O(h^2) ~ 1e-8 relative; the tolerance is 1e-5 relative, as the
+issue states for smooth quantities.
+"""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import bxopt
+from bxopt.errors import InputError
+from bxopt.gradients import DifferentiableRun, apply_design, load_raw
+
+TIGHT = {"reltol": 1e-11, "abstol": 1e-13}
+
+
+def _raw(name, **solver):
+    raw = load_raw(f"studies/scenarios/{name}.toml")
+    raw["solver"].update(solver)
+    return raw
+
+
+def _sim_events(raw, names, d):
+    tr = bxopt.simulate(apply_design(raw, dict(zip(names, d))))
+    ev = [e for e in tr.events if e["kind"] in ("touchdown", "release")]
+    return tr, ev
+
+
+def test_values_equal_simulate():
+    """At the base design the samples are simulate's samples (same times, same values).
+    The graph integrates each segment to its event, simulate the first segment over the
+    whole phase grid and truncates it: the adaptive steps differ, so the values agree
+    to the integration tolerance (reltol 1e-8: a few 1e-6 N on forces of ~20 N, a gap
+    of ~1e-9 m at the event, so the graph's own event time lies within ~1e-8 s of
+    simulate's: the gap closes at 0.2 m/s)."""
+    raw = _raw("sf2b_contact_table4-2")
+    run = DifferentiableRun(raw, ["shackle.D"])
+    tr = run.trajectory
+    assert [k for _, k, _ in run.events] == ["touchdown", "release"]
+    y, res, imp, t, _ = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))   # at simulate's events
+    np.testing.assert_allclose(t, tr.t, rtol=0, atol=1e-12)
+    for c, v in run.split(y).items():
+        np.testing.assert_allclose(v, tr[c], rtol=0, atol=1e-5 if c not in ("gap", "theta") else 1e-8)
+    assert abs(res[0]) < 1e-8 and abs(res[1]) < 1e-5
+    assert imp[0] == pytest.approx(tr.events[0]["avg_force_toe_N"], rel=1e-5)
+    r = run.evaluate()                                                                    # its own event times
+    np.testing.assert_allclose(r["tau"], run.tau0, rtol=0, atol=5e-8)
+    assert np.max(np.abs(r["r"])) < 1e-9
+
+
+def test_jacobian_through_touchdown_and_release():
+    """d(event times, impact force, end-of-phase toe force)/d(D, omega) against central
+    differences of simulate, through a touch-down and a release.
+
+    simulate's touch-down locator sometimes stops with the gap at -1.5e-9 m instead of
+    ~1e-14 m (7.6e-9 s late; e.g. omega = 8.73 (1 + 1e-4)), which would dominate a
+    difference quotient: the step is 2e-4 relative, where all four neighbours are
+    located to |gap| < 1e-12 m, and that precondition is asserted."""
+    raw = _raw("sf2b_contact_table4-2", **TIGHT)
+    names = ["shackle.D", "phase[0].omega"]
+    run = DifferentiableRun(raw, names)
+    r = run.evaluate(jacobian=True)
+    n = run.n_samples
+    for j in range(len(names)):
+        h = 2e-4 * abs(run.d0[j])
+        e = np.zeros(len(names))
+        e[j] = h
+        (tp, ep), (tm, em) = _sim_events(raw, names, run.d0 + e), _sim_events(raw, names, run.d0 - e)
+        assert abs(ep[0]["gap_at_event_m"]) < 1e-12 and abs(em[0]["gap_at_event_m"]) < 1e-12
+        fd = np.array([(a["t"] - b["t"]) / (2 * h) for a, b in zip(ep, em)]
+                      + [(ep[0]["avg_force_toe_N"] - em[0]["avg_force_toe_N"]) / (2 * h),
+                         (tp["F_toe_x"][-1] - tm["F_toe_x"][-1]) / (2 * h),
+                         (tp["F_toe_y"][-1] - tm["F_toe_y"][-1]) / (2 * h)])
+        an = np.r_[r["dtau"][:, j], r["dimp"][:, j], r["dy"][n - 1, j], r["dy"][2 * n - 1, j]]
+        np.testing.assert_allclose(an, fd, rtol=1e-5, atol=1e-9)
+
+
+def test_jacobian_smooth_samples_and_callback():
+    """A contact-free F-1 run (one segment on a fixed grid): every sample of the toe force
+    against central differences of simulate, w.r.t. the finger pulse's start, duration
+    and peak (edges placed between samples: an edge on a sample is a kink). The same
+    Jacobian comes out of the CasADi Function (``run.function``)."""
+    raw = _raw("f1_table4-2", **TIGHT)
+    raw["phase"][0]["duration"] = 0.1
+    raw["phase"][0]["finger"].update(start=0.0105, duration=0.0553)
+    names = ["phase[0].finger.start", "phase[0].finger.duration", "phase[0].finger.peak"]
+    run = DifferentiableRun(raw, names, channels=("F_toe_x", "F_toe_y"))
+    J = run.jacobian()
+    for j in range(len(names)):
+        h = 1e-4 * abs(run.d0[j])
+        e = np.zeros(len(names))
+        e[j] = h
+        tp, _ = _sim_events(raw, names, run.d0 + e)
+        tm, _ = _sim_events(raw, names, run.d0 - e)
+        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
+        scale = np.max(np.abs(fd))
+        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * scale
+    d = ca.MX.sym("d", len(names))
+    Jf = ca.Function("J", [d], [ca.jacobian(run.function(d), d)])
+    np.testing.assert_allclose(np.asarray(Jf(run.d0)), J, rtol=0, atol=1e-12)
+
+
+def test_nonlinear_design_variable_is_refused():
+    raw = _raw("sf2b_contact_table4-2")
+    with pytest.raises(InputError, match="bird.a"):
+        DifferentiableRun(raw, ["bird.a"])
