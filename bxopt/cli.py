@@ -93,6 +93,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sensitivity(args: argparse.Namespace) -> int:
+    from .sensitivity import run
+
+    res = run(args.file, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+              force=args.force, progress=not args.quiet, do_global=not args.no_global, do_local=not args.no_local)
+    if "local" in res:
+        loc = res["local"]
+        print(f"local sensitivities ({loc['method']}) of {len(loc['outputs'])} outputs to {len(loc['names'])} "
+              "design values")
+    if "global" in res:
+        print(f"global {res['global']['method']} indices over {res['global']['n_cases']} cases")
+    print(f"wrote {Path(args.out) / 'report.md'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bxopt", description="Shackle-force simulation of live-broiler transfer.")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -120,6 +135,17 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--force", action="store_true", help="overwrite an existing DIR/rows.csv")
     w.add_argument("--quiet", action="store_true", help="no progress")
     w.set_defaults(func=cmd_sweep)
+    g = sub.add_parser("sensitivity", help="local (exact or FD) and global (Sobol/Morris) sensitivities, a report")
+    g.add_argument("file", help="sweep TOML with method sobol/morris and ranges, or a scenario TOML (local only)")
+    g.add_argument("--out", required=True, help="output directory (report.md, figures, sensitivity.json)")
+    g.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    g.add_argument("--scheduler", default=None, help="address of a Dask distributed scheduler")
+    g.add_argument("--resume", action="store_true", help="finish the global sweep in DIR/global")
+    g.add_argument("--force", action="store_true", help="overwrite earlier results in DIR")
+    g.add_argument("--no-global", action="store_true", help="skip the global indices")
+    g.add_argument("--no-local", action="store_true", help="skip the local sensitivities")
+    g.add_argument("--quiet", action="store_true", help="no progress")
+    g.set_defaults(func=cmd_sensitivity)
     return ap
 
 

@@ -321,6 +321,92 @@ def fd_jacobian(d: dict, base, names: list[str], outputs=LOCAL_OUTPUTS, h: float
     return val, J, v0
 
 
+def _peak_rows(outputs, channels: tuple[str, ...], n: int, Y: dict, y: np.ndarray, dy: np.ndarray):
+    """Values and derivative rows of peak outputs from sampled channels: ``Y`` channel ->
+    samples (nominal), ``y``/``dy`` the flat samples (channel-major, n each) and their
+    Jacobian. A peak is differentiated at its nominal sample."""
+    vals, rows = [], []
+    for o in outputs:
+        ch = o.partition(".")[2]
+        if ch == "F_toe":
+            ix, iy = channels.index("F_toe_x") * n, channels.index("F_toe_y") * n
+            mag = np.hypot(Y["F_toe_x"], Y["F_toe_y"])
+            j = int(np.argmax(mag))
+            fx, fy = y[ix + j], y[iy + j]
+            f = math.hypot(fx, fy)
+            vals.append(f)
+            rows.append((fx * dy[ix + j] + fy * dy[iy + j]) / f)
+        else:
+            k = channels.index(ch) * n
+            j = int(np.argmax(np.abs(Y[ch])))
+            sg = 1.0 if y[k + j] >= 0 else -1.0
+            vals.append(sg * y[k + j])
+            rows.append(sg * dy[k + j])
+    return np.array(vals), np.array(rows)
+
+
+def gradient_jacobian(d: dict, names: list[str], outputs=LOCAL_OUTPUTS):
+    """(values, Jacobian rows, the names it covers, {refused name: reason}) of peak
+    outputs through the hybrid sequence by the optimize branch's ``bxopt.gradients``
+    (exact: forward sensitivities, event times implicit). Names it refuses (entering the
+    model nonlinearly, e.g. bird lengths) are returned for another method."""
+    from .gradients import DifferentiableRun
+
+    for o in outputs:
+        if not o.startswith("peak."):
+            raise InputError("outputs", f"{o}: local sensitivities through gradients cover peak.<channel> outputs")
+    chans = []
+    for o in outputs:
+        ch = o.partition(".")[2]
+        chans += ["F_toe_x", "F_toe_y"] if ch == "F_toe" else [ch]
+    chans = tuple(dict.fromkeys(chans))
+    from .config import scenario_from_dict
+    from .simulate import quiet_stderr
+    from .sweep import set_value
+
+    base = scenario_from_dict(d)
+    for n, v in zip(names, values_of(d, base, names)):      # lists a preset fills, written out
+        if n.endswith("]"):
+            d = set_value(d, n, v, base)
+    from .batch import one_line
+
+    def one_run(ns):
+        """(values, Jacobian rows) for names ns; InputError names a refused one."""
+        with quiet_stderr():            # IDACalcIC's own lines (tight tolerances)
+            run = DifferentiableRun(d, ns, channels=chans)
+            r = run.evaluate(jacobian=True)
+        Y = {c: np.asarray(run.trajectory[c]) for c in chans}
+        return _peak_rows(outputs, chans, run.n_samples, Y, r["y"], r["dy"])
+
+    todo, refused = list(names), {}
+    val, J = np.zeros(len(outputs)), np.zeros((len(outputs), 0))
+    while todo:
+        try:
+            val, J = one_run(todo)
+            return val, J, todo, refused
+        except InputError as e:
+            if e.field not in todo:
+                raise
+            refused[e.field] = e.message
+            todo.remove(e.field)
+        except RuntimeError as e:       # e.g. IDACalcIC failing in the sensitivities: name by name
+            first = one_line(str(e), 160)
+            cols, kept = [], []
+            for n in todo:
+                try:
+                    v1, J1 = one_run([n])
+                except (InputError, RuntimeError) as e1:
+                    refused[n] = one_line(f"{type(e1).__name__}: {e1}", 160)
+                    continue
+                val = v1
+                cols.append(J1[:, 0])
+                kept.append(n)
+            refused["(all together)"] = first
+            J = np.column_stack(cols) if cols else np.zeros((len(outputs), 0))
+            return val, J, kept, refused
+    return val, J, todo, refused
+
+
 @dataclass
 class LocalResult:
     """Local sensitivities at a design: d y_k / d v_i, elasticities (d y / d v) v / y
@@ -360,8 +446,10 @@ class LocalResult:
 def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_OUTPUTS, method: str = "auto",
                         h: float = 1e-4, workers: int = 1, out: Path | None = None) -> LocalResult:
     """Local sensitivities of ``outputs`` to design ``names`` (default: ``design_names``) at
-    the scenario dict ``d``: "idas" (exact, one event-free phase), "fd" (central
-    differences of simulate) or "auto" (idas where it applies, else fd)."""
+    the scenario dict ``d``: "idas" (exact, one event-free phase, every name), "gradients"
+    (exact through events by ``bxopt.gradients`` for the names it takes, central
+    differences for the rest), "fd" (central differences of simulate) or "auto" (idas
+    where it applies, else gradients)."""
     from .config import scenario_from_dict
 
     base = scenario_from_dict(d)
@@ -369,7 +457,27 @@ def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_O
     outputs = list(outputs)
     exact_ok = len(base.phases) == 1 and base.phases[0].contact.model == "none" and base.phases[0].kind != "SF2a"
     if method == "auto":
-        method = "idas" if exact_ok else "fd"
+        method = "idas" if exact_ok else "gradients"
+    if method == "gradients":
+        val, Jg, covered, refused = gradient_jacobian(d, names, outputs)
+        v0 = values_of(d, base, names)
+        J = np.full((len(outputs), len(names)), np.nan)
+        how = ["fd"] * len(names)
+        for j, n in enumerate(covered):
+            J[:, names.index(n)] = Jg[:, j]
+            how[names.index(n)] = "gradients"
+        rest = [n for n in names if n not in covered]
+        if rest:
+            vf, Jf, _ = fd_jacobian(d, base, rest, outputs, h, out=out, workers=workers)
+            for j, n in enumerate(rest):
+                J[:, names.index(n)] = Jf[:, j]
+            if not covered:
+                val = vf
+        note = ("exact through the hybrid sequence (bxopt.gradients: forward sensitivities, event times implicit) "
+                f"for {len(covered)} names; central differences of simulate (relative step {h:g}) for "
+                f"{len(rest)} it refused or failed on (reasons in 'refused')")
+        return LocalResult(names, v0, outputs, val, J, "gradients" if not rest else "gradients+fd", note,
+                           {"per_name": dict(zip(names, how)), "refused": refused})
     if method == "idas":
         val, J, idx, v0, t = exact_jacobian(d, base, names, outputs, h)
         return LocalResult(names, v0, outputs, val, J, "idas",
@@ -380,4 +488,164 @@ def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_O
         note = (f"central differences of simulate (relative step {h:g}): exact derivatives through contact events "
                 "and phase changes need the optimize branch's bxopt/gradients.py")
         return LocalResult(names, v0, outputs, val, J, "fd", note)
-    raise InputError("sensitivity.method", f"must be auto, idas or fd, got {method!r}")
+    raise InputError("sensitivity.method", f"must be auto, idas, gradients or fd, got {method!r}")
+
+
+# ---------------------------------------------------------------------------- command and report
+_SENS_KEYS = {"local", "local_method", "names", "output", "h"}
+
+
+def run(path: str | Path, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
+        resume: bool = False, force: bool = False, progress: bool = True, do_global: bool = True,
+        do_local: bool = True) -> dict:
+    """``bxopt sensitivity FILE --out DIR``: FILE is a sweep file (``bxopt.sweep``; method
+    "sobol" or "morris" for the global indices over its ranges, with an optional
+    ``[sensitivity]`` table: local, local_method, names, output, h) or a plain scenario
+    file (local sensitivities only). Writes sensitivity.json, report.md and its figures."""
+    import json
+    import tomllib
+
+    from .config import scenario_from_dict
+    from .sweep import parse_spec, read_rows, sweep
+
+    path, out = Path(path), Path(out)
+    try:
+        text = path.read_text()
+        raw = tomllib.loads(text)
+    except OSError as e:
+        raise InputError(str(path), f"cannot read: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(str(path), f"not valid TOML: {e}") from None
+    if "base" not in raw:                      # a scenario file: local sensitivities at it
+        raw = {"base": raw, "method": "list", "parameters": {}}
+        spec = None
+    else:
+        spec = parse_spec(raw, path.parent)
+    st = raw.get("sensitivity", {})
+    if not isinstance(st, dict):
+        raise InputError("sensitivity", "must be a table")
+    for k in st:
+        if k not in _SENS_KEYS:
+            raise InputError(f"sensitivity.{k}", f"unknown key; allowed: {', '.join(sorted(_SENS_KEYS))}")
+    d = spec.base_dict() if spec is not None else raw["base"]
+    base = scenario_from_dict(d)
+    main = st.get("output", (spec.outputs[0] if spec is not None else "peak.F_toe"))
+    res: dict = {"file": str(path), "output": main}
+    gl = None
+    if do_global and spec is not None and spec.method in GLOBAL_METHODS:
+        r = sweep(spec, out / "global", workers=workers, scheduler=scheduler, resume=resume, force=force,
+                  progress=progress)
+        rows = read_rows(r.path)
+        gl = {"method": spec.method, "n_cases": r.n, "counts": r.counts, "names": list(spec.names),
+              "bounds": [[p.low, p.high] for p in spec.params], "indices": global_indices(spec, rows)}
+        res["global"] = gl
+    elif do_global and spec is not None:
+        raise InputError("method", f"a global sensitivity needs method = \"sobol\" or \"morris\", got {spec.method!r}")
+    loc = None
+    if do_local and st.get("local", True):
+        outputs = list(dict.fromkeys([main, *LOCAL_OUTPUTS])) if main.startswith("peak.") else list(LOCAL_OUTPUTS)
+        if (out / "local").exists() and not force and not resume:
+            raise InputError("--out", f"{out / 'local'} exists: --force to start over")
+        loc = local_sensitivities(d, st.get("names"), outputs, method=st.get("local_method", "auto"),
+                                  h=float(st.get("h", 1e-4)), workers=workers or 1, out=out / "local")
+        res["local"] = loc.to_dict()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sensitivity.json").write_text(json.dumps(res, indent=2, default=float))
+    rows = read_rows(out / "global" / "rows.csv") if gl is not None else []
+    write_report(out, text, path, base, main, loc, gl, rows)
+    return res
+
+
+def write_report(out: Path, text: str, path: Path, base, main: str, loc: LocalResult | None, gl: dict | None,
+                 rows: list[dict]) -> Path:
+    """report.md with tornado.png (local elasticities), indices.png (Sobol S1/ST or Morris
+    mu*/sigma with 95 % intervals), scatter.png (the global sweep) and the inputs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = [f"# Sensitivity report: {base.title or path.name}", "",
+             f"Main output: `{main}`. Input file `{path}` (echoed at the end).", ""]
+    if loc is not None:
+        rk = loc.ranked(main) if main in loc.outputs else loc.ranked(loc.outputs[0])
+        top = [r for r in rk if r[1] == r[1]][:20]
+        fig, ax = plt.subplots(figsize=(7, 0.35 * len(top) + 1.2))
+        ax.barh(range(len(top))[::-1], [r[1] for r in top], color=["C3" if r[1] > 0 else "C0" for r in top])
+        ax.set_yticks(range(len(top))[::-1], [r[0] for r in top], fontsize=8)
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set_xlabel(f"elasticity of {main}: (d y / d v) v / y")
+        ax.set_title(f"local sensitivities ({loc.method})", fontsize=10)
+        fig.tight_layout()
+        fig.savefig(out / "tornado.png", dpi=110)
+        plt.close(fig)
+        k = loc.outputs.index(main) if main in loc.outputs else 0
+        lines += ["## Local sensitivities", "", f"Method: {loc.method} ({loc.note}). At {loc.outputs[k]} = "
+                  f"{loc.y[k]:.6g}.", "", "![tornado](tornado.png)", "",
+                  "| rank | design name | value | d y / d v | elasticity |", "| --- | --- | --- | --- | --- |"]
+        for j, (n, e, g) in enumerate(rk, 1):
+            v = loc.values[loc.names.index(n)]
+            lines.append(f"| {j} | `{n}` | {v:.6g} | {g:.4g} | {'n/a (v = 0)' if e != e else f'{e:.4g}'} |")
+        lines.append("")
+        others = [o for o in loc.outputs if o != loc.outputs[k]]
+        if others:
+            lines += ["Largest elasticities of the other outputs:", ""]
+            for o in others:
+                r3 = [r for r in loc.ranked(o) if r[1] == r[1]][:3]
+                lines.append(f"- `{o}` = {loc.y[loc.outputs.index(o)]:.6g}: " +
+                             ", ".join(f"`{n}` {e:+.3g}" for n, e, _ in r3))
+            lines.append("")
+    if gl is not None:
+        names = gl["names"]
+        ind = gl["indices"].get(main, {})
+        lines += [f"## Global sensitivity ({gl['method']})", "",
+                  f"{gl['n_cases']} cases over the ranges below; rows by status: "
+                  f"{', '.join(f'{v} {k}' for k, v in sorted(gl['counts'].items()))}. "
+                  f"Intervals: {CONF_LEVEL:.0%} bootstrap (SALib).", ""]
+        if "error" in ind:
+            lines += [f"Indices of `{main}` not computed: {ind['error']}.", ""]
+        elif ind:
+            fig, ax = plt.subplots(figsize=(7, 3.5))
+            x = np.arange(len(names))
+            if gl["method"] == "sobol":
+                ax.bar(x - 0.2, ind["S1"], 0.4, yerr=ind["S1_conf"], capsize=3, label="first order S1")
+                ax.bar(x + 0.2, ind["ST"], 0.4, yerr=ind["ST_conf"], capsize=3, label="total ST")
+                ax.set_ylabel(f"Sobol index of {main}")
+                hdr = "| name | range | S1 | +- | ST | +- |"
+                body = [f"| `{n}` | {lo:g} .. {hi:g} | {a:.3f} | {ca_:.3f} | {t:.3f} | {ct:.3f} |"
+                        for n, (lo, hi), a, ca_, t, ct in zip(names, gl["bounds"], ind["S1"], ind["S1_conf"],
+                                                              ind["ST"], ind["ST_conf"])]
+            else:
+                ax.bar(x - 0.2, ind["mu_star"], 0.4, yerr=ind["mu_star_conf"], capsize=3, label="mu*")
+                ax.bar(x + 0.2, ind["sigma"], 0.4, label="sigma")
+                ax.set_ylabel(f"Morris measures of {main}")
+                hdr = "| name | range | mu* | +- | mu | sigma |"
+                body = [f"| `{n}` | {lo:g} .. {hi:g} | {a:.4g} | {c:.3g} | {m:.4g} | {s:.4g} |"
+                        for n, (lo, hi), a, c, m, s in zip(names, gl["bounds"], ind["mu_star"],
+                                                           ind["mu_star_conf"], ind["mu"], ind["sigma"])]
+            ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
+            ax.legend(fontsize=8)
+            fig.tight_layout()
+            fig.savefig(out / "indices.png", dpi=110)
+            plt.close(fig)
+            lines += ["![indices](indices.png)", "", hdr, "| " + " | ".join(["---"] * 6) + " |", *body, ""]
+        ok = [r for r in rows if r["status"] == "ok" and r.get(main) is not None]
+        if ok and names:
+            nc = min(3, len(names))
+            nr = math.ceil(len(names) / nc)
+            fig, axs = plt.subplots(nr, nc, figsize=(3.2 * nc, 2.6 * nr), squeeze=False)
+            for j, n in enumerate(names):
+                a = axs[j // nc][j % nc]
+                a.plot([r[n] for r in ok], [r[main] for r in ok], ".", ms=2, alpha=0.5)
+                a.set_xlabel(n, fontsize=8)
+                a.set_ylabel(main, fontsize=8)
+            for j in range(len(names), nr * nc):
+                axs[j // nc][j % nc].axis("off")
+            fig.tight_layout()
+            fig.savefig(out / "scatter.png", dpi=100)
+            plt.close(fig)
+            lines += ["Scatter of the sweep (the cases that ran):", "", "![scatter](scatter.png)", ""]
+    lines += ["## Inputs", "", f"`{path}`:", "", "```toml", text.rstrip(), "```", ""]
+    p = out / "report.md"
+    p.write_text("\n".join(lines))
+    return p

@@ -71,3 +71,54 @@ def test_local_sensitivities_agree_with_central_differences():
     e = ex.elasticity[0]
     i = names.index("phase[0].finger.peak")
     assert e[i] == pytest.approx(ex.J[0, i] * 25.35 / ex.y[0], rel=1e-12)
+
+
+def test_local_sensitivities_through_a_touchdown_agree_with_central_differences():
+    """Table 4-2's F-1 with rigid contact: the peaks sit on the touch-down's sample, so the
+    derivatives go through the event (bxopt.gradients, event time implicit). Against
+    central differences of simulate at reltol 1e-11 (step 2e-4 relative, noise ~1e-7):
+    1e-5 of each output's largest derivative, as the gradients' own tests."""
+    from bxopt.sensitivity import local_sensitivities
+
+    d = tomllib.loads((F1_TOML.parent / "f1_contact_table4-2.toml").read_text())
+    d["solver"].update(reltol=1e-11, abstol=1e-13)
+    names = ["phase[0].finger.peak", "bird.m[3]"]
+    ex = local_sensitivities(d, names, method="auto")
+    assert ex.extra["per_name"] == {"phase[0].finger.peak": "gradients", "bird.m[3]": "gradients"}
+    fd = local_sensitivities(d, names, method="fd", h=2e-4)
+    np.testing.assert_allclose(ex.y, fd.y, rtol=1e-8)
+    for k in range(len(ex.outputs)):
+        scale = np.abs(fd.J[k]).max()
+        assert np.all(np.abs(ex.J[k] - fd.J[k]) <= 1e-5 * scale), (ex.outputs[k], ex.J[k], fd.J[k])
+
+
+def test_sensitivity_command_writes_the_report(tmp_path):
+    """``bxopt sensitivity``: a Morris screening over a sweep's ranges and the exact local
+    sensitivities at its base, one report with its figures and the inputs echoed."""
+    import json
+
+    from bxopt.cli import main
+
+    f = tmp_path / "sens.toml"
+    f.write_text(f'''
+base = "{F1_TOML}"
+method = "morris"
+n = 4
+seed = 3
+outputs = ["peak.F_toe"]
+[parameters]
+"phase[0].finger.peak" = {{low = 20.0, high = 30.0}}
+"joints.k[0]" = {{low = 0.8, high = 1.2}}
+[sensitivity]
+names = ["phase[0].finger.peak", "joints.k[0]", "bird.L[0]"]
+''')
+    assert main([ "sensitivity", str(f), "--out", str(tmp_path / "o"), "--workers", "1", "--quiet"]) == 0
+    res = json.loads((tmp_path / "o" / "sensitivity.json").read_text())
+    assert res["local"]["method"] == "idas" and res["global"]["n_cases"] == 12
+    mu = res["global"]["indices"]["peak.F_toe"]["mu_star"]
+    assert mu[0] > 0 and mu[1] > 0
+    text = (tmp_path / "o" / "report.md").read_text()
+    for fig in ("tornado.png", "indices.png", "scatter.png"):
+        assert (tmp_path / "o" / fig).stat().st_size > 1000 and fig in text
+    assert 'names = ["phase[0].finger.peak"' in text                     # the inputs echoed back
+    assert main(["sensitivity", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2   # no silent overwrite
