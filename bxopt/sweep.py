@@ -663,8 +663,12 @@ def read_rows(path: str | Path) -> list[dict]:
     return sorted(out, key=lambda r: r["case"])
 
 
-def _cases_sha(cols: list[str], cs: list[tuple[float, ...]]) -> str:
+def _cases_sha(cols: list[str], cs: list[tuple[float, ...]], spec: SweepSpec) -> str:
+    """A digest of what makes the rows: the columns, the cases, the base scenario and the
+    fixed values (a resume with any of them changed is refused)."""
     h = hashlib.sha256(json.dumps(cols).encode())
+    h.update(json.dumps([spec.base, spec.fixed, spec.population.__dict__ if spec.population else None],
+                        sort_keys=True, default=str).encode())
     for c in cs:
         h.update(repr(c).encode())
     return h.hexdigest()[:16]
@@ -730,7 +734,7 @@ def sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int | None 
     out = Path(out)
     cols = columns(spec)
     cs = cases(spec)
-    sha = _cases_sha(cols, cs)
+    sha = _cases_sha(cols, cs, spec)
     rows_path, man_path = out / ROWS, out / MANIFEST
     done: set[int] = set()
     if rows_path.exists() and not (resume or force):

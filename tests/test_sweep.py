@@ -131,9 +131,10 @@ def test_pool_and_in_process_rows_identical_and_refuse_overwrite(tmp_path):
         sweep(p, tmp_path / "a", workers=1, progress=False)
     c = sweep(p, tmp_path / "a", workers=1, progress=False, resume=True)       # nothing missing
     assert c.ran == 0 and len(read_rows(tmp_path / "a" / "rows.csv")) == 24
-    other = _write(tmp_path, _spec_text(n=25), "t.toml")
-    with pytest.raises(InputError, match="different sweep"):
-        sweep(other, tmp_path / "a", workers=1, progress=False, resume=True)
+    for k, text in enumerate((_spec_text(n=25), _spec_text(n=24).replace('[fixed]', '[fixed]\n"shackle.R" = 0.3'))):
+        other = _write(tmp_path, text, f"t{k}.toml")          # other cases; the same cases on another base
+        with pytest.raises(InputError, match="different sweep"):
+            sweep(other, tmp_path / "a", workers=1, progress=False, resume=True)
 
 
 def test_dask_local_cluster_gives_the_pool_rows(tmp_path):

@@ -1,0 +1,144 @@
+"""A population of birds through the thesis's machine: the distribution of peak shackle force.
+
+The machine: Table 4-2's three functions (``three_functions_table4-2.toml``: F-1 with the
+finger pulse and rigid contact, SF-2a at 4.51 rad/s, SF-2b at 8.73 rad/s to vertical) with
+SF-2a and SF-2b continuing from the previous phase's end (Table 4-2's initial states
+after F-1 are the medium bird's; SF-2a keeps the table's plan-view lengths L_t, L_b),
+on the compiled engine.
+
+The birds: ``bxopt.sweep``'s population method, size s between Table 4-1's small (s = 0)
+and large (s = 1) birds, every mass, length and semi-axis interpolated piecewise-linearly
+through the three Table 4-1 birds (``bxopt.sweep.BIRD_SIZE``); s ~ normal(0.5, 0.18)
+truncated to [0, 1] (a stated assumption: the thesis gives no size distribution). Start
+posture: Table 4-2's F-1 angles for every bird, with the joint rest angles equal to them
+(explicit angles, stated: the cycle branch's resting postures, ``initial = "rest"``, are
+not merged into this branch yet; ``POSTURE`` is where they go).
+
+The optimized design: ``--design FILE`` (a TOML table of design names and values, e.g.
+the optimizer's result) runs the same birds through it and overlays its distribution;
+``OPTIMIZED_DESIGN`` is the hook for a design found by ``bxopt optimize``.
+
+Writes ``results/bird_population/``: rows.csv per design (one row per bird), peaks.png
+(histogram of the peak toe force and its scatter against the body mass) and README.md
+with quantiles read from the rows. Command: ``python -m studies.bird_population``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from bxopt.sweep import parse_spec, read_rows, sweep
+
+HERE = Path(__file__).resolve().parent
+BASE = HERE / "scenarios" / "three_functions_table4-2.toml"
+N_BIRDS = 300
+SEED = 20090601
+SIZE = {"dist": "normal", "mean": 0.5, "sd": 0.18}
+#: The start posture of every bird (deg): Table 4-2's F-1 angles (see the module doc).
+POSTURE = [15.0, 58.38, 55.27, 4.89]
+#: Design values of the optimized machine (design names -> values), or None until the
+#: optimizer's result is given (``--design``).
+OPTIMIZED_DESIGN: dict | None = None
+OUTPUTS = ["peak.F_toe", "peak.F_toe_n", "touchdown.count", "touchdown[0].avg_force_toe_N",
+           "summary.residuals.C_max_m"]
+
+
+def base_dict(design: dict | None = None) -> dict:
+    """The machine as a scenario dict: phases after F-1 continue, compiled engine, and a
+    design's values set by their names."""
+    from bxopt.config import scenario_from_dict
+    from bxopt.sweep import set_value
+
+    d = tomllib.loads(BASE.read_text())
+    for ph in d["phase"][1:]:
+        ph.pop("initial", None)
+    d = set_value(d, "solver.formulation", "compiled")
+    base = scenario_from_dict(d)
+    for name, v in (design or {}).items():
+        d = set_value(d, name, v, base)
+    return d
+
+
+def prepare(n: int = N_BIRDS, design: dict | None = None) -> dict:
+    """The sweep file (as a dict) of the population through a design."""
+    return {"title": "bird population through the Table 4-2 machine", "base": base_dict(design),
+            "method": "population", "n": n, "seed": SEED, "outputs": OUTPUTS,
+            "population": {"size": SIZE, "posture_phase": 0, "phi_deg_small": POSTURE, "phi_deg_large": POSTURE}}
+
+
+def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: dict | None = None,
+         workers: int | None = None, plots: bool = True) -> Path:
+    out = Path(out)
+    design = design if design is not None else OPTIMIZED_DESIGN
+    runs = {"thesis machine": prepare(n)}
+    if design:
+        runs["optimized design"] = prepare(n, design)
+    rows = {}
+    for k, (label, spec) in enumerate(runs.items()):
+        d = out / ("thesis" if k == 0 else "optimized")
+        sweep(parse_spec(spec), d, workers=workers, force=True, progress=False)
+        rows[label] = read_rows(d / "rows.csv")
+    lines = ["# Bird population through the Table 4-2 machine", "",
+             f"{n} birds, size s ~ normal({SIZE['mean']}, {SIZE['sd']}) truncated to [0, 1] between Table 4-1's "
+             "small (s = 0) and large (s = 1) birds (masses, lengths, semi-axes interpolated piecewise-linearly "
+             "through the three Table 4-1 birds); start posture Table 4-2's F-1 angles for every bird (explicit: "
+             "resting postures not merged yet). Machine: three_functions_table4-2.toml with SF-2a and SF-2b "
+             "continuing from the previous phase, compiled engine. Peak toe force = max |F_toe| over the run.", "",
+             "| design | birds ok | not ok | peak F_toe median (N) | 5 % | 95 % | max | phase of the peak (most) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for label, rs in rows.items():
+        ok = [r for r in rs if r["status"] == "ok"]
+        f = np.array([r["peak.F_toe"] for r in ok])
+        phases = [r["peak.F_toe.phase"] for r in ok]
+        common = max(set(phases), key=phases.count) if phases else "-"
+        q = np.percentile(f, [50, 5, 95]) if f.size else [math.nan] * 3
+        lines.append(f"| {label} | {len(ok)} | {len(rs) - len(ok)} | {q[0]:.2f} | {q[1]:.2f} | {q[2]:.2f} | "
+                     f"{f.max() if f.size else math.nan:.2f} | {common} |")
+    bad = [r for rs in rows.values() for r in rs if r["status"] != "ok"]
+    if bad:
+        lines += ["", "Cases that did not run (status: message):", ""]
+        lines += [f"- case {r['case']} (s = {r['bird.size']:.3f}): {r['status']}: {r['error']}" for r in bad[:10]]
+    if plots:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from bxopt.sweep import bird_of_size
+
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+        allf = [r["peak.F_toe"] for rs in rows.values() for r in rs if r["status"] == "ok"]
+        bins = np.linspace(min(allf), max(allf), 31) if allf else 30
+        for label, rs in rows.items():
+            ok = [r for r in rs if r["status"] == "ok"]
+            f = [r["peak.F_toe"] for r in ok]
+            m = [sum(bird_of_size(r["bird.size"])["m"]) for r in ok]
+            a1.hist(f, bins=bins, alpha=0.6, label=label)
+            a2.plot(m, f, ".", ms=3, label=label)
+        a1.set_xlabel("peak toe (shackle) force, N")
+        a1.set_ylabel("birds")
+        a1.legend()
+        a2.set_xlabel("bird mass, kg")
+        a2.set_ylabel("peak toe force, N")
+        fig.tight_layout()
+        fig.savefig(out / "peaks.png", dpi=110)
+        plt.close(fig)
+        lines += ["", "![peak toe force](peaks.png)"]
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="results/bird_population")
+    ap.add_argument("--n", type=int, default=N_BIRDS)
+    ap.add_argument("--design", default=None, help="TOML file: design name = value (e.g. the optimizer's result)")
+    ap.add_argument("--workers", type=int, default=None)
+    a = ap.parse_args()
+    des = tomllib.loads(Path(a.design).read_text()) if a.design else None
+    print(f"wrote {main(a.out, a.n, des, a.workers)}")
