@@ -130,15 +130,15 @@ def design_names(d: dict, base) -> list[str]:
 
 def values_of(d: dict, base, names: list[str]) -> list[float]:
     """The nominal value of each design name in the scenario (file units)."""
-    from .sweep import _lookup, _resolved_list, parse_name
+    from .sweep import lookup, parse_name, resolved_list
 
     out = []
     for n in names:
         path = parse_name(n)
         try:
-            v = _lookup(d, path)
+            v = lookup(d, path)
         except (KeyError, IndexError, TypeError):
-            lst = _resolved_list(base, path)
+            lst = resolved_list(base, path)
             v = lst[path[-1][1]] if lst is not None and path[-1][1] is not None else _default(base, n)
         out.append(float(v))
     return out

@@ -105,7 +105,7 @@ def parse_name(name: str, where: str = "parameters") -> list[tuple[str, int | No
     return out
 
 
-def _resolved_list(base, path: list[tuple[str, int | None]]) -> list | None:
+def resolved_list(base, path: list[tuple[str, int | None]]) -> list | None:
     """The value a scenario file left out (a preset's list, a default) from the validated
     base scenario, in the file's units (degrees for ``_deg`` keys)."""
     keys = [k for k, _ in path]
@@ -158,7 +158,7 @@ def set_value(d: dict, name: str, value: Any, base=None) -> dict:
             continue
         lst = node.get(key)
         if lst is None and base is not None:
-            lst = _resolved_list(base, path[:depth + 1])
+            lst = resolved_list(base, path[:depth + 1])
         if not isinstance(lst, list):
             raise InputError(name, f"{key} is not a list in the base scenario (give it there, or drop [{idx}])")
         if idx >= len(lst):
@@ -521,7 +521,7 @@ def output_columns(name: str, where: str = "outputs") -> list[str]:
                             "summary.<key path>")
 
 
-def _lookup(obj, path: list[tuple[str, int | None]]):
+def lookup(obj, path: list[tuple[str, int | None]]):
     for key, idx in path:
         obj = obj[key]
         if idx is not None:
@@ -562,7 +562,7 @@ def extract(tr, outputs: tuple[str, ...]) -> dict:
             if summary is None:
                 summary = tr.summary()
             try:
-                row[name] = _scalar(_lookup(summary, parse_name(rest, "outputs")))
+                row[name] = _scalar(lookup(summary, parse_name(rest, "outputs")))
             except (KeyError, IndexError, TypeError):
                 row[name] = None
         else:
