@@ -479,7 +479,10 @@ def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_O
         return LocalResult(names, v0, outputs, val, J, "gradients" if not rest else "gradients+fd", note,
                            {"per_name": dict(zip(names, how)), "refused": refused})
     if method == "idas":
-        val, J, idx, v0, t = exact_jacobian(d, base, names, outputs, h)
+        from .simulate import quiet_stderr
+
+        with quiet_stderr():
+            val, J, idx, v0, t = exact_jacobian(d, base, names, outputs, h)
         return LocalResult(names, v0, outputs, val, J, "idas",
                            "exact: IDAS forward sensitivities at the nominal sample of each peak",
                            {"sample_t": [float(t[j]) for j in idx]})

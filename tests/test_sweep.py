@@ -217,3 +217,14 @@ def test_a_dying_worker_is_retried_once_then_recorded(tmp_path):
     assert sorted(by) == list(range(10)) and len(recs) == 10          # none lost, none twice
     assert "died" in by[3] and "worker died twice" in by[3]["died"]
     assert "died" not in by[5] and all("died" not in by[i] for i in range(10) if i != 3)
+
+
+def test_parquet_copy_has_the_csv_rows(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    r = sweep(_write(tmp_path, _spec_text(n=6, extra="").replace('seed = 5', 'seed = 5\nformat = "parquet"')),
+              tmp_path / "o", workers=1, progress=False)
+    t = pq.read_table(tmp_path / "o" / "rows.parquet").to_pylist()
+    rows = r.rows()
+    assert [x["case"] for x in t] == [x["case"] for x in rows] == list(range(6))
+    assert [x["peak.F_toe"] for x in t] == [x["peak.F_toe"] for x in rows]
+    assert [x["status"] for x in t] == [x["status"] for x in rows]
