@@ -172,7 +172,9 @@ class DifferentiableRun:
     Attributes: ``names``, ``channels``, ``d0`` (design), ``tau0`` (event times at d0,
     phase-local s), ``events`` (per event: phase index, kind, time), ``t0`` (global
     sample times at d0, s), ``mode_of_sample``, ``phase_of_sample``, ``impacts``
-    (per touch-down: phase index), ``graph``, ``function``, ``trajectory`` (the
+    (per touch-down: phase index), ``durations`` (d -> phase durations, s, a CasADi
+    Function free of integrations), ``residual_kinds`` (per event: "gap" in m, "N" in N,
+    "dwell" in s), ``segs`` (the mode segments), ``graph``, ``function``, ``trajectory`` (the
     simulation at d0).
     """
 
@@ -257,10 +259,14 @@ class DifferentiableRun:
             h = _AFFINE_STEP * max(1.0, abs(self.d0[j]))
             e = np.zeros_like(self.d0)
             e[j] = h
-            vp, vm = vec(self.d0 + e), vec(self.d0 - e)
-            fwd, bwd = (vp - v0) / h, (v0 - vm) / h
+            try:                     # one-sided (a value at its range's end, e.g. a start at 0)
+                v1, v2 = vec(self.d0 + e), vec(self.d0 + 2 * e)
+            except InputError:
+                v1, v2 = vec(self.d0 - e), vec(self.d0 - 2 * e)
+                h = -h
+            fwd, bwd = (v2 - v1) / h, (v1 - v0) / h
             scale = np.maximum(np.abs(v0), 1.0)
-            if np.any(np.abs(fwd - bwd) * h > _AFFINE_TOL * scale):
+            if np.any(np.abs(fwd - bwd) * abs(h) > _AFFINE_TOL * scale):
                 raise InputError(n, "enters the model nonlinearly; the differentiable run supports design "
                                     "variables that enter the parameters affinely (D, omega, durations, finger, "
                                     "mu, joint constants)")
@@ -281,6 +287,7 @@ class DifferentiableRun:
         self.mode_of_sample: list[str] = []
         self.phase_of_sample: list[int] = []
         self.impacts: list[int] = []
+        self.residual_kinds: list[str] = []
         self.phase_T: list = []
         slope = ca.MX(sc.shackle.theta) + self._shift(dd, "shackle.theta_deg", math.pi / 180)
         yaw = ca.MX(0.0)
@@ -292,9 +299,8 @@ class DifferentiableRun:
             dur, omg, imp_dur, dwell = vk[0], vk[1], vk[2], vk[3]
             xz = ph.kind == "SF2a"
             theta0 = yaw if xz else slope
-            theta0_num = float(self._num_theta0(k))
-            if ph.kind == "SF2b" and ph.duration > (math.pi / 2 - theta0_num) / ph.omega:
-                T = (math.pi / 2 - theta0) / omg                # ends at vertical
+            if ph.kind == "SF2b":        # simulate.phase_duration: at vertical if that comes first
+                T = ca.fmin(dur, (math.pi / 2 - theta0) / omg)
             else:
                 T = dur
             self.phase_T.append(T)
@@ -331,7 +337,11 @@ class DifferentiableRun:
                 self.mode_of_sample += [sg.mode] * n
                 self.phase_of_sample += [k] * n
                 if "theta" in model.channel_names:
-                    theta_end = Y[model.channel_names.index("theta"), n - 1]
+                    # the shackle's (pallet's) angle at the segment's end: a function of p and
+                    # time only (its motion law), evaluated without the state, so that the
+                    # phase durations below do not depend on the integrations
+                    theta_end = model.out(ca.DM.zeros(model.nx), ca.DM.zeros(model.nz), p, 1.0,
+                                          ca.DM.zeros(2))[model.channel_names.index("theta")]
                 x_end = X[:, n - 1]
                 if j == len(segs) - 1:
                     break
@@ -340,6 +350,7 @@ class DifferentiableRun:
                 if kind == "touchdown":
                     i_ind = [e[0] for e in model.events].index("touchdown")
                     resid.append(model.indicator(x_end, p, 1.0)[i_ind])
+                    self.residual_kinds.append("gap")
                     new = models[target]
                     pn = self._with(new, pvec[target], T=T - t_b, t_off=t_b, theta0=theta0, yaw=yaw, theta_p=slope)
                     x, lam = self._touchdown(new, x_end, pn)
@@ -352,8 +363,10 @@ class DifferentiableRun:
                     t_dw = (self._event_time(ie - 1) + ph.contact.min_dwell) if ie > 0 else None
                     if t_touch is not None and t_dw is not None and abs(t_rel - t_dw) < 1e-9:
                         resid.append(t_b - t_touch - dwell)        # released when the dwell ends
+                        self.residual_kinds.append("dwell")
                     else:
                         resid.append(model.indicator(x_end, p, 1.0)[i_ind])
+                        self.residual_kinds.append("N")
                     x = x_end
                 t_a = t_b
                 ie += 1
@@ -370,20 +383,14 @@ class DifferentiableRun:
                                                           ca.vertcat(*imps) if imps else ca.MX(0, 1),
                                                           ca.vertcat(*tglob), ca.vertcat(*self.phase_T)],
                                  ["d", "tau"], ["y", "r", "imp", "t", "T"])
+        #: d -> the phases' durations, s (no integration: the cycle-time check uses it)
+        self.durations = ca.Function("durations", [d], [ca.vertcat(*self.phase_T)], ["d"], ["T"])
         self.mode_of_sample = np.array(self.mode_of_sample)
         self.phase_of_sample = np.array(self.phase_of_sample)
         self._fwd = self.graph.forward(nd + ne)
 
     def _event_time(self, i: int) -> float:
         return self.events[i][2]
-
-    def _num_theta0(self, k: int) -> float:
-        """The phase's initial shackle angle at d0 (its first sample's theta)."""
-        ph = self.scenario.phases[k]
-        if ph.kind == "SF2a":
-            return 0.0
-        sel = np.flatnonzero(self.trajectory.phase == ph.name)
-        return float(self.trajectory["theta"][sel[0]])
 
     def _shift(self, dd, name: str, scale: float):
         if name in self.names:

@@ -1,0 +1,78 @@
+"""Objective registry: what "the peak" is, defined once for the NLP and for a trajectory.
+
+Each entry gives the channels it reads and the per-sample terms whose maximum is the
+objective: every term must stay below the epigraph variable s (so |F| <= s is the two
+terms F and -F, a resultant is one term sqrt(Fx^2 + Fy^2)). The same function runs on
+CasADi expressions (the NLP) and on numpy arrays (a re-simulation, the global stage),
+``lib`` being ``casadi`` or ``numpy``. ``impact``: whether the touch-downs' average toe
+forces (impulse / contact.impact_duration, N) count as terms too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Objective:
+    name: str
+    channels: tuple[str, ...]
+    terms: Callable[[dict, object], list]
+    impact: bool
+    unit: str
+    doc: str
+
+
+def _resultant(x: str, y: str):
+    def f(ch, lib):
+        return [lib.sqrt(ch[x] ** 2 + ch[y] ** 2)]
+    return f
+
+
+def _abs(*names: str):
+    def f(ch, lib):
+        out = []
+        for n in names:
+            out += [ch[n], -ch[n]]
+        return out
+    return f
+
+
+OBJECTIVES: dict[str, Objective] = {o.name: o for o in (
+    Objective("peak_toe_resultant", ("F_toe_x", "F_toe_y"), _resultant("F_toe_x", "F_toe_y"), True, "N",
+              "peak shackle force on the toe, |F_toe| (the impacts' average force included)"),
+    Objective("peak_toe_tangential", ("F_toe_t",), _abs("F_toe_t"), False, "N",
+              "peak tangential toe force |F_toe_t| (along the shackle slot)"),
+    Objective("peak_toe_normal", ("F_toe_n",), _abs("F_toe_n"), False, "N",
+              "peak normal toe force |F_toe_n|"),
+    Objective("peak_body", ("F_body_x", "F_body_y"), _resultant("F_body_x", "F_body_y"), False, "N",
+              "peak force on the body through the hip"),
+    Objective("peak_joint_torque", ("tau1", "tau2", "tau3", "tau4"), _abs("tau1", "tau2", "tau3", "tau4"), False,
+              "N m", "peak joint torque over the four joints"),
+)}
+
+
+def objective(name: str) -> Objective:
+    from ..errors import InputError
+
+    if name not in OBJECTIVES:
+        raise InputError("objective.kind", f"unknown {name!r}; allowed: {', '.join(OBJECTIVES)}")
+    return OBJECTIVES[name]
+
+
+def trajectory_peak(obj: Objective, traj, phases: tuple[str, ...] | None = None) -> tuple[float, float]:
+    """(the objective's value, its time in s) on a simulated Trajectory: the largest term
+    over the samples of ``phases`` (default all) and, if counted, the impacts."""
+    sel = np.ones(len(traj.t), dtype=bool) if not phases else np.isin(traj.phase, phases)
+    ch = {c: np.asarray(traj[c])[sel] for c in obj.channels}
+    T = np.vstack(obj.terms(ch, np))
+    j = np.unravel_index(int(np.argmax(T)), T.shape)[1]
+    best, t_best = float(np.max(T)), float(np.asarray(traj.t)[sel][j])
+    if obj.impact:
+        for e in traj.events:
+            if e["kind"] == "touchdown" and (not phases or e["phase"] in phases) and e["avg_force_toe_N"] > best:
+                best, t_best = float(e["avg_force_toe_N"]), float(e["t"])
+    return best, t_best

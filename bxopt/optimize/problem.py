@@ -1,0 +1,196 @@
+"""An optimization problem: base scenario, decision variables, objective, constraints,
+birds and solver options; from a TOML file (``load_problem``) or built in Python.
+
+Problem file (paths relative to the file)::
+
+    base = "../scenarios/sf2b_contact_table4-2.toml"
+    birds = ["small", "medium", "large"]        # optional: one design for these presets
+
+    [[variable]]
+    name = "shackle.D"                          # design-variable names (coord/NAMES.md)
+    lower = 0.15
+    upper = 0.20
+    reason = "the body's contact point stays on the 50 mm pallet face"   # required for D
+
+    [objective]
+    kind = "peak_toe_resultant"                 # bxopt.optimize.objectives.OBJECTIVES
+    phases = ["SF2b"]                           # optional: only these phases' samples
+    smooth = "none"                             # or "lse": log-sum-exp with ``beta`` (1/N)
+    beta = 20.0
+
+    [constraints]
+    birds_per_minute = 30.0                     # the simulated phases + other_time fit 60 / bpm
+    other_time = 0.0                            # s of the cycle outside the simulated phases
+    max_joint_torque = 2.0                      # optional welfare limit, N m
+    end_theta_min_deg = 90.0                    # optional: the bird ends inverted
+    guards = true                               # gap >= 0 in free, N >= 0 in contact samples
+
+    [solver]
+    max_iter = 40                               # IPOPT iterations per round
+    tol = 1e-6
+    outer_rounds = 3                            # re-seeds when the re-simulated sequence differs
+    global = "cma"                              # "cma", "scan" or "none"
+    global_evals = 40                           # simulations of the global stage
+    starts = 1                                  # polished starts (multi-start)
+    seed = 1
+    peak_rtol = 1e-3                            # accepted NLP / re-simulation peak disagreement
+    map = ["shackle.D", "phase[0].omega"]       # optional: the peak map's two variables
+    map_n = 9
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import InputError
+from ..gradients import design_value, load_raw
+from ..presets import PRESETS
+from .objectives import objective
+
+_TOP = {"base", "birds", "variable", "objective", "constraints", "solver", "title"}
+_VAR = {"name", "lower", "upper", "reason"}
+_OBJ = {"kind", "phases", "smooth", "beta"}
+_CON = {"birds_per_minute", "other_time", "max_joint_torque", "end_theta_min_deg", "guards"}
+_SOL = {"max_iter", "tol", "outer_rounds", "global", "global_evals", "starts", "seed", "peak_rtol", "map", "map_n"}
+GLOBAL_STAGES = ("cma", "scan", "none")
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    lower: float
+    upper: float
+    reason: str = ""
+
+
+@dataclass
+class SolverOptions:
+    max_iter: int = 40
+    tol: float = 1e-6
+    outer_rounds: int = 3
+    global_stage: str = "cma"
+    global_evals: int = 40
+    starts: int = 1
+    seed: int = 1
+    peak_rtol: float = 1e-3
+    map: tuple[str, str] | None = None
+    map_n: int = 9
+
+
+@dataclass
+class Problem:
+    """See the module doc; ``base`` is the scenario's dict form (``gradients.load_raw``)."""
+
+    base: dict
+    variables: list[Variable]
+    objective: str = "peak_toe_resultant"
+    phases: tuple[str, ...] | None = None
+    smooth: str = "none"
+    beta: float = 20.0
+    birds: tuple[str, ...] | None = None
+    birds_per_minute: float | None = None
+    other_time: float = 0.0
+    max_joint_torque: float | None = None
+    end_theta_min_deg: float | None = None
+    guards: bool = True
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    title: str = ""
+
+    def __post_init__(self) -> None:
+        objective(self.objective)
+        if self.smooth not in ("none", "lse"):
+            raise InputError("objective.smooth", f"must be 'none' or 'lse', got {self.smooth!r}")
+        if not self.variables:
+            raise InputError("variable", "give at least one [[variable]]")
+        names = [v.name for v in self.variables]
+        if len(set(names)) != len(names):
+            raise InputError("variable", "a variable is listed twice")
+        for v in self.variables:
+            design_value(self.base, v.name)
+            if not (math.isfinite(v.lower) and math.isfinite(v.upper) and v.lower < v.upper):
+                raise InputError(f"variable {v.name}", f"needs finite lower < upper, got [{v.lower}, {v.upper}]")
+            if v.name == "shackle.D" and not v.reason.strip():
+                raise InputError("variable shackle.D.reason", "state what physically bounds D (e.g. the body's "
+                                                              "contact point stays on the pallet face)")
+        if self.birds:
+            for b in self.birds:
+                if b not in PRESETS:
+                    raise InputError("birds", f"unknown preset {b!r}; allowed: {', '.join(PRESETS)}")
+        if self.birds_per_minute is not None and not self.birds_per_minute > 0:
+            raise InputError("constraints.birds_per_minute", f"must be > 0, got {self.birds_per_minute}")
+        if self.solver.global_stage not in GLOBAL_STAGES:
+            raise InputError("solver.global", f"must be one of {', '.join(GLOBAL_STAGES)}")
+        for k in ("max_iter", "outer_rounds", "starts"):
+            if getattr(self.solver, k) < 1:
+                raise InputError(f"solver.{k}", "must be >= 1")
+        if self.solver.map is not None:
+            if len(self.solver.map) != 2 or any(m not in names for m in self.solver.map):
+                raise InputError("solver.map", "must name two of the variables")
+
+    @property
+    def names(self) -> list[str]:
+        return [v.name for v in self.variables]
+
+    @property
+    def cycle_time(self) -> float | None:
+        """The time the simulated phases may take, s (60 / birds per minute - other_time)."""
+        if self.birds_per_minute is None:
+            return None
+        return 60.0 / self.birds_per_minute - self.other_time
+
+    def bird_bases(self) -> list[tuple[str, dict]]:
+        """(label, scenario dict) per bird: the base with [bird] set to each preset."""
+        if not self.birds:
+            return [(str(self.base.get("bird", {}).get("preset", "base")), self.base)]
+        out = []
+        for b in self.birds:
+            raw = copy.deepcopy(self.base)
+            raw["bird"] = {"preset": b}
+            out.append((b, raw))
+        return out
+
+
+def _check(d: dict, allowed: set[str], where: str) -> dict:
+    if not isinstance(d, dict):
+        raise InputError(where, "must be a table")
+    for k in d:
+        if k not in allowed:
+            raise InputError(f"{where}.{k}" if where else k, f"unknown key; allowed: {', '.join(sorted(allowed))}")
+    return d
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and validate a problem file (module doc)."""
+    path = Path(path)
+    try:
+        d = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise InputError(str(path), f"cannot read: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(str(path), f"not valid TOML: {e}") from None
+    _check(d, _TOP, "")
+    if "base" not in d:
+        raise InputError("base", "missing: the scenario file to optimize")
+    base = load_raw(path.parent / d["base"])
+    variables = []
+    for i, v in enumerate(d.get("variable", [])):
+        _check(v, _VAR, f"variable[{i}]")
+        for k in ("name", "lower", "upper"):
+            if k not in v:
+                raise InputError(f"variable[{i}].{k}", "missing (required)")
+        variables.append(Variable(str(v["name"]), float(v["lower"]), float(v["upper"]), str(v.get("reason", ""))))
+    o = _check(d.get("objective", {}), _OBJ, "objective")
+    c = _check(d.get("constraints", {}), _CON, "constraints")
+    s = _check(d.get("solver", {}), _SOL, "solver")
+    so = SolverOptions(**{("global_stage" if k == "global" else k): (tuple(v) if k == "map" else v)
+                          for k, v in s.items()})
+    return Problem(base=base, variables=variables, objective=o.get("kind", "peak_toe_resultant"),
+                   phases=tuple(o["phases"]) if "phases" in o else None, smooth=o.get("smooth", "none"),
+                   beta=float(o.get("beta", 20.0)), birds=tuple(d["birds"]) if "birds" in d else None,
+                   birds_per_minute=c.get("birds_per_minute"), other_time=float(c.get("other_time", 0.0)),
+                   max_joint_torque=c.get("max_joint_torque"), end_theta_min_deg=c.get("end_theta_min_deg"),
+                   guards=bool(c.get("guards", True)), solver=so, title=str(d.get("title", "")))

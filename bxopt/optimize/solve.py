@@ -1,0 +1,379 @@
+"""``optimize(problem) -> OptResult``: global stage, gradient-based polish, verification.
+
+1. Global stage (``solver.global``): CMA-ES (the ``cma`` package) or a coarse scan over the
+   box, each point a simulation on the compiled engine (the DAE if no C compiler), the
+   objective of ``objectives.trajectory_peak`` (worst bird) plus a penalty on violated
+   constraints. Its best ``solver.starts`` distinct points seed the polish.
+2. Polish, per start: the NLP of ``transcription`` along the mode sequences of a DAE
+   simulation at the start, solved by IPOPT (exact first derivatives by IDAS forward
+   sensitivities, limited-memory Hessian); then every bird is re-simulated at the
+   result. When a re-simulated sequence differs from the NLP's, or the re-simulated peak
+   differs from the NLP's by more than ``solver.peak_rtol``, the NLP is rebuilt there
+   and solved again (at most ``solver.outer_rounds`` rounds; each is reported).
+3. The best verified result (lowest re-simulated peak with every constraint holding)
+   is returned, with the constraint values and multipliers, IPOPT's status and
+   iterations, the outer rounds, the global stage and the counts of simulations.
+
+An infeasible problem raises ``InfeasibleError`` naming the constraint; a failing IPOPT
+raises ``OptimizeError`` saying what to try.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InputError, SolverError
+from ..gradients import DifferentiableRun, apply_design, design_value
+from ..simulate import simulate
+from .objectives import objective, trajectory_peak
+from .problem import Problem
+from .transcription import run_channels, transcribe
+
+#: A violated constraint's weight in the global stage's penalty (N per unit of the
+#: group's violation: s of cycle time, N m of torque, rad of end angle).
+PENALTY = 1e3
+#: Largest accepted constraint violation at a reported optimum (the NLP's scaled units:
+#: mm, N, ms, s, N m, rad), IPOPT's constr_viol_tol.
+FEAS_TOL = 1e-6
+#: Two peak terms count as both active (the optimum on a kink) within this relative gap.
+KINK_RTOL = 1e-4
+
+
+class InfeasibleError(InputError):
+    """The problem has no feasible point IPOPT could find: names the constraint."""
+
+
+class OptimizeError(RuntimeError):
+    """IPOPT failed: says what to try."""
+
+
+@dataclass
+class OptResult:
+    """What ``optimize`` found; ``to_json`` is optimum.json (no timings)."""
+
+    names: list[str]
+    design: dict[str, float]
+    base_design: dict[str, float]
+    objective: str
+    unit: str
+    peak_nlp: float
+    peak_sim: float
+    peak_base: float
+    birds: list[dict]
+    constraints: dict
+    ipopt: dict
+    rounds: list[dict]
+    history: list[dict]
+    global_stage: dict
+    counts: dict
+    agreement_rel: float
+    sequence_agrees: bool
+    smooth_gap: float | None = None
+    kink: dict | None = None
+    starts: list[dict] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+    trajectories: dict = field(default_factory=dict, repr=False)
+
+    def to_json(self) -> dict:
+        skip = {"timings", "trajectories"}
+        return {k: v for k, v in self.__dict__.items() if k not in skip}
+
+
+class _Counter:
+    def __init__(self) -> None:
+        self.sims = {"global": 0, "build": 0, "verify": 0, "map": 0}
+
+
+def _bases(problem: Problem, formulation: str | None) -> list[tuple[str, dict]]:
+    out = []
+    for label, raw in problem.bird_bases():
+        raw = copy.deepcopy(raw)
+        if formulation:
+            raw.setdefault("solver", {})["formulation"] = formulation
+        out.append((label, raw))
+    return out
+
+
+def _violations(problem: Problem, traj) -> dict[str, float]:
+    """Constraint violations of one bird's simulated trajectory (0 where they hold)."""
+    v = {}
+    if problem.cycle_time is not None:
+        v["cycle_time"] = max(0.0, float(traj.t[-1] - traj.t[0]) - problem.cycle_time)
+    if problem.max_joint_torque is not None:
+        m = max(float(np.max(np.abs(traj[c]))) for c in ("tau1", "tau2", "tau3", "tau4"))
+        v["joint_torque"] = max(0.0, m - problem.max_joint_torque)
+    if problem.end_theta_min_deg is not None:
+        kinds = {p.name: p.kind for p in traj.phases}
+        xy = np.array([kinds[n] != "SF2a" for n in traj.phase])
+        th = float(np.asarray(traj["theta"])[xy][-1])
+        v["end_theta"] = max(0.0, np.radians(problem.end_theta_min_deg) - th)
+    return v
+
+
+def evaluate_design(problem: Problem, bases: list[tuple[str, dict]], d: np.ndarray) -> dict:
+    """Simulate every bird at design d: per bird (label, peak, time, sequence,
+    violations, trajectory), the worst peak and the penalized value."""
+    obj = objective(problem.objective)
+    birds = []
+    for label, raw in bases:
+        tr = simulate(apply_design(raw, dict(zip(problem.names, d))))
+        pk, tp = trajectory_peak(obj, tr, problem.phases)
+        seq = [(e["phase"], e["kind"]) for e in tr.events if e["kind"] in ("touchdown", "release")]
+        birds.append({"bird": label, "peak": pk, "t_peak": tp, "sequence": seq, "violations": _violations(problem, tr),
+                      "trajectory": tr})
+    worst = max(b["peak"] for b in birds)
+    viol = sum(sum(b["violations"].values()) for b in birds)
+    return {"birds": birds, "peak": worst, "penalized": worst + PENALTY * viol, "feasible": viol <= 1e-9}
+
+
+def _global_stage(problem: Problem, bases, counter: _Counter, log) -> tuple[list[np.ndarray], dict]:
+    lo = np.array([v.lower for v in problem.variables])
+    hi = np.array([v.upper for v in problem.variables])
+    so = problem.solver
+    hist: list[tuple[float, np.ndarray]] = []
+
+    def f(u):
+        d = lo + (hi - lo) * np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        counter.sims["global"] += len(bases)
+        try:
+            val = evaluate_design(problem, bases, d)["penalized"]
+        except (SolverError, InputError, RuntimeError):
+            val = 1e6
+        hist.append((val, d))
+        return val
+
+    t0 = time.perf_counter()
+    if so.global_stage == "cma":
+        import cma
+
+        u0 = np.clip((_start(problem) - lo) / (hi - lo), 0.0, 1.0)
+        es = cma.CMAEvolutionStrategy(u0.tolist(), 0.3, {"bounds": [0.0, 1.0], "maxfevals": so.global_evals,
+                                                         "seed": so.seed, "verbose": -9})
+        if len(u0) == 1:
+            raise InputError("solver.global", "CMA-ES needs at least two variables; use global = \"scan\"")
+        while not es.stop():
+            X = es.ask()
+            es.tell(X, [f(x) for x in X])
+    elif so.global_stage == "scan":
+        k = len(lo)
+        n = max(2, int(np.floor(so.global_evals ** (1.0 / k))))
+        axes = np.meshgrid(*[np.linspace(0.0, 1.0, n)] * k, indexing="ij")
+        for u in np.stack([a.ravel() for a in axes], axis=1):
+            f(u)
+    wall = time.perf_counter() - t0
+    hist.sort(key=lambda h: h[0])
+    starts: list[np.ndarray] = []
+    for val, d in hist:
+        if val >= 1e6:
+            continue
+        if all(np.max(np.abs((d - s0) / (hi - lo))) > 0.05 for s0 in starts):
+            starts.append(d)
+        if len(starts) >= so.starts:
+            break
+    info = {"method": so.global_stage, "simulations": counter.sims["global"],
+            "best_penalized": float(hist[0][0]) if hist else None,
+            "best_design": dict(zip(problem.names, map(float, hist[0][1]))) if hist else None}
+    log(f"global stage ({so.global_stage}): {counter.sims['global']} simulations, best {info['best_penalized']:.4g}, "
+        f"{wall:.1f} s")
+    return starts, info | {"wall_s": wall}
+
+
+def _start(problem: Problem) -> np.ndarray:
+    """The base design clipped into the bounds."""
+    d = np.array([design_value(problem.base, n) for n in problem.names])
+    return np.clip(d, [v.lower for v in problem.variables], [v.upper for v in problem.variables])
+
+
+def _group_report(tr, g: np.ndarray, lam: np.ndarray) -> dict:
+    out = {}
+    for name, sl in tr.groups:
+        gv, lo, hi, lm = g[sl], tr.lbg[sl], tr.ubg[sl], lam[sl]
+        viol = np.maximum(np.maximum(lo - gv, gv - hi), 0.0)
+        slack = np.minimum(np.where(np.isfinite(hi), hi - gv, np.inf), np.where(np.isfinite(lo), gv - lo, np.inf))
+        rec = {"count": int(gv.size), "max_violation": float(np.max(viol)),
+               "min_slack": float(np.min(slack)) if np.any(np.isfinite(slack)) else None,
+               "max_abs_multiplier": float(np.max(np.abs(lm))), "active": int(np.sum(np.abs(lm) > 1e-8))}
+        if gv.size == 1:
+            rec["value"] = float(gv[0])
+            rec["multiplier"] = float(lm[0])
+        out[name] = rec
+    return out
+
+
+def _infeasible_message(problem: Problem, name: str, rec: dict) -> str:
+    if name == "cycle_time":
+        need = rec["value"] + problem.cycle_time
+        return (f"constraint cycle_time cannot hold: the simulated phases take {need:.4g} s at the closest design "
+                f"found, but {problem.birds_per_minute:g} birds per minute leave {problem.cycle_time:.4g} s "
+                "(60 / birds_per_minute - other_time); lower constraints.birds_per_minute or widen the bounds of "
+                "the motion times/rates")
+    what = {"joint_torque": "the joint-torque limit (constraints.max_joint_torque)",
+            "end_theta": "the bird ends inverted (constraints.end_theta_min_deg)",
+            "guard_gap": "the body stays clear of the shackle in free modes (the mode sequence)",
+            "guard_N": "the contact stays compressive in contact modes (the mode sequence)",
+            "events": "the switching conditions", "order": "the order of the events"}.get(name, name)
+    return (f"constraint {name} cannot hold ({what}): violated by {rec['max_violation']:.3g} at the closest design "
+            "found; loosen it or widen the variables' bounds")
+
+
+def _check_cycle_time(problem: Problem, run: DifferentiableRun) -> None:
+    """Before the NLP: the shortest cycle the bounds allow (the phase durations are
+    explicit in the design: a small IPOPT problem without integrations); raise
+    InfeasibleError if even that does not fit."""
+    if problem.cycle_time is None:
+        return
+    lo = np.array([v.lower for v in problem.variables])
+    hi = np.array([v.upper for v in problem.variables])
+    u = ca.MX.sym("u", lo.size)
+    total = ca.sum1(run.durations(ca.DM(lo) + ca.DM(hi - lo) * u))
+    S = ca.nlpsol("cycle", "ipopt", {"x": u, "f": total},
+                  {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-10})
+    best = float(S(x0=np.full(lo.size, 0.5), lbx=0.0, ubx=1.0)["f"])
+    if best > problem.cycle_time + 1e-9:
+        raise InfeasibleError("constraints.cycle_time",
+                              f"constraint cycle_time cannot hold: the shortest cycle the variables' bounds allow "
+                              f"takes {best:.4g} s, but {problem.birds_per_minute:g} birds per minute leave "
+                              f"{problem.cycle_time:.4g} s (60 / birds_per_minute - other_time); lower "
+                              "constraints.birds_per_minute or widen the bounds of the phase durations/rates")
+
+
+def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, log, hist_all: list) -> dict:
+    so = problem.solver
+    channels = run_channels(problem)
+    d = start.copy()
+    rounds = []
+    best = None
+    for rnd in range(so.outer_rounds):
+        t0 = time.perf_counter()
+        runs = [DifferentiableRun(raw, problem.names, channels=channels, values=dict(zip(problem.names, d)))
+                for _, raw in dae_bases]
+        counter.sims["build"] += len(runs)
+        if rnd == 0:
+            _check_cycle_time(problem, runs[0])
+        tr = transcribe(problem, runs, d)
+        opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": so.max_iter,
+                "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
+                "ipopt.sb": "yes", "print_time": False}
+        solver = ca.nlpsol("opt", "ipopt", tr.nlp, opts)
+        try:
+            sol = solver(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+        except RuntimeError as e:
+            raise OptimizeError(f"IPOPT stopped: an evaluation failed ({str(e).splitlines()[-1][:160]}); try a "
+                                "start closer to a feasible design, narrower bounds or looser solver tolerances "
+                                "in the base scenario") from None
+        st = solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        g = np.asarray(sol["g"]).ravel()
+        lam = np.asarray(sol["lam_g"]).ravel()
+        cons = _group_report(tr, g, lam)
+        it = st.get("iterations", {})
+        for k, (fo, ip, idu) in enumerate(zip(it.get("obj", []), it.get("inf_pr", []), it.get("inf_du", []))):
+            hist_all.append({"round": rnd, "iter": k, "objective": float(fo), "inf_pr": float(ip),
+                             "inf_du": float(idu)})
+        d_new = tr.design(x)
+        terms = np.asarray(tr.terms(x)).ravel()
+        peak_nlp = float(np.max(terms))
+        worst = max(cons.items(), key=lambda kv: kv[1]["max_violation"])
+        if worst[1]["max_violation"] > 1e3 * FEAS_TOL or st["return_status"] in ("Infeasible_Problem_Detected",):
+            raise InfeasibleError(f"constraints.{worst[0]}", _infeasible_message(problem, *worst))
+        ev = evaluate_design(problem, dae_bases, d_new)
+        counter.sims["verify"] += len(dae_bases)
+        same = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind, _ in r.events]
+                   for b, r in zip(ev["birds"], runs))
+        agree = abs(ev["peak"] - peak_nlp) / max(abs(ev["peak"]), 1e-12)
+        wall = time.perf_counter() - t0
+        rec = {"round": rnd, "start": dict(zip(problem.names, map(float, d))),
+               "result": dict(zip(problem.names, map(float, d_new))), "status": st["return_status"],
+               "success": bool(st["success"]), "iterations": int(st["iter_count"]), "peak_nlp": peak_nlp,
+               "peak_sim": ev["peak"], "agreement_rel": agree, "same_sequence": same,
+               "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}}
+        rounds.append(rec)
+        log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations, peak NLP {peak_nlp:.5g}, "
+            f"re-simulated {ev['peak']:.5g} (rel {agree:.1e}), sequence {'same' if same else 'changed'}, {wall:.1f} s")
+        kink = None
+        active = [lab for lab, v in zip(tr.term_labels, terms) if v >= peak_nlp * (1 - KINK_RTOL)]
+        if len(active) > 1:
+            times = []
+            for bb, i in active:
+                times.append({"bird": dae_bases[bb][0], "t": (float(runs[bb].evaluate(d_new)["t"][i])
+                                                               if isinstance(i, int) else i)})
+            kink = {"active_terms": len(active), "where": times,
+                    "note": "the peak is attained at several samples: the optimum sits on a kink of max"}
+        best = {"d": d_new, "x": x, "f": float(sol["f"]), "tr": tr, "cons": cons, "stats": st,
+                "peak_nlp": peak_nlp, "eval": ev, "same": same, "agree": agree, "terms": terms,
+                "kink": kink, "runs": runs}
+        d = d_new
+        if same and agree <= so.peak_rtol:
+            break
+    best["rounds"] = rounds
+    return best
+
+
+def optimize(problem: Problem, progress: Callable[[str], None] | None = None) -> OptResult:
+    """Solve ``problem`` (module doc). ``progress`` gets one line per stage and round."""
+    log = progress or (lambda s: None)
+    t_all = time.perf_counter()
+    counter = _Counter()
+    obj = objective(problem.objective)
+    dae_bases = _bases(problem, "dae")
+    try:
+        fast_bases = _bases(problem, "compiled")
+        evaluate_design(problem, fast_bases, _start(problem))
+    except InputError:
+        fast_bases = dae_bases
+    d_base = np.array([design_value(problem.base, n) for n in problem.names])
+    base_eval = evaluate_design(problem, dae_bases, d_base)
+    log(f"base design: peak {base_eval['peak']:.5g} {obj.unit}" +
+        ("" if base_eval["feasible"] else " (violates a constraint)"))
+    starts, ginfo = ([_start(problem)], {"method": "none", "simulations": 0})
+    if problem.solver.global_stage != "none":
+        starts, ginfo = _global_stage(problem, fast_bases, counter, log)
+        if not starts:
+            starts = [_start(problem)]
+    hist: list[dict] = []
+    results = []
+    t_pol = time.perf_counter()
+    for i, s0 in enumerate(starts):
+        log(f"polish from start {i}: " + ", ".join(f"{n} = {v:.5g}" for n, v in zip(problem.names, s0)))
+        results.append(_polish(problem, s0, dae_bases, counter, log, hist))
+    t_pol = time.perf_counter() - t_pol
+    ok = [r for r in results if r["eval"]["feasible"]] or results
+    best = min(ok, key=lambda r: r["eval"]["peak"])
+    st = best["stats"]
+    smooth_gap = None
+    if problem.smooth != "none":
+        smooth_gap = best["f"] - best["peak_nlp"]
+    counts = dict(counter.sims)
+    counts["simulations_total"] = sum(counter.sims.values())
+    counts["nlp_evaluations"] = sum(sum(r["nlp_evals"].get(k, 0) for k in ("n_call_nlp_f", "n_call_nlp_g"))
+                                    for res in results for r in res["rounds"])
+    counts["nlp_jacobians"] = sum(r["nlp_evals"].get("n_call_nlp_jac_g", 0) + r["nlp_evals"].get("n_call_nlp_grad_f", 0)
+                                  for res in results for r in res["rounds"])
+    birds = []
+    for b, bb in zip(best["eval"]["birds"], base_eval["birds"]):
+        birds.append({"bird": b["bird"], "peak_opt": b["peak"], "t_peak_opt": b["t_peak"], "peak_base": bb["peak"],
+                      "t_peak_base": bb["t_peak"], "sequence_opt": b["sequence"], "sequence_base": bb["sequence"],
+                      "violations_opt": b["violations"]})
+    res = OptResult(
+        names=problem.names, design=dict(zip(problem.names, map(float, best["d"]))),
+        base_design=dict(zip(problem.names, map(float, d_base))), objective=problem.objective, unit=obj.unit,
+        peak_nlp=best["peak_nlp"], peak_sim=best["eval"]["peak"], peak_base=base_eval["peak"], birds=birds,
+        constraints=best["cons"],
+        ipopt={"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"])},
+        rounds=best["rounds"], history=hist, global_stage={k: v for k, v in ginfo.items() if k != "wall_s"},
+        counts=counts, agreement_rel=best["agree"], sequence_agrees=best["same"], smooth_gap=smooth_gap,
+        kink=best["kink"],
+        starts=[{"start": r["rounds"][0]["start"], "peak_sim": r["eval"]["peak"]} for r in results],
+        timings={"total_s": time.perf_counter() - t_all, "global_s": ginfo.get("wall_s", 0.0), "polish_s": t_pol},
+        trajectories={"base": [b["trajectory"] for b in base_eval["birds"]],
+                      "opt": [b["trajectory"] for b in best["eval"]["birds"]]})
+    log(f"optimum: peak {res.peak_sim:.5g} {obj.unit} (base {res.peak_base:.5g}); " +
+        ", ".join(f"{n} = {v:.5g}" for n, v in res.design.items()) + f"; {res.timings['total_s']:.1f} s, "
+        f"{counts['simulations_total']} simulations + {counts['nlp_evaluations']} NLP evaluations")
+    return res
