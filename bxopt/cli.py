@@ -82,6 +82,27 @@ def cmd_damping(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_optimize(args: argparse.Namespace) -> int:
+    from .optimize import OptimizeError, load_problem, optimize
+    from .optimize.report import write_outputs
+
+    problem = load_problem(args.problem)
+    log = (lambda s: print(s, file=sys.stderr)) if not args.quiet else None
+    try:
+        result = optimize(problem, progress=log)
+    except OptimizeError as e:
+        return _err(str(e), 3)
+    files = write_outputs(result, problem, Path(args.out), map_n=0 if args.no_map else None, progress=log)
+    print(f"optimum peak {result.peak_sim:.4f} {result.unit} (base design {result.peak_base:.4f}); NLP/re-simulation "
+          f"agreement {result.agreement_rel:.1e}; " + ", ".join(f"{k} = {v:.6g}" for k, v in result.design.items()))
+    print(f"time {result.timings['total_s']:.1f} s (global {result.timings['global_s']:.1f} s, polish "
+          f"{result.timings['polish_s']:.1f} s); {result.counts['simulations_total']} simulations, "
+          f"{result.counts['nlp_evaluations']} NLP evaluations")
+    for f in files:
+        print(f"wrote {f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bxopt", description="Shackle-force simulation of live-broiler transfer.")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -100,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("xn", type=float, help="n-th peak amplitude (0 < xn < x1)")
     d.add_argument("--n", type=int, default=2, help="peak index of xn, x1 being 1 (integer >= 2; default 2)")
     d.set_defaults(func=cmd_damping)
+    o = sub.add_parser("optimize", help="optimize machine settings for the lowest peak force (problem TOML)")
+    o.add_argument("problem", help="problem TOML file (see bxopt.optimize.problem)")
+    o.add_argument("--out", default="out/optimize", help="output directory (default: out/optimize)")
+    o.add_argument("--no-map", action="store_true", help="skip the peak map (its simulations)")
+    o.add_argument("--quiet", action="store_true", help="no progress lines")
+    o.set_defaults(func=cmd_optimize)
     return ap
 
 

@@ -43,7 +43,7 @@ from .errors import InputError
 from .params import Scenario
 from .simulate import PROJECTION_MAXIT, PROJECTION_TOL, model_spec, pack_params, phase_modes, simulate
 
-__all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "DEFAULT_CHANNELS"]
+__all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set_value", "DEFAULT_CHANNELS"]
 
 #: The channels a run samples unless told otherwise.
 DEFAULT_CHANNELS = ("F_toe_x", "F_toe_y", "F_toe_t", "F_toe_n", "gap", "N", "theta")
@@ -87,7 +87,9 @@ def _path(name: str) -> list:
     return parts
 
 
-def _set(raw: dict, name: str, value: float) -> None:
+def set_value(raw: dict, name: str, value: float) -> None:
+    """Set a design variable's key (a path such as ``phase[0].finger.start``) in a
+    scenario's dict form, in place (numbers only; validate with scenario_from_dict)."""
     parts = _path(name)
     node = raw
     for a, b in zip(parts[:-1], parts[1:]):
@@ -149,7 +151,7 @@ def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
     re-validated (``scenario_from_dict``), so every check of the file applies."""
     d = copy.deepcopy(raw)
     for n, v in values.items():
-        _set(d, n, v)
+        set_value(d, n, v)
     return scenario_from_dict(d)
 
 

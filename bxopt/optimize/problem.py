@@ -6,6 +6,9 @@ Problem file (paths relative to the file)::
     base = "../scenarios/sf2b_contact_table4-2.toml"
     birds = ["small", "medium", "large"]        # optional: one design for these presets
 
+    [set]                                       # optional: values set in the base scenario
+    "solver.output_dt" = 0.004                  #   (same names as the variables)
+
     [[variable]]
     name = "shackle.D"                          # design-variable names (coord/NAMES.md)
     lower = 0.15
@@ -46,12 +49,14 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..config import scenario_from_dict
 from ..errors import InputError
 from ..gradients import design_value, load_raw
+from ..gradients import set_value as _set_value  # noqa: I001
 from ..presets import PRESETS
 from .objectives import objective
 
-_TOP = {"base", "birds", "variable", "objective", "constraints", "solver", "title"}
+_TOP = {"base", "set", "birds", "variable", "objective", "constraints", "solver", "title"}
 _VAR = {"name", "lower", "upper", "reason"}
 _OBJ = {"kind", "phases", "smooth", "beta"}
 _CON = {"birds_per_minute", "other_time", "max_joint_torque", "end_theta_min_deg", "guards"}
@@ -176,6 +181,12 @@ def load_problem(path: str | Path) -> Problem:
     if "base" not in d:
         raise InputError("base", "missing: the scenario file to optimize")
     base = load_raw(path.parent / d["base"])
+    sets = _check(d.get("set", {}), set(d.get("set", {})), "set")
+    if sets:
+        base = copy.deepcopy(base)
+        for k, v in sets.items():
+            _set_value(base, k, v)
+        scenario_from_dict(base)
     variables = []
     for i, v in enumerate(d.get("variable", [])):
         _check(v, _VAR, f"variable[{i}]")

@@ -1,0 +1,103 @@
+"""bxopt.optimize on a one-variable problem whose optimum a fine scan of the simulator finds.
+
+studies/problems/f1_finger_start.toml: the finger pulse's start in F-1 with rigid contact
+(the peak includes the touch-down's impact). One optimization (~20 s) is shared by the
+tests of this module.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bxopt.cli import main
+from bxopt.gradients import apply_design
+from bxopt.optimize import InfeasibleError, load_problem, objective, optimize, trajectory_peak
+from bxopt.simulate import simulate
+
+PROBLEM = "studies/problems/f1_finger_start.toml"
+
+
+@pytest.fixture(scope="module")
+def solved():
+    problem = load_problem(PROBLEM)
+    return problem, optimize(problem)
+
+
+def test_finds_the_fine_scans_optimum(solved):
+    """A scan of the simulator (compiled engine) at 0.25 ms steps over the bound: the NLP's
+    optimum lies within one step of the scan's best point, with a peak no higher than
+    the scan's (1e-4 relative: the engines agree to ~1e-6, the sampled peak's curvature
+    over a quarter step is ~1e-4)."""
+    problem, r = solved
+    raw = dict(problem.base)
+    raw["solver"] = dict(raw["solver"], formulation="compiled")
+    obj = objective(problem.objective)
+    xs = np.arange(0.0, 0.06 + 1e-12, 0.00025)
+    peaks = [trajectory_peak(obj, simulate(apply_design(raw, {"phase[0].finger.start": x})))[0] for x in xs]
+    k = int(np.argmin(peaks))
+    x_opt = r.design["phase[0].finger.start"]
+    assert 0.0 < xs[k] < 0.06                       # an interior optimum: the test can fail
+    assert abs(x_opt - xs[k]) <= 0.00025 + 1e-9
+    assert r.peak_sim <= peaks[k] * (1 + 1e-4)
+    assert r.peak_sim < r.peak_base
+
+
+def test_resimulated_peak_and_sequence_agree(solved):
+    """The NLP's peak (its largest sample term) against the event-driven re-simulation at
+    the same design: 1e-3 relative or better (the issue's bound), the same events."""
+    _, r = solved
+    assert r.sequence_agrees
+    assert r.agreement_rel <= 1e-3
+    assert r.peak_nlp == pytest.approx(r.peak_sim, rel=1e-3)
+    assert r.ipopt["success"]
+
+
+def test_every_constraint_holds(solved):
+    """Each constraint group within IPOPT's feasibility tolerance (scaled units), and on
+    the re-simulated trajectory: the guards (gap >= 0 before the touch-down, N >= 0 after,
+    to 1e-9 m / 1e-9 N) and the bound s* on every sample and impact."""
+    problem, r = solved
+    for name, rec in r.constraints.items():
+        assert rec["max_violation"] <= 1e-6, name
+    assert {"events", "peak", "guard_gap", "guard_N"} <= set(r.constraints)
+    tr = r.trajectories["opt"][0]
+    td = [e["t"] for e in tr.events if e["kind"] == "touchdown"]
+    assert len(td) == 1
+    before, after = tr.t < td[0], tr.t > td[0]
+    assert np.min(tr["gap"][before]) >= -1e-9
+    assert np.min(tr["N"][after]) >= -1e-9
+    obj = objective(problem.objective)
+    assert trajectory_peak(obj, tr)[0] <= r.peak_nlp * (1 + 1e-3)
+    for v in problem.variables:
+        assert v.lower <= r.design[v.name] <= v.upper
+
+
+def test_outputs(solved, tmp_path):
+    from bxopt.optimize.report import write_outputs
+
+    problem, r = solved
+    files = write_outputs(r, problem, tmp_path, map_n=0)
+    d = json.loads((tmp_path / "optimum.json").read_text())
+    assert d["design"] == r.design and d["ipopt"]["iterations"] >= 1 and "timings" not in d
+    assert d["constraints"]["events"]["count"] == 1 and math.isfinite(d["constraints"]["events"]["multiplier"])
+    assert {f.name for f in files} >= {"optimum.json", "requirement.png", "convergence.png"}
+
+
+def test_infeasible_cycle_time_is_a_message(tmp_path, capsys):
+    """1000 birds per minute leave 0.06 s for a 0.12 s phase: the infeasibility names the
+    constraint (no crash, no IPOPT run through restoration), from Python and the CLI."""
+    problem = load_problem(PROBLEM)
+    problem.birds_per_minute = 1000.0
+    problem.solver.global_stage = "none"
+    with pytest.raises(InfeasibleError, match="cycle_time cannot hold.*0.12 s.*0.06 s"):
+        optimize(problem)
+    p = tmp_path / "p.toml"
+    text = open(PROBLEM).read().replace('base = "../scenarios/', f'base = "{Path("studies/scenarios").resolve()}/')
+    text = text.replace("[solver]", "[constraints]\nbirds_per_minute = 1000.0\n\n[solver]")
+    p.write_text(text.replace('global = "scan"', 'global = "none"'))
+    assert main(["optimize", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cycle_time" in err[0]
