@@ -325,8 +325,8 @@ class DifferentiableRun:
                 if x is None:
                     ini = ph.initial
                     x = model.init(ca.DM(ini.phi), ca.DM(ini.dphi), p)
-                Fi = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
                 z0 = model.z_init(x, p, 0.0)
+                Fi = self._integrator(model, sg, sol, ca.Function("start", [d, tau], [x, z0, p]))
                 r = Fi(x0=x, z0=z0, p=p)
                 X = ca.horzcat(x, r["xf"])
                 n = len(sg.s_grid)
@@ -339,10 +339,12 @@ class DifferentiableRun:
                 self.mode_of_sample += [sg.mode] * n
                 self.phase_of_sample += [k] * n
                 if "theta" in model.channel_names:
-                    # the shackle's (pallet's) angle at the segment's end: a function of p and
-                    # time only (its motion law), evaluated without the state, so that the
-                    # phase durations below do not depend on the integrations
-                    theta_end = model.out(ca.DM.zeros(model.nx), ca.DM.zeros(model.nz), p, 1.0,
+                    # the shackle's (pallet's) angle at the phase's end: a function of p and
+                    # time only (its motion law), evaluated without the state and with the
+                    # whole phase as the interval, so that the phase durations below depend
+                    # on neither the integrations nor the switching times
+                    pw = self._with(model, pvec[sg.mode], T=T, t_off=0.0, theta0=theta0, yaw=yaw, theta_p=slope)
+                    theta_end = model.out(ca.DM.zeros(model.nx), ca.DM.zeros(model.nz), pw, 1.0,
                                           ca.DM.zeros(2))[model.channel_names.index("theta")]
                 x_end = X[:, n - 1]
                 if j == len(segs) - 1:
@@ -390,6 +392,20 @@ class DifferentiableRun:
         self.mode_of_sample = np.array(self.mode_of_sample)
         self.phase_of_sample = np.array(self.phase_of_sample)
         self._fwd = self.graph.forward(nd + ne)
+
+    def _integrator(self, model, sg: _Seg, sol, start: ca.Function):
+        """The segment's IDAS integrator: with IDACalcIC, or without it where IDACalcIC
+        fails at the base design (simulate's ``integrate`` retries the same way)."""
+        x0, z0, p0 = start(self.d0, self.tau0)
+        for calc_ic in (True, False):
+            F = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit, calc_ic=calc_ic)
+            try:
+                F(x0=x0, z0=z0, p=p0)
+                return F
+            except RuntimeError:
+                continue
+        raise InputError("scenario", f"phase {self.scenario.phases[sg.phase].name}: IDAS fails on the {sg.mode} "
+                                     f"segment from t = {sg.t_start:.6g} s at the base design")
 
     def _event_time(self, i: int) -> float:
         return self.events[i][2]

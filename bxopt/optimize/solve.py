@@ -339,9 +339,20 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
     hist: list[dict] = []
     results = []
     t_pol = time.perf_counter()
+    failures = []
     for i, s0 in enumerate(starts):
         log(f"polish from start {i}: " + ", ".join(f"{n} = {v:.5g}" for n, v in zip(problem.names, s0)))
-        results.append(_polish(problem, s0, dae_bases, counter, log, hist))
+        try:
+            results.append(_polish(problem, s0, dae_bases, counter, log, hist))
+        except (OptimizeError, SolverError, RuntimeError) as e:
+            if isinstance(e, InfeasibleError):
+                raise
+            msg = str(e).strip().splitlines()[-1][:200]
+            failures.append({"start": dict(zip(problem.names, map(float, s0))), "error": msg})
+            log(f"  start {i} failed: {msg}")
+    if not results:
+        raise OptimizeError(f"every start failed ({len(failures)}; the last: {failures[-1]['error']}); try more "
+                            "starts (solver.starts), another global stage (solver.global) or narrower bounds")
     t_pol = time.perf_counter() - t_pol
     ok = [r for r in results if r["eval"]["feasible"]] or results
     best = min(ok, key=lambda r: r["eval"]["peak"])
@@ -369,7 +380,7 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
         rounds=best["rounds"], history=hist, global_stage={k: v for k, v in ginfo.items() if k != "wall_s"},
         counts=counts, agreement_rel=best["agree"], sequence_agrees=best["same"], smooth_gap=smooth_gap,
         kink=best["kink"],
-        starts=[{"start": r["rounds"][0]["start"], "peak_sim": r["eval"]["peak"]} for r in results],
+        starts=[{"start": r["rounds"][0]["start"], "peak_sim": r["eval"]["peak"]} for r in results] + failures,
         timings={"total_s": time.perf_counter() - t_all, "global_s": ginfo.get("wall_s", 0.0), "polish_s": t_pol},
         trajectories={"base": [b["trajectory"] for b in base_eval["birds"]],
                       "opt": [b["trajectory"] for b in best["eval"]["birds"]]})

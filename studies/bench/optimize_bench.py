@@ -1,0 +1,118 @@
+"""Benchmark (not a test): the gradient-based optimizer against CMA-ES on the same problem.
+
+For the medium bird and for the three Table 4-1 birds together (one design, the worst
+peak), on the Table 4-2 three-function run (F-1 -> SF-2a -> SF-2b, rigid contact) over
+(D, omega_y, omega_z, finger start, finger duration): the thesis design's peak (Table
+4-2's D, omega_y, omega_z and the base finger pulse), the optimizer's (a short CMA-ES
+global stage on the compiled engine, then IPOPT with IDAS sensitivities, re-simulated)
+and a CMA-ES run alone on the compiled engine to its own stopping rule or budget; the
+simulations and wall time each used. Peaks are the re-simulated (DAE) peaks of
+|F_toe| including the impacts' average forces.
+
+    .venv/bin/python -m studies.bench.optimize_bench [--cma-evals 1500] [--birds medium,all]
+
+Counts: "simulations" are simulate() calls (either engine); the optimizer's NLP also
+evaluates the run's integrations inside IPOPT ("NLP evaluations", each one run, and
+"Jacobians", each one run with forward sensitivities): both are printed, and the ratio
+against CMA-ES is stated with them counted as simulations. Wall times are this machine's
+at the time (2 cores shared with other jobs: expect +-30 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+
+import numpy as np
+
+from bxopt.gradients import load_raw
+from bxopt.optimize import Problem, SolverOptions, Variable, evaluate_design, optimize
+from bxopt.optimize.solve import _bases
+
+SCENARIO = "studies/scenarios/three_functions_table4-2.toml"
+VARIABLES = [
+    Variable("shackle.D", 0.15, 0.20, "the body's contact point stays on the pallet face (assumed 50 mm extent)"),
+    Variable("phase[1].omega", 3.0, 6.0, "omega_y: the SF-2a drive's speed range (assumed around Table 4-2's 4.51)"),
+    Variable("phase[2].omega", 6.0, 12.0, "omega_z: the SF-2b drive's speed range (assumed around Table 4-2's 8.73)"),
+    Variable("phase[0].finger.start", 0.0, 0.04, "the drum's phase: the pulse starts within 40 ms"),
+    Variable("phase[0].finger.duration", 0.04, 0.08, "the drum's speed: contact lasts 40-80 ms"),
+]
+
+
+def problem(birds, global_evals: int, seed: int) -> Problem:
+    raw = load_raw(SCENARIO)
+    return Problem(base=copy.deepcopy(raw), variables=list(VARIABLES), birds=birds,
+                   solver=SolverOptions(global_stage="cma", global_evals=global_evals, max_iter=30, seed=seed, starts=2,
+                                        outer_rounds=3))
+
+
+def cma_alone(pr: Problem, evals: int, seed: int) -> dict:
+    import cma
+
+    bases = _bases(pr, "compiled")
+    lo = np.array([v.lower for v in pr.variables])
+    hi = np.array([v.upper for v in pr.variables])
+    n = [0]
+
+    def f(u):
+        n[0] += len(bases)
+        d = lo + (hi - lo) * np.clip(u, 0, 1)
+        try:
+            return evaluate_design(pr, bases, d)["penalized"]
+        except Exception:
+            return 1e6
+
+    t0 = time.perf_counter()
+    u0 = np.clip((np.array([v for v in _base_design(pr)]) - lo) / (hi - lo), 0, 1)
+    es = cma.CMAEvolutionStrategy(u0.tolist(), 0.3, {"bounds": [0, 1], "maxfevals": evals, "seed": seed,
+                                                     "verbose": -9, "tolfun": 1e-6})
+    while not es.stop():
+        X = es.ask()
+        es.tell(X, [f(x) for x in X])
+    wall = time.perf_counter() - t0
+    d = lo + (hi - lo) * np.clip(np.asarray(es.result.xbest), 0, 1)
+    peak = evaluate_design(pr, _bases(pr, "dae"), d)["peak"]
+    return {"peak": peak, "simulations": n[0], "wall_s": wall, "design": d, "stop": dict(es.stop())}
+
+
+def _base_design(pr):
+    from bxopt.gradients import design_value
+
+    return [design_value(pr.base, v.name) for v in pr.variables]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cma-evals", type=int, default=1500)
+    ap.add_argument("--global-evals", type=int, default=24)
+    ap.add_argument("--birds", default="medium,all")
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args()
+    rows = []
+    for which in a.birds.split(","):
+        birds = ("medium",) if which == "medium" else ("small", "medium", "large")
+        pr = problem(birds, a.global_evals, a.seed)
+        print(f"== {which}: {', '.join(birds)}")
+        t0 = time.perf_counter()
+        r = optimize(pr, progress=print)
+        t_opt = time.perf_counter() - t0
+        c = cma_alone(pr, a.cma_evals, a.seed)
+        print(f"   CMA-ES alone: peak {c['peak']:.5g} N, {c['simulations']} simulations, {c['wall_s']:.1f} s "
+              f"(stop: {', '.join(c['stop'])})")
+        n_opt = r.counts["simulations_total"]
+        n_all = n_opt + r.counts["nlp_evaluations"] + r.counts["nlp_jacobians"]
+        rows.append((which, r.peak_base, r.peak_sim, n_opt, r.counts["nlp_evaluations"], r.counts["nlp_jacobians"],
+                     t_opt, c["peak"], c["simulations"], c["wall_s"], c["simulations"] / n_all))
+    print()
+    print("| birds | thesis design peak (N) | optimizer peak (N) | optimizer simulations + NLP evals + Jacobians "
+          "| optimizer wall (s) | CMA-ES peak (N) | CMA-ES simulations | CMA-ES wall (s) | CMA-ES / optimizer runs |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for w, pb, po, ns, ne, nj, to, pc, nc, tc, ratio in rows:
+        print(f"| {w} | {pb:.4f} | {po:.4f} | {ns} + {ne} + {nj} | {to:.1f} | {pc:.4f} | {nc} | {tc:.1f} | "
+              f"{ratio:.1f}x |")
+    print("(wall times on this machine's 2 cores, shared with other jobs at the time)")
+
+
+if __name__ == "__main__":
+    main()
