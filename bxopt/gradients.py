@@ -43,7 +43,7 @@ from .errors import InputError
 from .params import Scenario
 from .simulate import PROJECTION_MAXIT, PROJECTION_TOL, model_spec, pack_params, phase_modes, simulate
 
-__all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "DEFAULT_CHANNELS"]
+__all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set_value", "DEFAULT_CHANNELS"]
 
 #: The channels a run samples unless told otherwise.
 DEFAULT_CHANNELS = ("F_toe_x", "F_toe_y", "F_toe_t", "F_toe_n", "gap", "N", "theta")
@@ -87,7 +87,9 @@ def _path(name: str) -> list:
     return parts
 
 
-def _set(raw: dict, name: str, value: float) -> None:
+def set_value(raw: dict, name: str, value: float) -> None:
+    """Set a design variable's key (a path such as ``phase[0].finger.start``) in a
+    scenario's dict form, in place (numbers only; validate with scenario_from_dict)."""
     parts = _path(name)
     node = raw
     for a, b in zip(parts[:-1], parts[1:]):
@@ -149,7 +151,7 @@ def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
     re-validated (``scenario_from_dict``), so every check of the file applies."""
     d = copy.deepcopy(raw)
     for n, v in values.items():
-        _set(d, n, v)
+        set_value(d, n, v)
     return scenario_from_dict(d)
 
 
@@ -172,7 +174,9 @@ class DifferentiableRun:
     Attributes: ``names``, ``channels``, ``d0`` (design), ``tau0`` (event times at d0,
     phase-local s), ``events`` (per event: phase index, kind, time), ``t0`` (global
     sample times at d0, s), ``mode_of_sample``, ``phase_of_sample``, ``impacts``
-    (per touch-down: phase index), ``graph``, ``function``, ``trajectory`` (the
+    (per touch-down: phase index), ``durations`` (d -> phase durations, s, a CasADi
+    Function free of integrations), ``residual_kinds`` (per event: "gap" in m, "N" in N,
+    "dwell" in s), ``segs`` (the mode segments), ``graph``, ``function``, ``trajectory`` (the
     simulation at d0).
     """
 
@@ -257,10 +261,14 @@ class DifferentiableRun:
             h = _AFFINE_STEP * max(1.0, abs(self.d0[j]))
             e = np.zeros_like(self.d0)
             e[j] = h
-            vp, vm = vec(self.d0 + e), vec(self.d0 - e)
-            fwd, bwd = (vp - v0) / h, (v0 - vm) / h
+            try:                     # one-sided (a value at its range's end, e.g. a start at 0)
+                v1, v2 = vec(self.d0 + e), vec(self.d0 + 2 * e)
+            except InputError:
+                v1, v2 = vec(self.d0 - e), vec(self.d0 - 2 * e)
+                h = -h
+            fwd, bwd = (v2 - v1) / h, (v1 - v0) / h
             scale = np.maximum(np.abs(v0), 1.0)
-            if np.any(np.abs(fwd - bwd) * h > _AFFINE_TOL * scale):
+            if np.any(np.abs(fwd - bwd) * abs(h) > _AFFINE_TOL * scale):
                 raise InputError(n, "enters the model nonlinearly; the differentiable run supports design "
                                     "variables that enter the parameters affinely (D, omega, durations, finger, "
                                     "mu, joint constants)")
@@ -281,6 +289,7 @@ class DifferentiableRun:
         self.mode_of_sample: list[str] = []
         self.phase_of_sample: list[int] = []
         self.impacts: list[int] = []
+        self.residual_kinds: list[str] = []
         self.phase_T: list = []
         slope = ca.MX(sc.shackle.theta) + self._shift(dd, "shackle.theta_deg", math.pi / 180)
         yaw = ca.MX(0.0)
@@ -292,9 +301,8 @@ class DifferentiableRun:
             dur, omg, imp_dur, dwell = vk[0], vk[1], vk[2], vk[3]
             xz = ph.kind == "SF2a"
             theta0 = yaw if xz else slope
-            theta0_num = float(self._num_theta0(k))
-            if ph.kind == "SF2b" and ph.duration > (math.pi / 2 - theta0_num) / ph.omega:
-                T = (math.pi / 2 - theta0) / omg                # ends at vertical
+            if ph.kind == "SF2b":        # simulate.phase_duration: at vertical if that comes first
+                T = ca.fmin(dur, (math.pi / 2 - theta0) / omg)
             else:
                 T = dur
             self.phase_T.append(T)
@@ -317,8 +325,8 @@ class DifferentiableRun:
                 if x is None:
                     ini = ph.initial
                     x = model.init(ca.DM(ini.phi), ca.DM(ini.dphi), p)
-                Fi = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
                 z0 = model.z_init(x, p, 0.0)
+                Fi = self._integrator(model, sg, sol, ca.Function("start", [d, tau], [x, z0, p]))
                 r = Fi(x0=x, z0=z0, p=p)
                 X = ca.horzcat(x, r["xf"])
                 n = len(sg.s_grid)
@@ -331,7 +339,13 @@ class DifferentiableRun:
                 self.mode_of_sample += [sg.mode] * n
                 self.phase_of_sample += [k] * n
                 if "theta" in model.channel_names:
-                    theta_end = Y[model.channel_names.index("theta"), n - 1]
+                    # the shackle's (pallet's) angle at the phase's end: a function of p and
+                    # time only (its motion law), evaluated without the state and with the
+                    # whole phase as the interval, so that the phase durations below depend
+                    # on neither the integrations nor the switching times
+                    pw = self._with(model, pvec[sg.mode], T=T, t_off=0.0, theta0=theta0, yaw=yaw, theta_p=slope)
+                    theta_end = model.out(ca.DM.zeros(model.nx), ca.DM.zeros(model.nz), pw, 1.0,
+                                          ca.DM.zeros(2))[model.channel_names.index("theta")]
                 x_end = X[:, n - 1]
                 if j == len(segs) - 1:
                     break
@@ -340,6 +354,7 @@ class DifferentiableRun:
                 if kind == "touchdown":
                     i_ind = [e[0] for e in model.events].index("touchdown")
                     resid.append(model.indicator(x_end, p, 1.0)[i_ind])
+                    self.residual_kinds.append("gap")
                     new = models[target]
                     pn = self._with(new, pvec[target], T=T - t_b, t_off=t_b, theta0=theta0, yaw=yaw, theta_p=slope)
                     x, lam = self._touchdown(new, x_end, pn)
@@ -352,8 +367,10 @@ class DifferentiableRun:
                     t_dw = (self._event_time(ie - 1) + ph.contact.min_dwell) if ie > 0 else None
                     if t_touch is not None and t_dw is not None and abs(t_rel - t_dw) < 1e-9:
                         resid.append(t_b - t_touch - dwell)        # released when the dwell ends
+                        self.residual_kinds.append("dwell")
                     else:
                         resid.append(model.indicator(x_end, p, 1.0)[i_ind])
+                        self.residual_kinds.append("N")
                     x = x_end
                 t_a = t_b
                 ie += 1
@@ -370,20 +387,28 @@ class DifferentiableRun:
                                                           ca.vertcat(*imps) if imps else ca.MX(0, 1),
                                                           ca.vertcat(*tglob), ca.vertcat(*self.phase_T)],
                                  ["d", "tau"], ["y", "r", "imp", "t", "T"])
+        #: d -> the phases' durations, s (no integration: the cycle-time check uses it)
+        self.durations = ca.Function("durations", [d], [ca.vertcat(*self.phase_T)], ["d"], ["T"])
         self.mode_of_sample = np.array(self.mode_of_sample)
         self.phase_of_sample = np.array(self.phase_of_sample)
         self._fwd = self.graph.forward(nd + ne)
 
+    def _integrator(self, model, sg: _Seg, sol, start: ca.Function):
+        """The segment's IDAS integrator: with IDACalcIC, or without it where IDACalcIC
+        fails at the base design (simulate's ``integrate`` retries the same way)."""
+        x0, z0, p0 = start(self.d0, self.tau0)
+        for calc_ic in (True, False):
+            F = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit, calc_ic=calc_ic)
+            try:
+                F(x0=x0, z0=z0, p=p0)
+                return F
+            except RuntimeError:
+                continue
+        raise InputError("scenario", f"phase {self.scenario.phases[sg.phase].name}: IDAS fails on the {sg.mode} "
+                                     f"segment from t = {sg.t_start:.6g} s at the base design")
+
     def _event_time(self, i: int) -> float:
         return self.events[i][2]
-
-    def _num_theta0(self, k: int) -> float:
-        """The phase's initial shackle angle at d0 (its first sample's theta)."""
-        ph = self.scenario.phases[k]
-        if ph.kind == "SF2a":
-            return 0.0
-        sel = np.flatnonzero(self.trajectory.phase == ph.name)
-        return float(self.trajectory["theta"][sel[0]])
 
     def _shift(self, dd, name: str, scale: float):
         if name in self.names:
