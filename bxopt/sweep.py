@@ -20,9 +20,11 @@ A sweep file (TOML)::
 
     [population]                             # method = "population": birds between Table 4-1's small and large
     size = { dist = "uniform", low = 0.0, high = 1.0 }   # or { dist = "normal", mean = 0.5, sd = 0.15 }
-    posture_phase = 0                        # the phase whose start posture follows the bird
-    phi_deg_small = [...]                    # explicit start angles of the small (s = 0) and large (s = 1)
-    phi_deg_large = [...]                    # birds, interpolated in s (see BIRD_SIZE)
+    posture = "rest"                         # each bird starts at rest on the pallet (bxopt.posture),
+    posture_phase = 0                        #   in this phase; or posture = "explicit" with
+    # phi_deg_small = [...]                  # start angles of the small (s = 0) and large (s = 1)
+    # phi_deg_large = [...]                  # birds, interpolated in s (see BIRD_SIZE)
+    scale_plan = true                        # SF-2a's given L_t, L_b scaled with the bird's legs
 
 Design names are the scenario file's own keys as paths (``shackle.D``, ``phase[0].omega``,
 ``bird.L[2]``, ``joints.k[1]``, ``phase[0].finger.peak``; coordination note NAMES.md): a value
@@ -77,7 +79,7 @@ DEFAULT_OUTPUTS = ("peak.F_toe", "peak.F_toe_n", "touchdown.count", "touchdown[0
 _TOP_KEYS = {"title", "base", "method", "n", "seed", "outputs", "format", "workers", "scheduler", "chunksize",
              "fixed", "parameters", "population", "sensitivity"}
 _PARAM_KEYS = {"values", "low", "high", "num", "scale"}
-_POP_KEYS = {"size", "posture_phase", "phi_deg_small", "phi_deg_large", "rest_follows"}
+_POP_KEYS = {"size", "posture", "posture_phase", "phi_deg_small", "phi_deg_large", "rest_follows", "scale_plan"}
 
 #: The population's size parameter s: every mass, length and semi-axis of the bird is
 #: interpolated piecewise-linearly between Table 4-1's three birds, s = 0 small,
@@ -248,10 +250,12 @@ class Population:
     high: float = 1.0
     mean: float = 0.5
     sd: float = 0.15
+    posture: str = "rest"
     posture_phase: int = 0
     phi_deg_small: tuple[float, ...] | None = None
     phi_deg_large: tuple[float, ...] | None = None
     rest_follows: bool = True
+    scale_plan: bool = True
 
     def sizes(self, n: int, rng: np.random.Generator) -> np.ndarray:
         if self.dist == "uniform":
@@ -262,10 +266,10 @@ class Population:
             out = np.concatenate([out, x[(x >= 0) & (x <= 1)]])
         return out[:n]
 
-    def posture(self, s: float) -> list[float] | None:
-        """Start angles (deg) of the bird of size s: linear in s between the two given
-        (explicit angles: the cycle branch's resting postures are not merged yet)."""
-        if self.phi_deg_small is None:
+    def angles(self, s: float) -> list[float] | None:
+        """Explicit start angles (deg) of the bird of size s: linear in s between the two
+        given (``posture = "explicit"``)."""
+        if self.posture != "explicit" or self.phi_deg_small is None:
             return None
         return [(1 - s) * a + s * b for a, b in zip(self.phi_deg_small, self.phi_deg_large)]
 
@@ -403,16 +407,24 @@ def parse_spec(d: dict, root: str | Path = ".") -> SweepSpec:
             kw["posture_phase"] = _int(pt["posture_phase"], "population.posture_phase")
         if ("phi_deg_small" in pt) != ("phi_deg_large" in pt):
             raise InputError("population.phi_deg_large", "give both phi_deg_small and phi_deg_large")
+        posture = pt.get("posture", "explicit" if "phi_deg_small" in pt else "rest")
+        if posture not in ("rest", "explicit"):
+            raise InputError("population.posture", f"must be \"rest\" or \"explicit\", got {posture!r}")
+        if posture == "explicit" and "phi_deg_small" not in pt:
+            raise InputError("population.phi_deg_small", "posture = \"explicit\" needs phi_deg_small and "
+                                                         "phi_deg_large")
+        kw["posture"] = posture
         for k in ("phi_deg_small", "phi_deg_large"):
             if k in pt:
                 v = pt[k]
                 if not isinstance(v, list) or len(v) != 4:
                     raise InputError(f"population.{k}", "must be a list of 4 angles in deg")
                 kw[k] = tuple(_num(x, f"population.{k}") for x in v)
-        if "rest_follows" in pt:
-            if not isinstance(pt["rest_follows"], bool):
-                raise InputError("population.rest_follows", "must be true or false")
-            kw["rest_follows"] = pt["rest_follows"]
+        for k in ("rest_follows", "scale_plan"):
+            if k in pt:
+                if not isinstance(pt[k], bool):
+                    raise InputError(f"population.{k}", "must be true or false")
+                kw[k] = pt[k]
         pop = Population(**kw)
     n = _int(d.get("n", 0), "n")
     if method not in ("grid", "list") and n < 1:
@@ -494,12 +506,31 @@ def case_dict(spec: SweepSpec, values: tuple[float, ...], base_d: dict | None = 
     for name, v in zip(spec.names, values):
         d = set_value(d, name, v, base)
         if name == "bird.size" and spec.population is not None:
-            pop = spec.population
-            phi = pop.posture(v)
-            if phi is not None:
-                d = set_value(d, f"phase[{pop.posture_phase}].initial.phi_deg", phi, base)
-                if pop.rest_follows:
-                    d = set_value(d, "joints.rest_deg", phi, base)
+            d = _population_bird(spec.population, d, v, base)
+    return d
+
+
+def _population_bird(pop: Population, d: dict, s: float, base) -> dict:
+    """The settings that follow a population's bird: its start posture (at rest by
+    ``bxopt.posture``, or explicit angles) and SF-2a's given plan lengths L_t, L_b scaled
+    by the bird's (L1 + L2 + L3) and L4 against the base bird's."""
+    k = pop.posture_phase
+    if pop.posture == "rest":
+        d = set_value(d, f"phase[{k}].initial", "rest", base)
+    else:
+        phi = pop.angles(s)
+        d = set_value(d, f"phase[{k}].initial.phi_deg", phi, base)
+        if pop.rest_follows:
+            d = set_value(d, "joints.rest_deg", phi, base)
+    if pop.scale_plan:
+        b = bird_of_size(s)
+        leg = sum(b["L"][:3]) / sum(base.bird.L[:3])
+        hip = b["L"][3] / base.bird.L[3]
+        for j, ph in enumerate(d.get("phase", [])):
+            if ph.get("kind") == "SF2a":
+                for key, f in (("L_t", leg), ("L_b", hip)):
+                    if key in ph:
+                        d = set_value(d, f"phase[{j}].{key}", ph[key] * f, base)
     return d
 
 

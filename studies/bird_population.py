@@ -10,9 +10,13 @@ The birds: ``bxopt.sweep``'s population method, size s between Table 4-1's small
 and large (s = 1) birds, every mass, length and semi-axis interpolated piecewise-linearly
 through the three Table 4-1 birds (``bxopt.sweep.BIRD_SIZE``); s ~ normal(0.5, 0.18)
 truncated to [0, 1] (a stated assumption: the thesis gives no size distribution). Start
-posture: Table 4-2's F-1 angles for every bird, with the joint rest angles equal to them
-(explicit angles, stated: the cycle branch's resting postures, ``initial = "rest"``, are
-not merged into this branch yet; ``POSTURE`` is where they go).
+posture: each bird at rest on the pallet at F-1's start (``initial = "rest"``,
+``bxopt.posture``: static equilibrium under its joint springs, gravity, the pinned toe and
+the surface), the joints' rest angles those of the file (Table 4-2's F-1 angles). SF-2a's
+plan-view lengths (Table 4-2's L_t, L_b for the medium bird) are scaled with each bird's
+legs ((L1 + L2 + L3) and L4 against the medium bird's); without that the SF-2a peak would
+follow the mass alone. ``--posture explicit`` starts every bird at Table 4-2's F-1 angles
+instead.
 
 The optimized design: ``--design FILE`` (a TOML table of design names and values, e.g.
 the optimizer's result) runs the same birds through it and overlays its distribution;
@@ -36,10 +40,10 @@ from bxopt.sweep import parse_spec, read_rows, sweep
 
 HERE = Path(__file__).resolve().parent
 BASE = HERE / "scenarios" / "three_functions_table4-2.toml"
-N_BIRDS = 300
+N_BIRDS = 200
 SEED = 20090601
 SIZE = {"dist": "normal", "mean": 0.5, "sd": 0.18}
-#: The start posture of every bird (deg): Table 4-2's F-1 angles (see the module doc).
+#: The explicit start posture (``posture = "explicit"``), deg: Table 4-2's F-1 angles.
 POSTURE = [15.0, 58.38, 55.27, 4.89]
 #: Design values of the optimized machine (design names -> values), or None until the
 #: optimizer's result is given (``--design``).
@@ -64,20 +68,22 @@ def base_dict(design: dict | None = None) -> dict:
     return d
 
 
-def prepare(n: int = N_BIRDS, design: dict | None = None) -> dict:
+def prepare(n: int = N_BIRDS, design: dict | None = None, posture: str = "rest") -> dict:
     """The sweep file (as a dict) of the population through a design."""
+    pop = {"size": SIZE, "posture": posture, "posture_phase": 0, "scale_plan": True}
+    if posture == "explicit":
+        pop.update(phi_deg_small=POSTURE, phi_deg_large=POSTURE)
     return {"title": "bird population through the Table 4-2 machine", "base": base_dict(design),
-            "method": "population", "n": n, "seed": SEED, "outputs": OUTPUTS,
-            "population": {"size": SIZE, "posture_phase": 0, "phi_deg_small": POSTURE, "phi_deg_large": POSTURE}}
+            "method": "population", "n": n, "seed": SEED, "outputs": OUTPUTS, "population": pop}
 
 
 def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: dict | None = None,
-         workers: int | None = None, plots: bool = True) -> Path:
+         workers: int | None = None, plots: bool = True, posture: str = "rest") -> Path:
     out = Path(out)
     design = design if design is not None else OPTIMIZED_DESIGN
-    runs = {"thesis machine": prepare(n)}
+    runs = {"thesis machine": prepare(n, posture=posture)}
     if design:
-        runs["optimized design"] = prepare(n, design)
+        runs["optimized design"] = prepare(n, design, posture)
     rows = {}
     for k, (label, spec) in enumerate(runs.items()):
         d = out / ("thesis" if k == 0 else "optimized")
@@ -86,9 +92,12 @@ def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: 
     lines = ["# Bird population through the Table 4-2 machine", "",
              f"{n} birds, size s ~ normal({SIZE['mean']}, {SIZE['sd']}) truncated to [0, 1] between Table 4-1's "
              "small (s = 0) and large (s = 1) birds (masses, lengths, semi-axes interpolated piecewise-linearly "
-             "through the three Table 4-1 birds); start posture Table 4-2's F-1 angles for every bird (explicit: "
-             "resting postures not merged yet). Machine: three_functions_table4-2.toml with SF-2a and SF-2b "
-             "continuing from the previous phase, compiled engine. Peak toe force = max |F_toe| over the run.", "",
+             "through the three Table 4-1 birds); start posture: "
+             + ("each bird at rest on the pallet (initial = \"rest\")" if posture == "rest" else
+                "Table 4-2's F-1 angles for every bird")
+             + "; SF-2a's L_t, L_b scaled with the bird's legs. Machine: three_functions_table4-2.toml with SF-2a "
+             "and SF-2b continuing from the previous phase, compiled engine. Peak toe force = max |F_toe| over the "
+             "run.", "",
              "| design | birds ok | not ok | peak F_toe median (N) | 5 % | 95 % | max | phase of the peak (most) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for label, rs in rows.items():
@@ -139,6 +148,7 @@ if __name__ == "__main__":
     ap.add_argument("--n", type=int, default=N_BIRDS)
     ap.add_argument("--design", default=None, help="TOML file: design name = value (e.g. the optimizer's result)")
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--posture", choices=("rest", "explicit"), default="rest")
     a = ap.parse_args()
     des = tomllib.loads(Path(a.design).read_text()) if a.design else None
-    print(f"wrote {main(a.out, a.n, des, a.workers)}")
+    print(f"wrote {main(a.out, a.n, des, a.workers, posture=a.posture)}")

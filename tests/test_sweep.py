@@ -228,3 +228,22 @@ def test_parquet_copy_has_the_csv_rows(tmp_path):
     assert [x["case"] for x in t] == [x["case"] for x in rows] == list(range(6))
     assert [x["peak.F_toe"] for x in t] == [x["peak.F_toe"] for x in rows]
     assert [x["status"] for x in t] == [x["status"] for x in rows]
+
+
+def test_population_bird_gets_its_posture_and_plan_lengths():
+    from bxopt.presets import PRESETS
+    from bxopt.sweep import case_dict
+
+    spec = parse_spec({"base": str(BASE), "method": "population", "n": 3, "seed": 1,
+                       "population": {"size": {"dist": "uniform"}}})
+    assert spec.names == ("bird.size",) and all(0 <= c[0] <= 1 for c in cases(spec))
+    d = case_dict(spec, (1.0,))
+    assert d["phase"][0]["initial"] == "rest" and d["bird"]["m"] == pytest.approx(list(PRESETS["large"].m))
+    lg, md = PRESETS["large"].L, PRESETS["medium"].L
+    assert d["phase"][1]["L_t"] == pytest.approx(0.1725 * sum(lg[:3]) / sum(md[:3]), rel=1e-14)
+    assert d["phase"][1]["L_b"] == pytest.approx(0.0215 * lg[3] / md[3], rel=1e-14)
+    ex = parse_spec({"base": str(BASE), "method": "population", "n": 2, "population": {
+        "phi_deg_small": [10.0, 50.0, 50.0, 0.0], "phi_deg_large": [20.0, 60.0, 60.0, 10.0]}})
+    d = case_dict(ex, (0.25,))
+    assert d["phase"][0]["initial"]["phi_deg"] == pytest.approx([12.5, 52.5, 52.5, 2.5])
+    assert d["joints"]["rest_deg"] == pytest.approx([12.5, 52.5, 52.5, 2.5])
