@@ -583,10 +583,13 @@ def extract(tr, outputs: tuple[str, ...]) -> dict:
             if peaks is None:
                 peaks = tr.peaks()
             v, t = (peaks[rest]["value"], peaks[rest]["t"]) if rest in peaks else tr.peak(rest)
-            y = np.hypot(tr["F_toe_x"], tr["F_toe_y"]) if rest == "F_toe" else np.abs(tr[rest])
-            j = np.flatnonzero((tr.t == t) & (y == v))
             row[name], row[f"{name}.t"] = v, t
-            row[f"{name}.phase"] = str(tr.phase[j[0]]) if j.size else ""
+            if rest in peaks and "phase" in peaks[rest]:
+                row[f"{name}.phase"] = peaks[rest]["phase"]
+            else:
+                y = np.hypot(tr["F_toe_x"], tr["F_toe_y"]) if rest == "F_toe" else np.abs(tr[rest])
+                j = np.flatnonzero((tr.t == t) & (y == v))
+                row[f"{name}.phase"] = str(tr.phase[j[0]]) if j.size else ""
         elif head == "end":
             row[name] = float(tr[rest][-1])
         elif head == "summary":
