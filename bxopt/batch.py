@@ -324,8 +324,8 @@ def run_batch(scenarios: Iterable[Scenario], *, workers: int = 1, executor=None,
               reduce: Callable = summarize, chunksize: int = 8, force: bool = False,
               progress: Callable[[int], None] | None = None) -> BatchResult:
     """Simulate every scenario; keep records in memory or stream them to ``out`` (JSON
-    lines, one record per finished run, flushed before it is reported, in completion
-    order: sort by ``index``). An existing ``out`` is refused unless ``force``."""
+    lines in the scenarios' order, each flushed before it is reported). An existing
+    ``out`` is refused unless ``force``."""
     from functools import partial
 
     t0 = time.perf_counter()
@@ -335,15 +335,22 @@ def run_batch(scenarios: Iterable[Scenario], *, workers: int = 1, executor=None,
     fh = path.open("w") if path is not None else None
     records: list[dict] = []
     n = n_ok = 0
+    held: dict[int, dict] = {}              # finished out of order, waiting for the ones before
     try:
         for recs in map_tasks(partial(run_one, reduce=reduce), enumerate(scenarios), workers=workers,
                               executor=executor, chunksize=chunksize, died=_died_record):
+            held.update((r["index"], r) for r in recs)
+            ready = []
+            while n + len(ready) in held:
+                ready.append(held.pop(n + len(ready)))
+            if not ready:
+                continue
             if fh is not None:
-                fh.write("".join(json.dumps(r, default=float) + "\n" for r in recs))
+                fh.write("".join(json.dumps(r, default=float) + "\n" for r in ready))
                 fh.flush()
             else:
-                records.extend(recs)
-            for r in recs:
+                records.extend(ready)
+            for r in ready:
                 n += 1
                 n_ok += r["status"] == "ok"
                 if progress is not None:

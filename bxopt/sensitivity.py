@@ -77,15 +77,20 @@ def analyze(method: str, prob: dict, X: np.ndarray, Y: np.ndarray, seed: int = 0
     if not np.all(np.isfinite(Y)):
         raise InputError("outputs", f"{int(np.sum(~np.isfinite(Y)))} of {Y.size} cases have no value "
                                     "(failed or missing): the indices need every case")
-    if method == "sobol":
-        from SALib.analyze import sobol
+    import warnings
 
-        r = sobol.analyze(prob, Y, calc_second_order=False, conf_level=CONF_LEVEL, seed=seed)
-        return {k: [float(x) for x in r[k]] for k in ("S1", "S1_conf", "ST", "ST_conf")}
-    from SALib.analyze import morris
+    note = {"note": "the output is the same in every case"} if np.ptp(Y) == 0 else {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)         # SALib's "constant values" (said in note)
+        if method == "sobol":
+            from SALib.analyze import sobol
 
-    r = morris.analyze(prob, np.asarray(X, dtype=float), Y, conf_level=CONF_LEVEL, num_levels=4, seed=seed)
-    return {k: [float(x) for x in r[k]] for k in ("mu", "mu_star", "sigma", "mu_star_conf")}
+            r = sobol.analyze(prob, Y, calc_second_order=False, conf_level=CONF_LEVEL, seed=seed)
+            return {**{k: [float(x) for x in r[k]] for k in ("S1", "S1_conf", "ST", "ST_conf")}, **note}
+        from SALib.analyze import morris
+
+        r = morris.analyze(prob, np.asarray(X, dtype=float), Y, conf_level=CONF_LEVEL, num_levels=4, seed=seed)
+        return {**{k: [float(x) for x in r[k]] for k in ("mu", "mu_star", "sigma", "mu_star_conf")}, **note}
 
 
 def global_indices(spec, rows: list[dict]) -> dict:

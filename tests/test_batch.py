@@ -22,8 +22,7 @@ def test_batch_in_process_and_pool_agree(tmp_path):
     a = run_batch(_birds(6))
     b = run_batch(_birds(6), workers=2, out=tmp_path / "runs.jsonl", chunksize=2)
     assert a.n == b.n == 6 and a.n_ok == 6
-    recs = sorted((json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()),
-                  key=lambda r: r["index"])           # written in completion order
+    recs = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
     assert [r["index"] for r in recs] == list(range(6))
     for ra, rb in zip(a.records, recs):
         assert ra["peaks"]["F_toe"]["value"] == rb["peaks"]["F_toe"]["value"]
