@@ -18,9 +18,10 @@ legs ((L1 + L2 + L3) and L4 against the medium bird's); without that the SF-2a p
 follow the mass alone. ``--posture explicit`` starts every bird at Table 4-2's F-1 angles
 instead.
 
-The optimized design: ``--design FILE`` (a TOML table of design names and values, e.g.
-the optimizer's result) runs the same birds through it and overlays its distribution;
-``OPTIMIZED_DESIGN`` is the hook for a design found by ``bxopt optimize``.
+The optimized design: ``--design FILE`` (the ``optimum.json`` that ``bxopt optimize``
+writes, whose "design" maps design names to values, or a TOML table of design names and
+values) runs the same birds through it and overlays its distribution;
+``OPTIMIZED_DESIGN`` is the hook to fix one in the study.
 
 Writes ``results/bird_population/``: rows.csv per design (one row per bird), peaks.png
 (histogram of the peak toe force and its scatter against the body mass) and README.md
@@ -146,9 +147,14 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/bird_population")
     ap.add_argument("--n", type=int, default=N_BIRDS)
-    ap.add_argument("--design", default=None, help="TOML file: design name = value (e.g. the optimizer's result)")
+    ap.add_argument("--design", default=None, help="optimum.json of bxopt optimize, or TOML: design name = value")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--posture", choices=("rest", "explicit"), default="rest")
     a = ap.parse_args()
-    des = tomllib.loads(Path(a.design).read_text()) if a.design else None
+    des = None
+    if a.design:
+        import json
+
+        text = Path(a.design).read_text()
+        des = json.loads(text)["design"] if a.design.endswith(".json") else tomllib.loads(text)
     print(f"wrote {main(a.out, a.n, des, a.workers, posture=a.posture)}")
