@@ -35,3 +35,18 @@ def test_batch_records_failures_and_goes_on():
     r = run_batch([s, bad, s])
     assert [x["status"] for x in r.records] == ["ok", "failed", "ok"]
     assert "phase F1 failed" in r.records[1]["message"]
+
+
+def test_batch_records_any_exception_and_refuses_to_overwrite(tmp_path):
+    import pytest
+
+    from bxopt.errors import InputError
+
+    s = f1(output_dt=0.01)
+    r = run_batch([s, "not a scenario", s], out=tmp_path / "r.jsonl")
+    recs = [json.loads(x) for x in (tmp_path / "r.jsonl").read_text().splitlines()]
+    assert [x["status"] for x in recs] == ["ok", "error", "ok"] and r.n == 3
+    assert recs[1]["message"].startswith("TypeError")
+    with pytest.raises(InputError, match="force"):
+        run_batch([s], out=tmp_path / "r.jsonl")
+    assert run_batch([s], out=tmp_path / "r.jsonl", force=True).n_ok == 1
