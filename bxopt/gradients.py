@@ -13,9 +13,9 @@ or the dwell's end), imp: the average toe forces of the touch-downs' impacts, N.
 Each mode segment is one call of the mode's IDAS integrator (the cached one of
 ``Model.integrator``: calc_ic, suppress_algebraic, ad_weight 0, so its derivatives are
 forward sensitivities) on MX symbols, from the segment's start to its event; the
-transition between segments is the flattening projection (a Newton rootfinder on the
-nearest-point KKT system, as ``simulate.project``) and the plastic impact (a KKT solve,
-as ``simulate.impact``). The samples are fixed in normalized time per segment: at the
+transition between segments is ``bxopt.transitions``' touch-down map (the flattening
+projection, a Newton rootfinder on the nearest-point KKT system, then the plastic
+impact) or its release (the identity). The samples are fixed in normalized time per segment: at the
 base design they are exactly simulate's samples, and they move with the event times.
 
 ``function`` is the same map with the event times implicit (r(d, tau) = 0 solved by
@@ -37,11 +37,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import transitions
 from .config import scenario_from_dict
+from .design import apply_design, design_value
 from .dynamics import build_model
 from .errors import InputError
-from .params import Scenario
-from .simulate import PROJECTION_MAXIT, PROJECTION_TOL, model_spec, pack_params, phase_modes, simulate
+from .simulate import model_spec, pack_params, phase_modes, simulate
 
 __all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set_value", "DEFAULT_CHANNELS"]
 
@@ -114,45 +115,6 @@ def set_value(raw: dict, name: str, value: float) -> None:
         if not isinstance(node, dict):
             raise InputError(name, "does not name a key of the scenario")
         node[last] = float(value)
-
-
-def design_value(raw: dict, name: str, scenario: Scenario | None = None) -> float:
-    """The current value of a design variable in the dict form; a key the file leaves
-    out is read from the validated scenario (its default), in the file's units."""
-    parts = _path(name)
-    node = raw
-    try:
-        for a in parts:
-            node = node[a]
-        return float(node)
-    except (KeyError, IndexError, TypeError):
-        pass
-    s = scenario if scenario is not None else scenario_from_dict(raw)
-    obj: object = s
-    conv = 1.0
-    for a in parts:
-        if a == "phase":
-            obj = s.phases
-        elif isinstance(a, int):
-            obj = obj[a]                               # type: ignore[index]
-        else:
-            key = a
-            if key.endswith("_deg"):
-                key, conv = key[:-4], 180.0 / math.pi
-            key = {"damping": "damping"}.get(key, key)
-            if not hasattr(obj, key):
-                raise InputError(name, "not a key of the scenario")
-            obj = getattr(obj, key)
-    return float(obj) * conv                           # type: ignore[arg-type]
-
-
-def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
-    """The scenario with the design ``values`` set in a copy of its dict form and
-    re-validated (``scenario_from_dict``), so every check of the file applies."""
-    d = copy.deepcopy(raw)
-    for n, v in values.items():
-        set_value(d, n, v)
-    return scenario_from_dict(d)
 
 
 @dataclass
@@ -425,26 +387,11 @@ class DifferentiableRun:
 
     @staticmethod
     def _touchdown(new, x_ev, pn):
-        """Flattening projection (rootfinder on the nearest-point KKT system, seeded by
-        the numeric projection at d0) and plastic impact onto ``new``'s constraints."""
-        nq = new.nq
-        xs = ca.MX.sym("x", 2 * nq)
-        ps = ca.MX.sym("p", pn.shape[0])
-        M0 = new.mech(xs, ps, 0.0)[0]
-        nc = new.mech(ca.DM.zeros(2 * nq), ca.DM.zeros(pn.shape[0]), 0.0)[1].shape[0]
-        w = ca.MX.sym("w", nq + nc)
-        y = w[:nq]
-        _, G, C, *_ = new.mech(ca.vertcat(y, xs[nq:]), ps, 0.0)
-        res = ca.vertcat(ca.mtimes(M0, y - xs[:nq]) - ca.mtimes(G.T, w[nq:]), C)
-        rf = ca.rootfinder("flatten", "newton", ca.Function("kkt", [w, xs, ps], [res]),
-                           {"abstol": PROJECTION_TOL, "max_iter": PROJECTION_MAXIT, "error_on_fail": True})
-        # Newton from the pre-event configuration, as simulate.project starts
-        wf = rf(ca.vertcat(x_ev[:nq], ca.MX.zeros(nc)), x_ev, pn)
-        xf = ca.vertcat(wf[:nq], x_ev[nq:])
-        M, G, _, Ct, *_ = new.mech(xf, pn, 0.0)
-        K = ca.blockcat([[M, -G.T], [G, ca.MX.zeros(nc, nc)]])
-        sol = ca.solve(K, ca.vertcat(ca.mtimes(M, xf[nq:]), -Ct))
-        return ca.vertcat(xf[:nq], sol[:nq]), sol[nq:]
+        """The touch-down map onto ``new``'s constraints (``bxopt.transitions.touchdown``:
+        flattening by Newton on the nearest-point KKT system, then the plastic impact), at
+        normalized time 0 of ``pn``: (state after, impulses)."""
+        _, xp, lam, _ = transitions.touchdown(new)(x_ev, pn, 0.0)
+        return xp, lam
 
     # ------------------------------------------------------------------ evaluation
     def split(self, y: np.ndarray) -> dict[str, np.ndarray]:
