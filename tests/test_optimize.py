@@ -101,3 +101,30 @@ def test_infeasible_cycle_time_is_a_message(tmp_path, capsys):
     assert main(["optimize", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cycle_time" in err[0]
+
+
+def test_lse_variant_and_birds_side_by_side():
+    """The NLP for two birds at once (one design, each bird's switching times and samples
+    side by side) and the smooth log-sum-exp objective: at the start point it lies between
+    the true peak and the peak + ln(N)/beta (N terms), the bound that makes its gap to
+    the true peak known; the epigraph form's s starts at the true peak."""
+    import casadi as ca
+
+    from bxopt.gradients import DifferentiableRun
+    from bxopt.optimize.transcription import run_channels, transcribe
+
+    problem = load_problem(PROBLEM)
+    problem.birds = ("small", "large")
+    d0 = np.array([0.02])
+    runs = [DifferentiableRun(raw, problem.names, channels=run_channels(problem), values={problem.names[0]: 0.02})
+            for _, raw in problem.bird_bases()]
+    tr = transcribe(problem, runs, d0)
+    assert len(tr.tau_slices) == 2 and all(s.stop - s.start == 1 for s in tr.tau_slices)
+    n_peak = dict((n, s.stop - s.start) for n, s in tr.groups)["peak"]
+    assert n_peak == sum(r.n_samples + len(r.impacts) for r in runs)
+    terms = np.asarray(tr.terms(tr.x0)).ravel()
+    assert tr.x0[tr.s_index] == pytest.approx(np.max(terms))
+    problem.smooth, problem.beta = "lse", 5.0
+    tl = transcribe(problem, runs, d0)
+    f = float(ca.Function("f", [tl.nlp["x"]], [tl.nlp["f"]])(tl.x0))
+    assert np.max(terms) <= f <= np.max(terms) + math.log(terms.size) / 5.0

@@ -34,7 +34,7 @@ SCENARIO = "studies/scenarios/three_functions_table4-2.toml"
 VARIABLES = [
     Variable("shackle.D", 0.15, 0.20, "the body's contact point stays on the pallet face (assumed 50 mm extent)"),
     Variable("phase[1].omega", 3.0, 6.0, "omega_y: the SF-2a drive's speed range (assumed around Table 4-2's 4.51)"),
-    Variable("phase[2].omega", 6.0, 12.0, "omega_z: the SF-2b drive's speed range (assumed around Table 4-2's 8.73)"),
+    Variable("phase[2].omega", 6.0, 10.0, "omega_z: the SF-2b drive's speed range (assumed around Table 4-2's 8.73)"),
     Variable("phase[0].finger.start", 0.0, 0.04, "the drum's phase: the pulse starts within 40 ms"),
     Variable("phase[0].finger.duration", 0.04, 0.08, "the drum's speed: contact lasts 40-80 ms"),
 ]
