@@ -161,7 +161,9 @@ class DifferentiableRun:
             d0.update(values)
         self.d0 = np.array([d0[n] for n in self.names], dtype=float)
         self.scenario = apply_design(raw, dict(zip(self.names, self.d0)))
-        self.trajectory = simulate(self.scenario)
+        starts: list = []
+        self.trajectory = simulate(self.scenario, on_phase_start=starts.append)
+        self._starts = starts
         self._segments()
         self._build()
         self._cache: tuple | None = None
@@ -173,9 +175,8 @@ class DifferentiableRun:
         segs: list[_Seg] = []
         events: list[tuple[int, str, float]] = []
         for k, ph in enumerate(sc.phases):
-            if k > 0 and ph.initial is None:
-                raise InputError(f"phase[{k}].initial", "the differentiable run needs an initial state for every "
-                                                       "phase (continuing phases are not supported yet)")
+            if getattr(ph, "motion", None) is not None:
+                raise InputError(f"phase[{k}].motion", "motion-law stages are not in the differentiable run yet")
             sel = np.flatnonzero(tr.phase == ph.name)
             tg = tr.t[sel]
             t_loc = tg - tg[0]
@@ -184,8 +185,7 @@ class DifferentiableRun:
             if len(cuts) != len(evs):
                 raise InputError("scenario", f"phase {ph.name}: {len(evs)} events but {len(cuts)} segment "
                                              "boundaries in the trajectory")
-            modes = phase_modes(ph)
-            mode = modes[0]
+            mode = self._starts[k].mode
             bounds = np.r_[0, cuts, len(tg)]
             for j in range(len(bounds) - 1):
                 tt = t_loc[bounds[j]:bounds[j + 1]]
@@ -257,6 +257,8 @@ class DifferentiableRun:
         yaw = ca.MX(0.0)
         t_glob0 = ca.MX(0.0)
         ie = 0
+        prev = None                        # (end state, was SF-2a, pallet rate) of the previous phase
+        x_side = None                      # the last side-plane (XY) phase's end state
         for k, ph in enumerate(sc.phases):
             models, v0, J = self._affine(k)
             vk = ca.DM(v0) + ca.mtimes(ca.DM(J), dd)
@@ -285,8 +287,7 @@ class DifferentiableRun:
                 p = self._with(model, pvec[sg.mode], T=t_b - t_a, t_off=t_a, theta0=theta0, yaw=yaw,
                                theta_p=slope)
                 if x is None:
-                    ini = ph.initial
-                    x = model.init(ca.DM(ini.phi), ca.DM(ini.dphi), p)
+                    x = self._start(k, model, p, sg.mode, prev, x_side, omg, yaw)
                 z0 = model.z_init(x, p, 0.0)
                 Fi = self._integrator(model, sg, sol, ca.Function("start", [d, tau], [x, z0, p]))
                 r = Fi(x0=x, z0=z0, p=p)
@@ -341,6 +342,9 @@ class DifferentiableRun:
                     yaw = theta_end
                 else:
                     slope = theta_end
+            prev = (x_end, xz, omg)
+            if not xz:
+                x_side = x_end
             t_glob0 = t_glob0 + T
         y = ca.vertcat(*[ca.vertcat(*c) for c in ys])
         self.n_samples = int(sum(len(sg.s_grid) for sg in self.segs))
@@ -354,6 +358,30 @@ class DifferentiableRun:
         self.mode_of_sample = np.array(self.mode_of_sample)
         self.phase_of_sample = np.array(self.phase_of_sample)
         self._fwd = self.graph.forward(nd + ne)
+
+    def _start(self, k: int, model, p, mode: str, prev, x_side, omg, yaw):
+        """A phase's start state, as ``simulate``'s start maps (``bxopt.transitions``): its
+        ``initial`` state; or the previous phase's end (XY -> XY: the change of the pallet's
+        rate superposed as a rigid rotation; XY -> SF-2a: the chain projected on the
+        horizontal; SF-2a -> XY: the last side-plane configuration at rest, carried by the
+        pallet), flattened onto a contact mode's constraints and mapped by the plastic impact."""
+        ph = self.scenario.phases[k]
+        if ph.initial is not None:
+            return model.init(ca.DM(ph.initial.phi), ca.DM(ph.initial.dphi), p)
+        x_prev, prev_xz, omg_prev = prev
+        nq = model.nq
+        if ph.kind == "SF2a" and not prev_xz:
+            xi = model.init(ca.DM.zeros(4), ca.DM.zeros(4), p)
+            x0 = transitions.plan_start(nq, x_prev.shape[0] // 2)(xi, x_prev, yaw)
+        elif ph.kind != "SF2a" and prev_xz:
+            x0 = transitions.corotation(nq)(ca.vertcat(x_side[:nq], ca.MX.zeros(nq)), omg)
+        elif ph.kind != "SF2a":
+            x0 = transitions.corotation(nq)(x_prev, omg - omg_prev)
+        else:
+            x0 = x_prev
+        if mode in ("slide", "wall_left", "wall_right"):
+            x0 = transitions.flatten(model)(x0, p, 0.0)
+        return transitions.impact(model)(x0, p, 0.0)[0]
 
     def _integrator(self, model, sg: _Seg, sol, start: ca.Function):
         """The segment's IDAS integrator: with IDACalcIC, or without it where IDACalcIC

@@ -109,3 +109,28 @@ def test_nonlinear_design_variable_is_refused():
     raw = _raw("sf2b_contact_table4-2")
     with pytest.raises(InputError, match="bird.a"):
         DifferentiableRun(raw, ["bird.a"])
+
+
+def test_jacobian_through_a_phase_start():
+    """F-1 then SF-2b continuing from F-1's end (the pallet's start as a rigid rotation and
+    a plastic impact, bxopt.transitions): every toe-force sample against central
+    differences of simulate w.r.t. D, omega_z and the finger's start (shortened phases,
+    the pulse's edges between samples; tolerances as above)."""
+    raw = _raw("f1_sf2b_table4-2", **TIGHT)
+    raw["phase"][0]["duration"] = 0.08
+    raw["phase"][1]["duration"] = 0.05
+    raw["phase"][0]["finger"].update(start=0.0105, duration=0.0553)
+    names = ["shackle.D", "phase[1].omega", "phase[0].finger.start"]
+    run = DifferentiableRun(raw, names, channels=("F_toe_x", "F_toe_y"))
+    assert run.trajectory.events[0]["kind"] == "phase_start"
+    y = run.split(np.asarray(run.graph(run.d0, run.tau0)[0]).ravel())
+    np.testing.assert_allclose(y["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
+    J = run.jacobian()
+    for j in range(len(names)):
+        h = 1e-4 * abs(run.d0[j])
+        e = np.zeros(len(names))
+        e[j] = h
+        tp, _ = _sim_events(raw, names, run.d0 + e)
+        tm, _ = _sim_events(raw, names, run.d0 - e)
+        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
+        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]

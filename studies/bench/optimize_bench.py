@@ -9,7 +9,7 @@ and a CMA-ES run alone on the compiled engine to its own stopping rule or budget
 simulations and wall time each used. Peaks are the re-simulated (DAE) peaks of
 |F_toe| including the impacts' average forces.
 
-    .venv/bin/python -m studies.bench.optimize_bench [--cma-evals 1500] [--birds medium,all]
+    .venv/bin/python -m studies.bench.optimize_bench [--cma-evals 1500] [--birds medium,all] [--starts 2]
 
 Counts: "simulations" are simulate() calls (either engine); the optimizer's NLP also
 evaluates the run's integrations inside IPOPT ("NLP evaluations", each one run, and
@@ -40,10 +40,11 @@ VARIABLES = [
 ]
 
 
-def problem(birds, global_evals: int, seed: int) -> Problem:
+def problem(birds, global_evals: int, seed: int, starts: int = 2, max_iter: int = 30) -> Problem:
     raw = load_raw(SCENARIO)
     return Problem(base=copy.deepcopy(raw), variables=list(VARIABLES), birds=birds,
-                   solver=SolverOptions(global_stage="cma", global_evals=global_evals, max_iter=30, seed=seed, starts=2,
+                   solver=SolverOptions(global_stage="cma", global_evals=global_evals, max_iter=max_iter, seed=seed,
+                                        starts=starts,
                                         outer_rounds=3))
 
 
@@ -88,11 +89,13 @@ def main() -> None:
     ap.add_argument("--global-evals", type=int, default=24)
     ap.add_argument("--birds", default="medium,all")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--starts", type=int, default=2)
+    ap.add_argument("--max-iter", type=int, default=30)
     a = ap.parse_args()
     rows = []
     for which in a.birds.split(","):
         birds = ("medium",) if which == "medium" else ("small", "medium", "large")
-        pr = problem(birds, a.global_evals, a.seed)
+        pr = problem(birds, a.global_evals, a.seed, a.starts, a.max_iter)
         print(f"== {which}: {', '.join(birds)}")
         t0 = time.perf_counter()
         r = optimize(pr, progress=print)
