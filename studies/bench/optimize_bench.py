@@ -1,8 +1,9 @@
 """Benchmark (not a test): the gradient-based optimizer against CMA-ES on the same problem.
 
 For the medium bird and for the three Table 4-1 birds together (one design, the worst
-peak), on the Table 4-2 three-function run (F-1 -> SF-2a -> SF-2b, rigid contact) over
-(D, omega_y, omega_z, finger start, finger duration): the thesis design's peak (Table
+peak), on studies/problems/table4-2_three_birds.toml: the Table 4-2 three-function run
+(F-1 -> SF-2a -> SF-2b, rigid contact) over (D, omega_y, omega_z, finger start, finger
+duration): the thesis design's peak (Table
 4-2's D, omega_y, omega_z and the base finger pulse), the optimizer's (a short CMA-ES
 global stage on the compiled engine, then IPOPT with IDAS sensitivities, re-simulated)
 and a CMA-ES run alone on the compiled engine to its own stopping rule or budget; the
@@ -21,31 +22,23 @@ at the time (2 cores shared with other jobs: expect +-30 %).
 from __future__ import annotations
 
 import argparse
-import copy
 import time
 
 import numpy as np
 
-from bxopt.gradients import load_raw
-from bxopt.optimize import Problem, SolverOptions, Variable, evaluate_design, optimize
+from bxopt.optimize import Problem, SolverOptions, evaluate_design, load_problem, optimize
 from bxopt.optimize.solve import _bases
 
-SCENARIO = "studies/scenarios/three_functions_table4-2.toml"
-VARIABLES = [
-    Variable("shackle.D", 0.15, 0.20, "the body's contact point stays on the pallet face (assumed 50 mm extent)"),
-    Variable("phase[1].omega", 3.0, 6.0, "omega_y: the SF-2a drive's speed range (assumed around Table 4-2's 4.51)"),
-    Variable("phase[2].omega", 6.0, 10.0, "omega_z: the SF-2b drive's speed range (assumed around Table 4-2's 8.73)"),
-    Variable("phase[0].finger.start", 0.0, 0.04, "the drum's phase: the pulse starts within 40 ms"),
-    Variable("phase[0].finger.duration", 0.04, 0.08, "the drum's speed: contact lasts 40-80 ms"),
-]
+PROBLEM = "studies/problems/table4-2_three_birds.toml"
 
 
 def problem(birds, global_evals: int, seed: int, starts: int = 2, max_iter: int = 30) -> Problem:
-    raw = load_raw(SCENARIO)
-    return Problem(base=copy.deepcopy(raw), variables=list(VARIABLES), birds=birds,
-                   solver=SolverOptions(global_stage="cma", global_evals=global_evals, max_iter=max_iter, seed=seed,
-                                        starts=starts,
-                                        outer_rounds=3))
+    """The problem file's problem for ``birds``, with the bench's solver settings."""
+    pr = load_problem(PROBLEM)
+    pr.birds = tuple(birds)
+    pr.solver = SolverOptions(global_stage="cma", global_evals=global_evals, max_iter=max_iter, seed=seed,
+                              starts=starts, outer_rounds=3)
+    return pr
 
 
 def cma_alone(pr: Problem, evals: int, seed: int) -> dict:
