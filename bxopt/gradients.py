@@ -50,6 +50,9 @@ __all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set
 DEFAULT_CHANNELS = ("F_toe_x", "F_toe_y", "F_toe_t", "F_toe_n", "gap", "N", "theta")
 #: Channels that need the integrated work (not offered: the graph does not carry W).
 _W_CHANNELS = {"W_diss", "W_in", "E_res", "W_events"}
+#: Shortest mode segment the run differentiates through, s: shorter ones are chatter (a
+#: release followed at once by a touch-down), whose sensitivities IDAS cannot start.
+MIN_SEGMENT = 1e-6
 #: Relative step of the finite-difference check that a design variable enters p affinely,
 #: and the tolerance of that check (relative to the entry's scale).
 _AFFINE_STEP = 1e-3
@@ -195,6 +198,12 @@ class DifferentiableRun:
                     e = evs[j]
                     events.append((k, e["kind"], e["t"] - float(tg[0])))
                     mode = e["mode"]
+        short = [sg for sg in segs if sg.t_end - sg.t_start < MIN_SEGMENT]
+        if short:
+            sg = short[0]
+            raise InputError("scenario", f"phase {sc.phases[sg.phase].name}: a {sg.mode} segment of "
+                                         f"{sg.t_end - sg.t_start:.2g} s at t = {sg.t_start:.6g} s (events chatter: "
+                                         f"{len(events)} events); such a sequence is not differentiable")
         self.segs = segs
         self.events = events
         self.tau0 = np.array([e[2] for e in events], dtype=float)

@@ -43,6 +43,9 @@ PENALTY = 1e3
 FEAS_TOL = 1e-6
 #: Two peak terms count as both active (the optimum on a kink) within this relative gap.
 KINK_RTOL = 1e-4
+#: Further global-stage points tried when a start cannot be polished (a chattering
+#: sequence, an IDAS failure), beyond ``solver.starts``.
+MAX_SPARE_STARTS = 4
 
 
 class InfeasibleError(InputError):
@@ -174,7 +177,7 @@ def _global_stage(problem: Problem, bases, counter: _Counter, log) -> tuple[list
             continue
         if all(np.max(np.abs((d - s0) / (hi - lo))) > 0.05 for s0 in starts):
             starts.append(d)
-        if len(starts) >= so.starts:
+        if len(starts) >= so.starts + MAX_SPARE_STARTS:
             break
     info = {"method": so.global_stage, "simulations": counter.sims["global"],
             "best_penalized": float(hist[0][0]) if hist else None,
@@ -268,6 +271,9 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                                 "start closer to a feasible design, narrower bounds or looser solver tolerances "
                                 "in the base scenario") from None
         st = solver.stats()
+        if not st["success"] and st["iter_count"] == 0:
+            raise OptimizeError(f"IPOPT stopped at the start ({st['return_status']}): the derivatives could not be "
+                                "evaluated there (IDAS sensitivities failed); try another start")
         x = np.asarray(sol["x"]).ravel()
         g = np.asarray(sol["g"]).ravel()
         lam = np.asarray(sol["lam_g"]).ravel()
@@ -341,10 +347,12 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
     t_pol = time.perf_counter()
     failures = []
     for i, s0 in enumerate(starts):
+        if len(results) >= problem.solver.starts:
+            break
         log(f"polish from start {i}: " + ", ".join(f"{n} = {v:.5g}" for n, v in zip(problem.names, s0)))
         try:
             results.append(_polish(problem, s0, dae_bases, counter, log, hist))
-        except (OptimizeError, SolverError, RuntimeError) as e:
+        except (OptimizeError, SolverError, RuntimeError, InputError) as e:
             if isinstance(e, InfeasibleError):
                 raise
             msg = str(e).strip().splitlines()[-1][:200]
