@@ -254,8 +254,18 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
     best = None
     for rnd in range(so.outer_rounds):
         t0 = time.perf_counter()
-        runs = [DifferentiableRun(raw, problem.names, channels=channels, values=dict(zip(problem.names, d)))
-                for _, raw in dae_bases]
+        try:
+            runs = [DifferentiableRun(raw, problem.names, channels=channels, values=dict(zip(problem.names, d)))
+                    for _, raw in dae_bases]
+        except (InputError, RuntimeError) as e:
+            if best is None:
+                raise
+            msg = str(e).strip().splitlines()[-1][:200]
+            rounds.append({"round": rnd, "start": dict(zip(problem.names, map(float, d))), "status": "not built",
+                           "error": msg})
+            log(f"  round {rnd}: the NLP cannot be rebuilt at the previous round's result ({msg}); that result "
+                "stands, verified by its re-simulation")
+            break
         counter.sims["build"] += len(runs)
         if rnd == 0:
             _check_cycle_time(problem, runs[0])
