@@ -19,17 +19,18 @@ import math
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
 
-from . import fast
+from . import fast, transitions
 from . import kinematics as kin
 from .cycle import motion_params, motion_spec, stages
 from .dynamics import CHANNELS, ModelSpec, build_model
-from .errors import InputError, SolverError, solver_reason
+from .errors import COMPILED_EVENT_LIMIT, InputError, SolverError, Status, TransitionError, sundials_reason
 from .lagrange import Model
+from .param_vector import param_values
 from .params import Phase, Scenario
 from .plan import IDX_BE
 from .results import PhaseInfo, Trajectory, concat
@@ -41,10 +42,12 @@ PHIE_CHECK_TOL = math.radians(0.5)
 #: Event time tolerance, s (far below any output step), and the refinement's limit.
 EVENT_T_TOL = 1e-10
 EVENT_MAX_ITER = 60
-#: Newton tolerance of the flattening projection (constraint residual and step), m or rad,
-#: and its iteration limit.
-PROJECTION_TOL = 1e-13
-PROJECTION_MAXIT = 100
+#: Newton tolerance of the flattening projection and its iteration limit (bxopt.transitions).
+PROJECTION_TOL = transitions.PROJECTION_TOL
+PROJECTION_MAXIT = transitions.PROJECTION_MAXIT
+
+_SOLVER_HINT = ("loosen solver.reltol/abstol, raise solver.max_steps, or check the initial state and the "
+                "joint stiffness")
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -89,39 +92,10 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
     """The parameter vector p of ``model`` for one phase (SI units); the integrator covers
     phase-local times t_off .. t_off + T. theta0 is the phase's initial shackle slope
     (XY) or pallet turn (SF-2a), rad; yaw the pallet's turn about the vertical axis
-    during an XY phase (after an SF-2a), rad."""
-    b, j, f, c = scenario.bird, scenario.joints, phase.finger, phase.contact
-    vals = {"T": T, "t_off": t_off, "D": scenario.shackle.D, "theta0": theta0, "omega": phase.omega,
-            "g": scenario.g, "alpha": scenario.solver.baumgarte, "phi5": b.phi5, "a": b.a, "b": b.b,
-            "blend": j.blend, "mu": c.mu, "eps_v": c.eps_v, "k_n": c.k_n, "c_n": c.c_n, "k_rot": c.k_rot,
-            "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
-            "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1],
-            "R": scenario.shackle.R, "yaw": yaw}
+    during an XY phase (after an SF-2a), rad. The entries and their values are declared
+    once in ``bxopt.design.PARAMS``."""
+    vals = param_values(model.spec, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
     vals.update(motion_params(phase, theta0))
-    for i in range(4):
-        vals[f"m{i + 1}"] = b.m[i]
-        vals[f"L{i + 1}"] = b.L[i]
-        vals[f"I{i + 1}"] = b.I[i]
-        vals[f"k{i + 1}"] = j.k[i]
-        vals[f"c{i + 1}"] = j.damping[i]
-        vals[f"rest{i + 1}"] = j.rest[i]
-    if phase.kind == "SF2a":
-        pal = phase.pallet
-        th_p = scenario.shackle.theta if slope is None else slope
-        if plan is None:
-            cp = math.cos(th_p)
-            plan = ((b.L[0] + b.L[1] + b.L[2]) * cp, b.L[3] * cp)
-        walls = pal.walls if (pal.walls is not None and c.model != "none") else (1e3, 1e3)
-        vals.update(theta_p=th_p, L_t=plan[0], L_b=plan[1], I4p=b.m[3] * (b.a ** 2 + b.c ** 2) / 5, c=b.c,
-                    g_incline=float(pal.gravity), w_l=walls[0], w_r=walls[1], rest1=pal.rest[0],
-                    rest4=pal.rest[1])
-    if model.spec.finger == "table":
-        for n, (tt, vv) in enumerate(zip(f.times, f.values)):
-            vals[f"F_t{n}"] = tt
-            vals[f"F_v{n}"] = vv
-    else:
-        peak = f.peak if f.profile in ("half-sine", "raised-cosine") else 0.0
-        vals.update(F_peak=peak, F_start=f.start, F_dur=f.duration)
     return np.array([vals[n] for n in model.names], dtype=float)
 
 
@@ -244,58 +218,33 @@ def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np
 # --------------------------------------------------------------------------- events
 
 
-def impact(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x.
-
-    Generalized momentum balance M (v+ - v-) = G^T Lam with G v+ + dC/dt = 0 (moving
-    shackle included). Returns (x with v+, Lam: the impulses of every constraint, N s).
-    """
-    nq = x.size // 2
-    M, G, _, Ct, *_ = (np.asarray(o) for o in model.mech(x, p, s))
-    nc = G.shape[0]
-    K = np.block([[M, -G.T], [G, np.zeros((nc, nc))]])
-    rhs = np.concatenate([M @ x[nq:], -Ct.ravel()])
-    sol = np.linalg.solve(K, rhs)
-    return np.concatenate([x[:nq], sol[:nq]]), sol[nq:]
+def impact(model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x
+    (``bxopt.transitions.impact``; a compiled model runs the same solve in C). Returns
+    (x with v+, Lam: the impulses of every constraint, N s)."""
+    if isinstance(model, Model):
+        return transitions.impact_state(model, x, p, s)
+    return model.impact(x, p, s)
 
 
-def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
+def project(model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
     """The configuration nearest to x's on ``model``'s constraint set in the kinetic-energy
-    metric M(q-) (Newton iterations of the KKT system until both the constraint residual
-    and the step are below PROJECTION_TOL: the iteration converges linearly along the
-    constraint set, so a small residual alone stops short of the nearest point); the
-    velocity is left as is."""
-    nq = x.size // 2
-    M0 = np.asarray(model.mech(x, p, s)[0])
-    y = x.copy()
-    K = rhs = None
-    for _ in range(PROJECTION_MAXIT):
-        _, G, C, *_ = model.mech(y, p, s)
-        G, C = np.asarray(G), np.asarray(C).ravel()
-        if K is None:
-            nc = G.shape[0]
-            K = np.zeros((nq + nc, nq + nc))
-            K[:nq, :nq] = M0
-            rhs = np.empty(nq + nc)
-        K[:nq, nq:] = G.T
-        K[nq:, :nq] = G
-        rhs[:nq] = M0 @ (x[:nq] - y[:nq])
-        rhs[nq:] = -C
-        dq = np.linalg.solve(K, rhs)[:nq]
-        y[:nq] += dq
-        if np.max(np.abs(C)) < PROJECTION_TOL and np.max(np.abs(dq)) < PROJECTION_TOL:
-            return y
-    raise RuntimeError(f"flattening projection did not converge (|C| = {np.max(np.abs(C)):.2e})")
+    metric M(q-) (``bxopt.transitions.flatten``: Newton on the KKT system; a compiled model
+    runs the same iteration in C); the velocity is left as is. TransitionError if Newton
+    does not converge."""
+    if isinstance(model, Model):
+        return transitions.flatten_state(model, x, p, s)
+    return model.project(x, p, s)
 
 
 def flatten_and_impact(model, x: np.ndarray, p: np.ndarray, s: float):
-    """``project`` then ``impact`` at state x: (x projected, x after the impact, impulses,
-    (T, V) before, (T, V) after). The compiled phase loop does the same in C
-    (``bxopt/csrc/transition.c``, the same iteration and stopping rule)."""
-    pre = model.mech(x, p, s)
+    """``project`` then ``impact`` at state x (``bxopt.transitions.touchdown``): (x projected,
+    x after the impact, impulses, (T, V) before, (T, V) after)."""
+    if not isinstance(model, Model):
+        return model.touchdown(x, p, s)
     xf = project(model, x, p, s)
     xp, Lam = impact(model, xf, p, s)
-    post = model.mech(xp, p, s)
+    pre, post = model.mech(x, p, s), model.mech(xp, p, s)
     return xf, xp, Lam, (float(pre[4]), float(pre[5])), (float(post[4]), float(post[5]))
 
 
@@ -488,7 +437,11 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             return new, pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope,
                                     plan=plan), 0.0
 
-        x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
+        try:
+            x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
+        except TransitionError as e:
+            raise _PhaseFailure(segs, t_global0 + t_ev, t_global0 + t_ev, f"the {kind} map failed: {e}",
+                                mode) from None
         t_cur = t_ev
     return segs, mode
 
@@ -557,7 +510,8 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     if r["rc"] < 0:
         t_fail = t_global0 + T_end * r["s_fail"]
         raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"],
-                            modes[int(r["seg_mode"][-1])])
+                            modes[int(r["seg_mode"][-1])],
+                            Status.EVENT_LIMIT if r["rc"] == COMPILED_EVENT_LIMIT else Status.SOLVER_FAILURE)
     return segs, modes[r["mode_end"]]
 
 
@@ -642,13 +596,14 @@ def _release_record(phase: Phase, target: str, t_global: float) -> dict:
 
 
 class _PhaseFailure(Exception):
-    def __init__(self, segs, ta, tb, reason, mode):
+    def __init__(self, segs, ta, tb, reason, mode, status: Status = Status.SOLVER_FAILURE):
         super().__init__(reason)
-        self.segs, self.ta, self.tb, self.reason, self.mode = segs, ta, tb, reason, mode
+        self.segs, self.ta, self.tb, self.reason, self.mode, self.status = segs, ta, tb, reason, mode, status
 
 
 def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
-                            e_off: float, stats: dict, sdict: dict) -> Trajectory:
+                            e_off: float, stats: dict, sdict: dict, status: Status = Status.OK,
+                            message: str = "ok") -> Trajectory:
     """Join a phase's segments: cumulative work, event losses and the energy residual."""
     names = list(segs[0].ch)
     mats = [sg.mat if sg.mat is not None else np.array([sg.ch[n] for n in names]) for sg in segs]
@@ -678,9 +633,8 @@ def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float
     ch["E_res"] = M[nc + 1]
     t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
-    traj = Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], scenario=sdict)
-    traj._rows = (names + ["W_events", "E_res"], M)     # lets concat stack the phases in one copy
-    return traj
+    return Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], status=status, message=message,
+                      scenario=sdict, stacked=(names + ["W_events", "E_res"], M))   # concat stacks in one copy
 
 
 @dataclass
@@ -699,16 +653,14 @@ class _Carry:
 
 
 def _corotate(x: np.ndarray, dw: float) -> np.ndarray:
-    """Add a rigid rotation of rate dw (rad/s) about the pivot O to an XY state: the toe,
-    the body centre and phi_e turn with it; the joint angles (relative to the shackle)
-    keep their rates."""
-    x = x.copy()
-    nq = x.size // 2
-    for i in (0, 2):
-        x[nq + i] += -dw * x[i + 1]
-        x[nq + i + 1] += dw * x[i]
-    x[nq + 7] += dw
-    return x
+    """``bxopt.transitions.corotation``: a rigid rotation of rate dw (rad/s) about O added."""
+    return np.asarray(transitions.corotation(x.size // 2)(x, dw)).ravel()
+
+
+def _plan_start(model, x_side: np.ndarray, p: np.ndarray, yaw: float) -> np.ndarray:
+    """``bxopt.transitions.plan_start`` (XY -> SF-2a) for the SF-2a model."""
+    xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
+    return np.asarray(transitions.plan_start(model.nq, x_side.size // 2)(xi, x_side, yaw)).ravel()
 
 
 def _model_for(scenario: Scenario, phase: Phase, mode: str):
@@ -825,13 +777,7 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
     elif xz and carry.plane == "XY":
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
-        xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), _at_rest(model, p, phase))).ravel()
-        nq = model.nq
-        xs, nqs = carry.x, carry.x.size // 2
-        u = np.array([math.cos(carry.yaw), math.sin(carry.yaw)])
-        xi[nq:nq + 2] = xs[nqs] * u                      # horizontal velocities of toe and centre
-        xi[nq + 2:nq + 4] = xs[nqs + 2] * u
-        x0 = xi
+        x0 = _plan_start(model, carry.x, _at_rest(model, p, phase), carry.yaw)
         note = "XY -> SF-2a: side-plane chain projected on the horizontal, horizontal velocities kept, " + note
         full = (b.L[0] + b.L[1] + b.L[2]) * math.cos(carry.slope)
         if phase.pallet.L_t is None and abs(lengths[0]) < 0.25 * full:
@@ -910,8 +856,12 @@ def _run_stages(scenario: Scenario, phase: Phase, theta0: float, x0: np.ndarray,
     prev = None
     for k, (st, T) in enumerate(stages(phase)):
         if k:
-            x, mode, loss = _stop(scenario, prev, st, theta0, T, x, mode, events, t_global0 + t_off, yaw, slope,
-                                  plan)
+            try:
+                x, mode, loss = _stop(scenario, prev, st, theta0, T, x, mode, events, t_global0 + t_off, yaw, slope,
+                                      plan)
+            except TransitionError as e:
+                raise _PhaseFailure(segs, t_global0 + t_off, t_global0 + t_off, f"the motion's stop map failed: {e}",
+                                    mode) from None
         try:
             part, mode = _run_phase(scenario, st, theta0, T, x, mode, events, t_global0 + t_off, yaw=yaw,
                                     slope=slope, plan=plan)
@@ -952,12 +902,33 @@ def _stop(scenario, prev, st, theta0, T, x, mode, events, t_global, yaw, slope, 
     return xp, mode, T_before - T_after
 
 
-def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None) -> Trajectory:
+@dataclass(frozen=True)
+class PhaseStart:
+    """A phase's start as ``simulate`` used it: its index, the start mode and full state x0
+    (SI), the simulated duration T (s), the start values of its p (theta0, yaw, slope in
+    rad; plan: SF-2a's (L_t, L_b) in m or None) and the global start time (s). The public
+    phase API (``bxopt.design``) is built on it."""
+
+    index: int
+    phase: Phase
+    mode: str
+    x0: np.ndarray
+    T: float
+    theta0: float
+    yaw: float
+    slope: float
+    plan: tuple[float, float] | None
+    t_start: float
+
+
+def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None,
+             on_phase_start: Callable[[PhaseStart], None] | None = None) -> Trajectory:
     """Simulate all phases of ``scenario`` in order.
 
     Each phase starts from its ``initial`` state, or else from the previous phase's end
-    by the mappings of ``_start_state``. Raises InputError for inconsistent initial data
-    and SolverError (with ``partial``) when IDAS fails.
+    by the mappings of ``_start_state``; ``on_phase_start`` (if given) is called with
+    each phase's ``PhaseStart`` before it is integrated. Raises InputError for
+    inconsistent initial data and SolverError (with ``partial``) when IDAS fails.
     """
     from .config import scenario_to_dict
 
@@ -974,7 +945,14 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
         xz = phase.kind == "SF2a"
         T = phase_duration(phase, carry.slope)
         n_ev0 = len(events)
-        model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
+        try:
+            model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
+        except TransitionError as e:
+            partial = concat(parts, events=events) if parts else None
+            raise SolverError(phase.name, t_start, f"the start map failed: {e}", _SOLVER_HINT, partial) from None
+        if on_phase_start is not None:
+            on_phase_start(PhaseStart(idx, phase, mode, np.array(x0, dtype=float), T, theta0, carry.yaw,
+                                      carry.slope, lengths, t_start))
         t0 = time.perf_counter()
         try:
             if phase.motion is not None:
@@ -984,15 +962,12 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
                 segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
                                             slope=carry.slope, plan=lengths)
         except _PhaseFailure as f:
-            part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
-            part.status = "failed"
-            part.message = (f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
-                            f"{f.tb:.6g} s: {f.reason}")
-            partial = concat(parts + [part])
-            partial.events = events
-            raise SolverError(phase.name, f.ta, f.reason,
-                              "loosen solver.reltol/abstol, raise solver.max_steps, or check the "
-                              "initial state and the joint stiffness", partial) from None
+            part = _segments_to_trajectory(
+                f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict, status=f.status,
+                message=(f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
+                         f"{f.tb:.6g} s: {f.reason}"))
+            partial = concat(parts + [part], events=events)
+            raise SolverError(phase.name, f.ta, f.reason, _SOLVER_HINT, partial) from None
         wall = time.perf_counter() - t0
         stats = {"wall_s": wall, "segments": len(segs),
                  "nsteps": sum(sg.stats.get("nsteps", 0) for sg in segs),
@@ -1014,10 +989,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
             carry.slope = float(part["theta"][-1])
             carry.x_side, carry.mode_side = segs[-1].x_end, mode_end
             carry.plan_lengths = (float(part["J1x"][-1] - part["J4x"][-1]), float(part["J4x"][-1] - part["J5x"][-1]))
-    traj = concat(parts)
-    traj.events = events
-    _add_head(traj, scenario)
-    return traj
+    traj = concat(parts, events=events)
+    head, units = _head_channels(traj, scenario)
+    return replace(traj, channels={**traj.channels, **head}, units={**traj.units, **units})
 
 
 def _end_rate(phase: Phase) -> float:
@@ -1029,7 +1003,7 @@ def _end_rate(phase: Phase) -> float:
     return m.travel / m.time if (m.law == "constant-rate" and not phase.dwell) else 0.0
 
 
-def _add_head(traj: Trajectory, scenario: Scenario) -> None:
+def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     """Head swing (§4.6.1, eq 4-2) driven by the body's orientation in plan: the pallet's
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
@@ -1066,15 +1040,11 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     # (bxopt.head.head_position, here without its input checks)
     be, ga = beta + np.pi, gamma + np.pi
     a_b, l_n = scenario.bird.a, neck.l
-    traj.channels.update(head_beta=beta, head_gamma=gamma,
-                         head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
-                         head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga))
-    traj.units.update(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m")
+    return (dict(head_beta=beta, head_gamma=gamma,
+                 head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
+                 head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga)),
+            dict(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m"))
 
 
 def _idas_reason(msg: str) -> str:
-    return solver_reason(msg, (
-        ("IDA_TOO_MUCH_WORK", "too many steps (IDA_TOO_MUCH_WORK)"),
-        ("IDA_CONV_FAIL", "Newton iterations did not converge (IDA_CONV_FAIL)"),
-        ("IDA_ERR_FAIL", "error test failed repeatedly (IDA_ERR_FAIL)"),
-        ("IDA_LSETUP_FAIL", "linear solver set-up failed, the KKT matrix may be singular")), "unknown IDAS failure")[0]
+    return sundials_reason(msg, "IDAS")[0]
