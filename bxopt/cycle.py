@@ -18,7 +18,6 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from .errors import InputError
-from .param_vector import Entry, register
 
 if TYPE_CHECKING:
     from .params import Phase
@@ -124,27 +123,3 @@ def cycle_summary(traj) -> dict:
         out.update(birds_per_minute=bpm, cycle_time_s=ct, duration_over_cycle_time=t_end / ct,
                    fits_cycle_time=bool(t_end <= ct + 1e-12))
     return out
-
-
-def _law_has(spec) -> bool:
-    return spec.shackle_law != "constant-rate"
-
-
-def _mp(name: str):
-    return lambda sc, ph, st, n: motion_params(ph, st.theta0)[name.format(n=n)]
-
-
-#: The motion laws' entries of p (``bxopt.param_vector``): a model whose shackle law is a
-#: finite-acceleration motion law has them; the constant rate keeps omega (= travel / time,
-#: set by ``motion_params`` in ``simulate.pack_params``).
-register(
-    Entry("travel", "rad", "phase", ("XY", "XZ"), _mp("travel"),
-          "phase.motion.travel_deg (SF2b default: from the start slope to vertical)", when=_law_has),
-    Entry("t_motion", "s", "phase", ("XY", "XZ"), _mp("t_motion"),
-          "phase.motion.time (or travel / phase.omega)", when=_law_has),
-    Entry("hold", "1", "phase", ("XY", "XZ"), _mp("hold"),
-          "0 while the pallet moves, 1 in the dwell after the stop (the simulator's stage)", when=_law_has),
-    Entry("mc{n}", "1", "phase", ("XY", "XZ"), _mp("mc{n}"), "phase.motion.coeffs[n] (the servo's)",
-          count=lambda spec: spec.n_motion if _law_has(spec) else 0),
-)
-

@@ -24,9 +24,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import fast, transitions
+from . import fast, forces, transitions
 from . import kinematics as kin
-from .cycle import motion_params, motion_spec, stages
+from .cycle import motion_spec, stages
 from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import COMPILED_EVENT_LIMIT, InputError, SolverError, Status, TransitionError, sundials_reason
 from .lagrange import Model
@@ -48,6 +48,13 @@ PROJECTION_MAXIT = transitions.PROJECTION_MAXIT
 
 _SOLVER_HINT = ("loosen solver.reltol/abstol, raise solver.max_steps, or check the initial state and the "
                 "joint stiffness")
+#: The release re-arm rule (both backends): after a release, the touch-down back into the
+#: mode just left is armed only once its gap has reached REARM_GAP at a sample point (an
+#: output point; the compiled engine also checks its step ends), and until then fires only
+#: on a penetration deeper than REARM_GAP, m. Far above the located gap's error at a
+#: release (~1e-10 m), far below the body's scale: a body released on the surface does not
+#: touch down again at once, and a real re-contact is still caught.
+REARM_GAP = 1e-7
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -93,9 +100,8 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
     phase-local times t_off .. t_off + T. theta0 is the phase's initial shackle slope
     (XY) or pallet turn (SF-2a), rad; yaw the pallet's turn about the vertical axis
     during an XY phase (after an SF-2a), rad. The entries and their values are declared
-    once in ``bxopt.design.PARAMS``."""
+    once in ``bxopt.param_vector.PARAMS`` (the motion laws' by ``bxopt.cycle``)."""
     vals = param_values(model.spec, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
-    vals.update(motion_params(phase, theta0))
     return np.array([vals[n] for n in model.names], dtype=float)
 
 
@@ -264,8 +270,17 @@ def _indicator(model: Model, i: int, x: np.ndarray, p: np.ndarray, s: float) -> 
     return float(np.asarray(model.indicator(x, p, s)).ravel()[i])
 
 
-def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback=None):
-    """Illinois root refinement of the indicator on (t_left, t_right]; returns (t*, x*).
+def _armed_from(gap: np.ndarray) -> int:
+    """The first sample at which a touch-down indicator after a release is armed (its gap
+    has reached REARM_GAP), or len(gap)."""
+    k = np.nonzero(gap >= REARM_GAP)[0]
+    return int(k[0]) if k.size else gap.size
+
+
+def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback=None, shift=0.0):
+    """Illinois root refinement of the indicator (plus ``shift``) on (t_left, t_right];
+    returns (t*, x*) at the bracket's non-negative end, within EVENT_T_TOL of the root (a
+    release keeps N >= 0, a touch-down a gap >= 0; the compiled engine does the same).
 
     Each trial integrates from the left output point; if IDAS's initialization fails
     there (it can near a stick or a vanishing normal force), from ``fallback`` =
@@ -281,7 +296,7 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback
             return _advance(model, pf, xf, t_left + dt - tf, sol)
 
     a, b, fa, fb = t_left, t_right, f_left, f_right
-    xb = None
+    xa = x_left
     side = 0
     for _ in range(EVENT_MAX_ITER):
         tc = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
@@ -289,23 +304,20 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback
             tc = 0.5 * (a + b)
         pc = with_interval(model, p, t_left, tc - t_left)
         xc = advance(pc, tc - t_left)
-        fc = _indicator(model, i, xc, pc, 1.0)
+        fc = _indicator(model, i, xc, pc, 1.0) + shift
         if fc < 0:
-            b, fb, xb = tc, fc, xc
+            b, fb = tc, fc
             if side == -1:
                 fa *= 0.5
             side = -1
         else:
-            a, fa = tc, fc
+            a, fa, xa = tc, fc, xc
             if side == 1:
                 fb *= 0.5
             side = 1
         if b - a < EVENT_T_TOL or fc == 0.0:
             break
-    if xb is None:  # the right end itself
-        pc = with_interval(model, p, t_left, b - t_left)
-        xb = advance(pc, b - t_left)
-    return b, xb
+    return a, xa
 
 
 def _advance(model, p, x, dt, sol):
@@ -391,6 +403,9 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                     if book.n_touch >= contact.max_contacts:
                         continue
                     e[tt < book.release_after] = 1.0
+                elif target == book.released_from:
+                    k_arm = _armed_from(e)
+                    e[:k_arm] += REARM_GAP
                 neg = np.nonzero(e[1:] < 0)[0]
                 if neg.size and (k_ev is None or neg[0] + 1 < k_ev):
                     k_ev, i_ev = int(neg[0]) + 1, i
@@ -419,8 +434,11 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                     t_ev, x_ev = _refine(model, i_ev, p, x_d, t_d, tt[k_ev], f_d, float(E[i_ev, k_ev]), sol,
                                          fallback=(x, t_cur))
             else:
-                t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
-                                     float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))
+                shift = 0.0
+                if kind == "touchdown" and target == book.released_from and k_ev < _armed_from(E[i_ev]):
+                    shift = REARM_GAP                   # not armed yet: a penetration beyond REARM_GAP
+                t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]) + shift,
+                                     float(E[i_ev, k_ev]) + shift, sol, fallback=(x, t_cur), shift=shift)
             W_ev = _work_to(model, p, res, k0, tt, t_ev, (x, t_cur), sol)
             pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
         except RuntimeError as e:
@@ -438,7 +456,7 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                                     plan=plan), 0.0
 
         try:
-            x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
+            x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events, mode)
         except TransitionError as e:
             raise _PhaseFailure(segs, t_global0 + t_ev, t_global0 + t_ev, f"the {kind} map failed: {e}",
                                 mode) from None
@@ -482,7 +500,7 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     try:
         r = run_phase(cms, ps, modes.index(mode), x0, T_end, grid, sol.reltol, sol.abstol,
                       sol.max_steps, EVENT_T_TOL / T_end, phase.contact.max_contacts, phase.contact.min_dwell,
-                      PROJECTION_TOL, PROJECTION_MAXIT)
+                      REARM_GAP, PROJECTION_TOL, PROJECTION_MAXIT)
     except EngineUnavailable as e:
         raise InputError("solver.formulation", str(e)) from None
     names = cms[0].channel_names
@@ -519,18 +537,20 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
 class _Book:
     """The DAE loop's event bookkeeping (``bxopt/csrc/hybrid.c`` keeps the same for the
     compiled one): touch-downs so far, the release's dwell, the energy the last event
-    removed (J)."""
+    removed (J), the mode the last release left (its touch-down waits for REARM_GAP)."""
 
     phase: Phase
     t_global0: float
     n_touch: int = 0
     release_after: float = 0.0
     pending_loss: float = 0.0
+    released_from: str | None = None
 
     def transition(self, kind: str, target: str, x_ev: np.ndarray, t_ev: float, gap_ev: float,
-                   touch_model: Callable, events: list) -> tuple[np.ndarray, str]:
-        """Apply an event at phase-local t_ev; returns the new state and mode.
-        ``touch_model()`` gives (model of the new mode, its p, normalized time)."""
+                   touch_model: Callable, events: list, source: str | None = None) -> tuple[np.ndarray, str]:
+        """Apply an event at phase-local t_ev from mode ``source``; returns the new state
+        and mode. ``touch_model()`` gives (model of the new mode, its p, normalized time)."""
+        self.released_from = source if kind == "release" else None
         contact = self.phase.contact
         tg = self.t_global0 + t_ev
         if kind == "touchdown":
@@ -542,6 +562,14 @@ class _Book:
             self.release_after = t_ev + contact.min_dwell
             if self.n_touch >= contact.max_contacts:
                 events.append(_zeno_record(self.phase, tg, self.n_touch))
+            elif contact.min_dwell <= 0.0:
+                # a normal force that pulls right after the impact: the body leaves at once
+                # (no contact segment; csrc/hybrid.c does the same)
+                rel = [(i, tg2) for i, (k, tg2) in enumerate(new.events) if k == "release"]
+                if rel and _indicator(new, rel[0][0], x, pn, s) < 0:
+                    events.append(_release_record(self.phase, rel[0][1], tg))
+                    self.released_from = target
+                    return x, rel[0][1]
             return x, target
         events.append(_release_record(self.phase, target, tg))
         self.pending_loss = 0.0
@@ -762,6 +790,12 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, _at_rest(model, p, phase))).ravel()
+        if phase.initial.dq is not None:            # the velocities as printed (DAE path only)
+            if xz or scenario.solver.formulation == "compiled":
+                raise InputError(f"phase[{idx}].initial.dq", "printed velocities need a side-plane phase (F1, SF2b) "
+                                 "on solver.formulation = \"dae\" (the compiled engine's joint angles cannot "
+                                 "hold velocities off the constraints)")
+            x0[model.nq:] = phase.initial.dq
         if not xz:
             _check_initial(phase, idx, x0)
         if phase.contact.model != "none":
@@ -814,6 +848,12 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
                    "T_before_J": T_before, "T_after_J": T_after,
                    "energy_removed_J": T_before - T_after, "note": note, **extra})
+    rel = [(i, tg) for i, (k, tg) in enumerate(model.events) if k == "release" and tg in modes]
+    if rel and phase.contact.min_dwell <= 0.0 and _release_indicator(model, rel[0][0], x0, p) < 0:
+        # continued in contact with a normal force that pulls: the body leaves at once
+        mode = rel[0][1]
+        events.append(_release_record(phase, mode, t_start))
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
     return model, mode, x0, theta0, lengths
 
 
@@ -900,6 +940,14 @@ def _stop(scenario, prev, st, theta0, T, x, mode, events, t_global, yaw, slope, 
                    "energy_removed_J": T_before - T_after, "released": released,
                    "note": "the pallet stops: plastic map of the velocities onto the dwell's constraints"})
     return xp, mode, T_before - T_after
+
+
+def _release_indicator(model, i: int, x: np.ndarray, p: np.ndarray) -> float:
+    """Release indicator i (the normal force, N) at a full state at s = 0, for a DAE Model
+    or a compiled CModel."""
+    if hasattr(model, "from_full"):
+        return float(model.indicators(model.from_full(x), p, 0.0)[i])
+    return _indicator(model, i, x, p, 0.0)
 
 
 @dataclass(frozen=True)
@@ -991,7 +1039,8 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
             carry.plan_lengths = (float(part["J1x"][-1] - part["J4x"][-1]), float(part["J4x"][-1] - part["J5x"][-1]))
     traj = concat(parts, events=events)
     head, units = _head_channels(traj, scenario)
-    return replace(traj, channels={**traj.channels, **head}, units={**traj.units, **units})
+    fc, fu = forces.channels(traj)          # the thesis's Fc1 beside the toe and body forces
+    return replace(traj, channels={**traj.channels, **head, **fc}, units={**traj.units, **units, **fu})
 
 
 def _end_rate(phase: Phase) -> float:
