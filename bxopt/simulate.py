@@ -1062,8 +1062,12 @@ def _run_stages(scenario: Scenario, phase: Phase, theta0: float, x0: np.ndarray,
     prev = None
     for k, (st, T) in enumerate(stages(phase)):
         if k:
-            x, mode, loss = _stop(scenario, prev, st, theta0, T, x, mode, events, t_global0 + t_off, yaw, slope,
-                                  plan)
+            try:
+                x, mode, loss = _stop(scenario, prev, st, theta0, T, x, mode, events, t_global0 + t_off, yaw, slope,
+                                      plan)
+            except TransitionError as e:
+                raise _PhaseFailure(segs, t_global0 + t_off, t_global0 + t_off, f"the motion's stop map failed: {e}",
+                                    mode) from None
         try:
             part, mode = _run_phase(scenario, st, theta0, T, x, mode, events, t_global0 + t_off, yaw=yaw,
                                     slope=slope, plan=plan)
