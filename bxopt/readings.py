@@ -91,4 +91,11 @@ def old_readings(s):
 
     phases = tuple(replace(p, finger=replace(p.finger, direction=FINGER_DIRECTIONS["as-printed"][0]),
                            contact=replace(p.contact, min_dwell=1e-3)) for p in s.phases)
-    return replace(s, joints=replace(s.joints, rest=s.phases[0].initial.phi, rest_reading="initial"), phases=phases)
+    ini = s.phases[0].initial
+    if isinstance(ini, str):                     # a resting-posture start: the bird's own rest angles
+        from .params import DEFAULT_REST
+
+        rest = DEFAULT_REST
+    else:
+        rest = ini.phi
+    return replace(s, joints=replace(s.joints, rest=rest, rest_reading="initial"), phases=phases)

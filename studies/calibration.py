@@ -244,11 +244,13 @@ def fit_walls(base: Scenario, n_grid: int = 14, n_golden: int = 25) -> dict:
 
 
 def t35_touchdowns(base: Scenario) -> dict:
+    """Touch-down time (s) of Table 3-5's printed start under the file's rest angles (hock
+    and knee at the equilibria, toe and hip at the table's start) and the reading "initial"."""
     out = {}
-    for rest in ("thesis-equilibria", "initial"):
-        s = replace(base, joints=replace(base.joints, rest=rest_angles(rest, base.phases[0].initial.phi, DEFAULT_REST),
-                                         rest_reading=rest))
-        tr = bxopt.simulate(s)
+    for rest, joints in (("equilibria (the file's)", base.joints),
+                         ("initial", replace(base.joints, rest=rest_angles("initial", base.phases[0].initial.phi,
+                                                                           DEFAULT_REST), rest_reading="initial"))):
+        tr = bxopt.simulate(replace(base, joints=joints))
         td = next((e for e in tr.events if e["kind"] == "touchdown"), None)
         out[rest] = None if td is None else td["t"]
     return out

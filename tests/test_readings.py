@@ -91,3 +91,23 @@ def test_printed_velocities_need_the_dae_path():
     with pytest.raises(InputError) as e:
         bxopt.simulate(replace(s, solver=replace(s.solver, formulation="compiled")))
     assert "initial.dq" in e.value.field
+
+
+def test_resting_bird_under_the_default_readings_carries_its_weight_and_fc1_is_the_legs():
+    """The medium bird hanging at rest from the vertical shackle (``initial = "rest"``, the
+    default rest angles): the toe carries the weight m g = 17.756 N (relative 1e-9: the
+    KKT solution at a posture solved to 1e-12), and the thesis's Fc1 = F_toe - F_body is
+    the legs' weight (m1 + m2 + m3) g only (Table 3-4's constraint force, bxopt.forces)."""
+    from bxopt.params import Phase
+
+    s = bxopt.load_scenario(F1)
+    ph = Phase(kind="F1", duration=0.002, initial="rest")
+    s = replace(s, shackle=replace(s.shackle, theta=90 * DEG), phases=(ph,))
+    assert s.joints.rest == pytest.approx((15 * DEG, 80 * DEG, 120 * DEG, 4.89 * DEG))
+    tr = bxopt.simulate(s)
+    W = s.bird.mass * s.g
+    assert W == pytest.approx(17.756, abs=5e-4)
+    assert math.hypot(tr["F_toe_x"][0], tr["F_toe_y"][0]) == pytest.approx(W, rel=1e-9)
+    legs = sum(s.bird.m[:3]) * s.g
+    assert tr["Fc1_mag"][0] == pytest.approx(legs, rel=1e-9)
+    assert tr["Fc1_y"][0] == pytest.approx(legs, rel=1e-9)

@@ -266,10 +266,13 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
             if (th_hit >= 1.0) {
                 memcpy(x_ev, ynew, sizeof(ynew));
             } else {                                  /* 5th-order state at the event */
-                double kk[NX];
+                double kk[NX], xd[NX];
+                bx_dense(y, w.k, h, th_hit, xd);     /* its indicator was >= 0 (the bracket's end) */
                 memcpy(kk, w.k[0], sizeof(kk));
                 bx_step(p, s, hev, y, &w, x_ev, rtol, atol);
                 memcpy(w.k[0], kk, sizeof(kk));
+                bx_ind_masked(x_ev, p, sev, from, shift, e_try, &w);
+                if (e_try[hit] < 0) memcpy(x_ev, xd, sizeof(xd));   /* keep the event on its clear side */
             }
             *s_ev = sev;
             *i_ev = hit;

@@ -89,6 +89,7 @@ from bxopt import engine, fast
 from bxopt import kinematics as kin
 from bxopt.batch import run_batch
 from bxopt.params import Phase, Scenario
+from bxopt.readings import old_readings
 from bxopt.reference import ReferenceModel, rk5_thesis, solve_scipy
 from bxopt.simulate import build_model, integrate, model_spec, output_grid, pack_params
 
@@ -246,7 +247,9 @@ def hybrid(rounds: int, quick: bool) -> dict:
     against the peer at rtol 1e-11 (independent formulation). Error: max |phi_i -
     phi_i,ref| (i = 1..4) over the regular output samples (event samples sit at slightly
     different times and are left out), and at the last one."""
-    base = bxopt.load_scenario(HYBRID_TOML)
+    # the readings before issue 12 (bxopt.readings.old_readings): the peer
+    # (studies/bench/peer_hybrid.py) implements the hybrid rules with the 1 ms release dwell
+    base = old_readings(bxopt.load_scenario(HYBRID_TOML))
     if abs(base.solver.output_dt - HYBRID_DT) > 1e-15:
         raise ValueError("the hybrid scenario's output_dt changed; update HYBRID_DT")
 

@@ -101,6 +101,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg.lapack import dgesv, dposv
 
 from bxopt.params import Phase, Scenario
+from bxopt.readings import old_readings
 from bxopt.reference import C5, SIGN, ReferenceModel, W
 from bxopt.reference import rk5_step as _ref_rk5_step
 
@@ -748,7 +749,7 @@ def check(scenario: Scenario | None = None, method: str = "DOP853", rtol: float 
     given) on ``scenario`` (default Table 4-2's three functions) and ``compare`` them."""
     from bxopt.config import load_scenario
 
-    sc = load_scenario(HYBRID_TOML) if scenario is None else scenario
+    sc = old_readings(load_scenario(HYBRID_TOML)) if scenario is None else scenario   # its rules: the 1 ms dwell
     if tr is None:
         tr = bxopt_reference(sc, bx_reltol, bx_abstol)
     peer = run_peer(sc, method, rtol, atol, sc.solver.output_dt, **kw)
