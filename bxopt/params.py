@@ -346,13 +346,17 @@ class Pallet:
     def __post_init__(self) -> None:
         if self.walls is not None:
             object.__setattr__(self, "walls", check_vec("phase.walls", self.walls, 2, 0.0, 1.0, lo_open=True))
-        for k in ("L_t", "L_b"):      # L_t > 0: a leg of zero plan length has no plan-view dynamics
+        for k in ("L_t", "L_b"):
             if getattr(self, k) is not None:
-                object.__setattr__(self, k, check_range(f"phase.{k}", getattr(self, k), 0.0, 1.0,
-                                                        lo_open=(k == "L_t")))
+                object.__setattr__(self, k, check_range(f"phase.{k}", getattr(self, k), -1.0, 1.0))
+        if self.L_t is not None and abs(self.L_t) < MIN_PLAN_LEG:
+            raise InputError("phase.L_t", f"a plan-view leg shorter than {MIN_PLAN_LEG:g} m is degenerate (the "
+                                          f"plan model has no toe-to-hip link), got {self.L_t:g}")
         object.__setattr__(self, "rest", check_vec("phase.rest_deg", self.rest, 2, -math.pi, math.pi))
 
 
+#: Shortest plan-view leg |L_t| of SF-2a, m (L_t = 0 makes the plan model singular).
+MIN_PLAN_LEG = 1e-6
 PHASE_KINDS = ("F1", "SF2a", "SF2b")
 #: Shortest phase, s (a shorter one has no output interval to integrate over).
 MIN_DURATION = 1e-6

@@ -122,6 +122,11 @@ def warnings(s: Scenario) -> list[str]:
         elif f.profile == "table" and f.times[0] >= p.duration:
             w.append(f"{where}.finger: the table starts at {f.times[0]:g} s, after the phase ends at "
                      f"{p.duration:g} s: no finger load is applied")
+        for key in ("L_t", "L_b"):
+            v = getattr(p.pallet, key)
+            if v is not None and v < 0:
+                w.append(f"{where}.{key} = {v:g} m is negative (the leg or body projected behind the hip in plan); "
+                         "legal, but check the sign; the run goes ahead")
         if p.kind == "F1" and "SF2b" in kinds[:k]:
             w.append(f"{where}: an F1 phase after an SF2b phase is not a machine sequence (the bird is already "
                      "inverted); the run goes ahead")

@@ -30,7 +30,7 @@ from . import kinematics as kin
 from .dynamics import CHANNELS, ModelSpec, build_model
 from .errors import InputError, RunInterrupted, SolverError, solver_reason
 from .lagrange import Model
-from .params import Phase, Scenario
+from .params import MIN_PLAN_LEG, Phase, Scenario
 from .plan import IDX_BE
 from .results import PhaseInfo, Trajectory, concat
 
@@ -925,9 +925,9 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[0] if carry.plan_lengths else (b.L[0] + b.L[1] + b.L[2]) * cp),
                    phase.pallet.L_b if phase.pallet.L_b is not None else
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
-        if lengths[0] <= 0:
+        if abs(lengths[0]) < MIN_PLAN_LEG:
             raise InputError(f"phase[{idx}].L_t", f"the leg's plan projection from the previous phase's end is "
-                                                  f"{lengths[0] * 1e3:.3g} mm (<= 0): give L_t and L_b (m, > 0)")
+                                                  f"{lengths[0]:.3g} m, degenerate: give L_t and L_b (m)")
     if phase.initial is not None:
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
