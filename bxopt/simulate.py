@@ -40,7 +40,7 @@ from .errors import (
 )
 from .lagrange import Model
 from .param_vector import param_values
-from .params import Phase, Scenario
+from .params import MIN_PLAN_LEG, Phase, Scenario
 from .plan import IDX_BE
 from .results import PhaseInfo, Trajectory, concat
 
@@ -71,11 +71,6 @@ REARM_GAP = 1e-7
 CHUNK_SAMPLES = 2000
 #: Least time between two progress lines of a long phase, s.
 PROGRESS_EVERY_S = 5.0
-
-#: The shortest plan projection of the leg carried into SF-2a, m: below it the plan view's
-#: leg has no length to swing on (degenerate). A negative projection (the hip beyond the toe
-#: horizontally) is a real configuration and runs, with the "short leg" warning.
-PLAN_LEG_MIN = 1e-3
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -933,10 +928,9 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[0] if carry.plan_lengths else (b.L[0] + b.L[1] + b.L[2]) * cp),
                    phase.pallet.L_b if phase.pallet.L_b is not None else
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
-        if abs(lengths[0]) < PLAN_LEG_MIN:   # carried from the previous end; a given L_t is checked by Pallet
+        if abs(lengths[0]) < MIN_PLAN_LEG:
             raise InputError(f"phase[{idx}].L_t", f"the leg's plan projection from the previous phase's end is "
-                                                  f"{lengths[0] * 1e3:.3g} mm (|L_t| < {PLAN_LEG_MIN * 1e3:g} mm: "
-                                                  "no plan-view dynamics): give L_t and L_b (m, > 0)")
+                                                  f"{lengths[0]:.3g} m, degenerate: give L_t and L_b (m)")
     note = "plastic map of the velocities onto the new phase's constraints"
     extra = {}
     moving = phase.motion is not None          # a motion law: the pallet is at rest before the start
