@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import Any
 
 from .errors import InputError
 
-if TYPE_CHECKING:
-    from .params import Phase
+#: A ``bxopt.params.Phase`` (not imported: params resolves its motions through this module).
+Phase = Any
 
 #: Default dwell after a motion law's stop, s (the choice: docs/model.md, "The machine cycle").
 DEFAULT_DWELL = 0.2

@@ -309,6 +309,7 @@ class CModel:
     def __init__(self, spec: ModelSpec, path: Path, meta: dict) -> None:
         self.spec = spec
         self.path = path
+        self.meta = meta
         self.names = tuple(meta["names"])
         self.channel_names = tuple(meta["channel_names"])
         self.nxr, self.nind, self.nch = meta["nxr"], meta["nind"], meta["nch"]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from .errors import InputError
+from .readings import BIRD_REST, rest_angles
 
 if TYPE_CHECKING:
     from .head import Neck
@@ -144,10 +145,8 @@ def default_inertia(m: Sequence[float], L: Sequence[float], a: float, b: float) 
             m[3] * (a ** 2 + b ** 2) / 5)
 
 
-#: The bird's own rest angles, rad: Table 4-2's F-1 start angles (15, 58.38, 55.27,
-#: 4.89) deg. The default reading "thesis-equilibria" (``bxopt.readings``) takes the toe's
-#: and hip's from here and puts the hock and knee at (3-22)'s equilibria.
-DEFAULT_REST = tuple(math.radians(x) for x in (15.0, 58.38, 55.27, 4.89))
+#: The bird's own rest angles, rad (``bxopt.readings.BIRD_REST``: Table 4-2's F-1 start).
+DEFAULT_REST = BIRD_REST
 
 
 @dataclass(frozen=True)
@@ -591,8 +590,6 @@ class Scenario:
         object.__setattr__(self, "phases", tuple(self.phases))
         object.__setattr__(self, "g", check_range("g", self.g, 0.0, 100.0))
         if self.joints.rest is None:
-            from .readings import rest_angles
-
             ini = self.phases[0].initial
             start = ini.phi if ini is not None and ini != "rest" else None
             rest = rest_angles(self.joints.rest_reading, start, DEFAULT_REST)

@@ -58,6 +58,10 @@ REST_READINGS: dict[str, Reading] = {
         "none: the thesis never states the start is at rest; kept as the old reading"),
 }
 DEFAULT_REST = "thesis-equilibria"
+#: The bird's own rest angles, rad: Table 4-2's F-1 start angles (15, 58.38, 55.27, 4.89)
+#: deg (``bxopt.params.DEFAULT_REST``). The default reading takes the toe's and hip's from
+#: here and puts the hock and knee at (3-22)'s equilibria.
+BIRD_REST = tuple(x * DEG for x in (15.0, 58.38, 55.27, 4.89))
 
 
 def finger_direction(name: str, where: str = "finger.direction") -> float:
@@ -72,7 +76,7 @@ def rest_angles(name: str, initial_phi: tuple[float, ...] | None, bird_rest: tup
     """Rest angles phi_i0 (rad) of a named reading: "initial" takes the first phase's given
     initial angles (None when it starts from its resting posture: an input error);
     "thesis-equilibria" puts hock and knee at (3-22)'s equilibria and the toe and hip at
-    the bird's ``bird_rest`` (``bxopt.params.DEFAULT_REST``: Table 4-2's F-1 start)."""
+    the bird's ``bird_rest`` (``BIRD_REST``: Table 4-2's F-1 start)."""
     if name not in REST_READINGS:
         raise InputError(where, f"must be one of {sorted(REST_READINGS)}, got {name!r}")
     if name == "initial":
@@ -93,9 +97,7 @@ def old_readings(s):
                            contact=replace(p.contact, min_dwell=1e-3)) for p in s.phases)
     ini = s.phases[0].initial
     if isinstance(ini, str):                     # a resting-posture start: the bird's own rest angles
-        from .params import DEFAULT_REST
-
-        rest = DEFAULT_REST
+        rest = BIRD_REST
     else:
         rest = ini.phi
     return replace(s, joints=replace(s.joints, rest=rest, rest_reading="initial"), phases=phases)

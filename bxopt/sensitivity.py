@@ -29,19 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .sampling import GLOBAL_METHODS, require_salib, sample  # noqa: F401 (sample is part of the API)
 
-GLOBAL_METHODS = ("sobol", "morris")
 #: Outputs of the local sensitivities (peaks of the model's channels; ``peak.F_toe`` is
 #: the toe force magnitude).
 LOCAL_OUTPUTS = ("peak.F_toe", "peak.F_toe_n", "peak.F_toe_t", "peak.M_body", "peak.tau1", "peak.tau4")
 CONF_LEVEL = 0.95
-
-
-def _salib():
-    try:
-        import SALib  # noqa: F401
-    except ImportError:
-        raise InputError("method", "global sensitivity needs SALib: pip install 'bxopt[sensitivity]'") from None
 
 
 def problem(params) -> dict:
@@ -50,29 +43,10 @@ def problem(params) -> dict:
             "bounds": [[p.low, p.high] for p in params]}
 
 
-def sample(method: str, params, n: int, seed: int) -> np.ndarray:
-    """The global design in the unit cube, shape (cases, d): Sobol's (Saltelli's scheme,
-    n base samples, n (d + 2) cases, first-order and total indices) or Morris's (n
-    trajectories, n (d + 1) cases, 4 levels)."""
-    _salib()
-    unit = {"num_vars": len(params), "names": [p.name for p in params], "bounds": [[0.0, 1.0]] * len(params)}
-    if method == "sobol":
-        from SALib.sample import sobol
-
-        if n & (n - 1):
-            raise InputError("n", f"Sobol sampling needs a power of 2 base samples, got {n}")
-        return sobol.sample(unit, n, calc_second_order=False, seed=seed)
-    if method == "morris":
-        from SALib.sample import morris
-
-        return morris.sample(unit, n, num_levels=4, seed=seed)
-    raise InputError("method", f"must be one of {list(GLOBAL_METHODS)}, got {method!r}")
-
-
 def analyze(method: str, prob: dict, X: np.ndarray, Y: np.ndarray, seed: int = 0) -> dict:
     """Indices of one output: Sobol S1, ST with confidence half-widths (``*_conf``), or
     Morris mu, mu_star, sigma, mu_star_conf; lists in ``prob["names"]`` order."""
-    _salib()
+    require_salib()
     Y = np.asarray(Y, dtype=float)
     if not np.all(np.isfinite(Y)):
         raise InputError("outputs", f"{int(np.sum(~np.isfinite(Y)))} of {Y.size} cases have no value "

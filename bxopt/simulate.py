@@ -1144,6 +1144,9 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
     """
     from .plausibility import check_run_size
 
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"simulate needs a bxopt Scenario (bxopt.load_scenario, scenario_from_dict), got "
+                        f"{type(scenario).__name__}")
     check_run_size(scenario)
     STOP_REQUESTS.clear()
     token = _CONTROL.set(_Control(progress, scenario.solver.max_wall_s))

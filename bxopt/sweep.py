@@ -484,7 +484,7 @@ def cases(spec: SweepSpec) -> list[tuple[float, ...]]:
         return list(zip(*(p.values for p in spec.params)))
     d = len(spec.params)
     if spec.method in ("sobol", "morris"):
-        from .sensitivity import sample
+        from .sampling import sample
 
         u = sample(spec.method, spec.params, spec.n, spec.seed)
         return [tuple(float(p.at(u[i:i + 1, j])[0]) for j, p in enumerate(spec.params)) for i in range(len(u))]

@@ -35,7 +35,7 @@ def test_model_past_the_compiled_buffers_is_an_input_error(kw):
 @pytest.mark.skipif(engine.compiler() is None, reason="no C compiler")
 def test_mode_table_cache_is_keyed_by_value():
     cm = engine.compiled(ModelSpec(mode="slide"))
-    twin = engine.CModel(cm.spec, cm.path)                 # another object for the same library
+    twin = engine.CModel(cm.spec, cm.path, cm.meta)        # another object for the same library
     assert twin == cm and hash(twin) == hash(cm)
     assert engine._mode_table((cm,)) is engine._mode_table((twin,))
     assert engine._mode_table.cache_info().maxsize is not None

@@ -116,7 +116,9 @@ def test_any_exception_is_recorded_and_the_others_finish(tmp_path):
     short = by[(0.1725, 1e-12, 0.178)]
     assert short["status"] != "ok" and short["error"] and short["peak.F_toe"] is None
     flat = by[(0.0, 0.22, 0.178)]
-    assert flat["status"] == "failed" and "phase SF2a failed" in flat["error"]
+    # L_t = 0 is a degenerate plan view: an input error naming the key (issue 15), not a
+    # CasADi evaluation failure as before
+    assert flat["status"] == "invalid" and "L_t" in flat["error"]
     assert sum(x["status"] == "ok" for x in rows) >= 2 and r.counts == {
         s: sum(x["status"] == s for x in rows) for s in {x["status"] for x in rows}}
 
