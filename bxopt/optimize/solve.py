@@ -380,10 +380,9 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
         smooth_gap = best["f"] - best["peak_nlp"]
     counts = dict(counter.sims)
     counts["simulations_total"] = sum(counter.sims.values())
-    counts["nlp_evaluations"] = sum(sum(r["nlp_evals"].get(k, 0) for k in ("n_call_nlp_f", "n_call_nlp_g"))
-                                    for res in results for r in res["rounds"])
-    counts["nlp_jacobians"] = sum(r["nlp_evals"].get("n_call_nlp_jac_g", 0) + r["nlp_evals"].get("n_call_nlp_grad_f", 0)
-                                  for res in results for r in res["rounds"])
+    ev = [r.get("nlp_evals", {}) for res in results for r in res["rounds"]]
+    counts["nlp_evaluations"] = sum(e.get("n_call_nlp_f", 0) + e.get("n_call_nlp_g", 0) for e in ev)
+    counts["nlp_jacobians"] = sum(e.get("n_call_nlp_jac_g", 0) + e.get("n_call_nlp_grad_f", 0) for e in ev)
     birds = []
     for b, bb in zip(best["eval"]["birds"], base_eval["birds"]):
         birds.append({"bird": b["bird"], "peak_opt": b["peak"], "t_peak_opt": b["t_peak"], "peak_base": bb["peak"],
