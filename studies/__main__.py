@@ -37,6 +37,7 @@ def main() -> None:
             sys.stdout = sys.__stdout__
             print(f"== {name} done in {wall:.1f} s", flush=True)
     else:
+        os.environ.setdefault("PYTHONHASHSEED", "0")     # workers iterate sets in one order: reproducible
         with ProcessPoolExecutor(max_workers=a.jobs, mp_context=get_context("spawn")) as pool:
             running = {pool.submit(run_study, n, a.results): n for n in names}
             print(f"== running {', '.join(names)} on {a.jobs} workers", flush=True)
@@ -47,8 +48,10 @@ def main() -> None:
                     del running[f]
                     print(f"== {name} done in {wall:.1f} s", flush=True)
                 if not done:
-                    print(f"== still running ({time.perf_counter() - t_all:.0f} s): "
-                          f"{', '.join(sorted(running.values()))}", flush=True)
+                    busy = sorted(n for f, n in running.items() if f.running())
+                    queued = sorted(n for f, n in running.items() if not f.running())
+                    print(f"== still running ({time.perf_counter() - t_all:.0f} s): {', '.join(busy)}"
+                          + (f"; queued: {', '.join(queued)}" if queued else ""), flush=True)
     print(f"== report: {report.main(a.results)}")
     print(f"== all done in {time.perf_counter() - t_all:.1f} s")
 
