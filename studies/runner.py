@@ -5,14 +5,26 @@ from __future__ import annotations
 import sys
 import time
 
-from . import appendix_a, contact_cases, core_cases, machine_cycle, thesis_ch3, thesis_ch4, thesis_prelim
+from . import (
+    appendix_a,
+    bird_population,
+    calibration,
+    contact_cases,
+    core_cases,
+    design_optimization,
+    machine_cycle,
+    thesis_ch3,
+    thesis_ch4,
+    thesis_prelim,
+)
 
 STUDIES = {"core_cases": core_cases, "contact_cases": contact_cases, "thesis_ch3": thesis_ch3,
            "thesis_ch4": thesis_ch4, "thesis_prelim": thesis_prelim, "appendix_a": appendix_a,
-           "machine_cycle": machine_cycle}
+           "machine_cycle": machine_cycle, "calibration": calibration, "design_optimization": design_optimization,
+           "bird_population": bird_population}
 #: Order of submission to the workers: the longest studies first (measured cost order).
-LONGEST_FIRST = ("thesis_ch3", "contact_cases", "thesis_ch4", "core_cases", "thesis_prelim", "machine_cycle",
-                 "appendix_a")
+LONGEST_FIRST = ("design_optimization", "thesis_ch3", "contact_cases", "thesis_ch4", "calibration", "core_cases",
+                 "bird_population", "thesis_prelim", "machine_cycle", "appendix_a")
 
 
 class _Prefixed:

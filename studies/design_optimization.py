@@ -1,0 +1,88 @@
+"""Design optimization of the thesis's machine for the three Table 4-1 birds (issue 13).
+
+One design (D, omega_y, omega_z, the finger pulse's start and duration) for the small,
+medium and large birds, minimizing the worst peak shackle force over the Table 4-2
+three-function run: ``studies/problems/table4-2_three_birds.toml`` (bounds and their
+reasons are in that file), solved by ``bxopt.optimize`` (a CMA-ES stage on the compiled
+engine seeding IPOPT with exact IDAS sensitivities, verified by re-simulation).
+
+The main job runs it with short settings (``SHORT``: a small global stage and few IPOPT
+iterations, a coarse peak map); ``--full`` uses the problem file's own settings, as the
+benchmark ``studies/bench/optimize_bench.py`` does. Writes ``optimum.json`` (no timings),
+the toe-force histories before and after against the bound, the convergence history and
+the peak map, plus ``README.md`` with the thesis design's peak beside the optimum's.
+
+Run: ``python -m studies.design_optimization [--full] [--out results/design_optimization]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+from bxopt.optimize import load_problem, optimize
+from bxopt.optimize.report import write_outputs
+
+HERE = Path(__file__).resolve().parent
+PROBLEM = HERE / "problems" / "table4-2_three_birds.toml"
+#: The main job's settings: enough to move well away from the thesis's design and verify
+#: the result, a fraction of the problem file's budget.
+SHORT = {"global_evals": 8, "max_iter": 12, "starts": 1, "outer_rounds": 2, "map_n": 5}
+
+
+def prepare(short: bool = True, problem_path: Path = PROBLEM):
+    """The problem, with the short settings unless ``short`` is False."""
+    pr = load_problem(problem_path)
+    if short:
+        pr.solver = replace(pr.solver, **SHORT)
+    return pr
+
+
+def main(out: str | Path = "results/design_optimization", short: bool = True, problem_path: Path = PROBLEM) -> Path:
+    out = Path(out)
+    pr = prepare(short, problem_path)
+    res = optimize(pr, progress=print)
+    write_outputs(res, pr, out, progress=print)
+    rows = "\n".join(f"| `{k}` | {res.base_design[k]:.6g} | {v:.6g} |" for k, v in res.design.items())
+    def seq(b: dict) -> str:
+        return ", ".join(f"{ph} {k}" for ph, k in b["sequence_opt"]) or "-"
+
+    per_bird = "\n".join(f"| {b['bird']} | {b['peak_base']:.4f} at {b['t_peak_base']:.4f} s | {b['peak_opt']:.4f} at "
+                         f"{b['t_peak_opt']:.4f} s | {seq(b)} |" for b in res.birds)
+    text = f"""# Design optimization: {pr.title}
+
+Problem: `{problem_path.relative_to(HERE.parent)}` ({'short settings of the main job' if short else 'its own settings'}:
+{', '.join(f'{k} = {v}' for k, v in (SHORT if short else {}).items()) or 'as in the file'}).
+Birds: {', '.join(pr.birds or ('the base bird',))}. Objective: `{pr.objective}` (the worst over the birds).
+
+| | peak ({res.unit}) |
+| --- | --- |
+| thesis design (Table 4-2) | {res.peak_base:.4f} |
+| optimum, re-simulated by the event-driven simulator | {res.peak_sim:.4f} |
+| optimum, as the NLP saw it (agreement {res.agreement_rel:.1e} relative) | {res.peak_nlp:.4f} |
+
+| variable | thesis design | optimum |
+| --- | --- | --- |
+{rows}
+
+Per bird (re-simulated; peak and its time on the run's clock):
+
+| bird | thesis design | optimum | events at the optimum |
+| --- | --- | --- | --- |
+{per_bird}
+
+Sequence of events of the re-simulation agrees with the NLP's: {res.sequence_agrees}.
+IPOPT status and iterations, the outer rounds, the constraint values and multipliers:
+`optimum.json`. Figures: ![requirement](requirement.png) ![convergence](convergence.png)
+"""
+    (out / "README.md").write_text(text)
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="results/design_optimization")
+    ap.add_argument("--full", action="store_true", help="the problem file's own settings (slow)")
+    a = ap.parse_args()
+    print(main(a.out, short=not a.full))
