@@ -87,7 +87,10 @@ def main() -> None:
     if not a.no_dask:
         from distributed import LocalCluster
 
-        cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        import logging
+
+        cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.CRITICAL)
     print(f"bxopt sweep benchmark: {a.n} cases of the Table 4-2 cycle (compiled engine), {a.workers} workers, "
           f"{a.rounds} rounds; load average {os.getloadavg()[0]:.2f} at the start", flush=True)
     res: dict[str, list[float]] = {"single_ms": [], "one core": [], f"{a.workers} cores (local pool)": []}
