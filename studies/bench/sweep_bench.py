@@ -85,9 +85,9 @@ def main() -> None:
     spec = parse_spec(spec_dict(a.n))
     cluster = None
     if not a.no_dask:
-        from distributed import LocalCluster
-
         import logging
+
+        from distributed import LocalCluster
 
         cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.CRITICAL)
