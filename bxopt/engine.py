@@ -16,6 +16,13 @@ defines the equations or the driver, the CasADi version and the compiler flags; 
 sidecar holds the sizes and names, so a cached load builds no CasADi expression. A
 library is written to a temporary name and renamed, so concurrent workers can share the
 directory. Without a C compiler ``compiled`` raises ``EngineUnavailable``.
+
+What is loaded is verified first (``check_entry``): the sidecar must be valid JSON of
+this spec and cache key with the SHA-256 of its own content and of the library, and the
+library must match that checksum (so a truncated, empty or replaced file is never
+dlopen'ed: a truncated library would crash the process with SIGBUS); after loading, the
+library's own identity (``bx_identity()``, the key compiled into it) must be the key. A
+mismatch rebuilds the entry, saying so in one line on stderr.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from functools import lru_cache
 from pathlib import Path
@@ -33,6 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import ModelSpec
+from .errors import InputError, TransitionError, compiled_reason
+from .transitions import PROJECTION_MAXIT, PROJECTION_TOL
 
 #: Compiler flags (stated, measured in this session): -O1 for both units; -O2 ran the
 #: F1 case's integration in the same 0.334 ms and compiled ~10 % longer, -O0 halves the
@@ -41,11 +51,18 @@ HOT_FLAGS = ("-O1", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 _SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
-            "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c", "csrc/hybrid.c")
-_RC = {0: "ok", 1: "event", -1: "too many steps", -2: "step size below 1e-14 (the equations may be stiff or "
-       "singular here)", -3: "the right-hand side is not finite"}
+            "transitions.py", "channels.py", "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c",
+            "csrc/hybrid.c")
 
 _D = _I = _L = ctypes.c_void_p      # arrays are passed as their data addresses
+
+#: The compiled phase loop's fixed buffer sizes (the one source: csrc/hybrid.c is compiled
+#: with them as -D flags): the largest full or reduced state, number of constraints, of a
+#: mode's indicators and of reduced coordinates. ``check_sizes`` turns a model past them
+#: into an InputError instead of an overflow.
+_MAXX, _MAXC, _MAXI, _MAXIDX = 32, 16, 4, 8
+_EVD = 1 + 3 * _MAXX + _MAXC + 4
+_SIZE_FLAGS = (f"-DBX_MAXX={_MAXX}", f"-DBX_MAXC={_MAXC}", f"-DBX_MAXI={_MAXI}", f"-DBX_MAXIDX={_MAXIDX}")
 
 
 class EngineUnavailable(RuntimeError):
@@ -75,7 +92,7 @@ def _source_digest() -> str:
     for n in _SOURCES:
         h.update((here / n).read_bytes())
     h.update(casadi.__version__.encode())
-    h.update(" ".join(HOT_FLAGS + COLD_FLAGS).encode())
+    h.update(" ".join(HOT_FLAGS + COLD_FLAGS + _SIZE_FLAGS).encode())
     return h.hexdigest()
 
 
@@ -96,13 +113,14 @@ def _wrapper(fname: str, f, args: list[str], outs: list[str], static: bool = Tru
     return "\n".join(body)
 
 
-def _generate(spec: ModelSpec, work: Path) -> dict:
+def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     """Write the C sources of ``spec`` into ``work``: hot.c (the right-hand side and the
     indicators, with the driver: the integration loop) and cold.c (channels, the map to
     the DAE state, mech, init: called per output sample or per event); return the meta."""
     import casadi as ca
 
     from .reduced import build_reduced
+    from .transitions import flatten_system
 
     red = build_reduced(spec)
     m = red.model
@@ -139,7 +157,8 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
     xr = ca.SX.sym("xr", nxr)
     to_full = ca.Function("to_full", [xr, p, s], [red.full(xr, p, s)[0]])     # x only: z is not needed
     cg = ca.CodeGenerator("cold_gen.c", opts)
-    for f in (red.chan, to_full, mech, init):
+    flatsys = flatten_system(m)
+    for f in (red.chan, to_full, mech, init, flatsys):
         cg.add(f)
     cg.generate(str(work) + os.sep)
     cold = ['#include "cold_gen.c"', _wrapper("chan_w", red.chan, ["x", "p", "s"], ["y"]),
@@ -148,9 +167,11 @@ def _generate(spec: ModelSpec, work: Path) -> dict:
             _wrapper("bx_full", to_full, ["xr", "p", "s"], ["x"], static=False),
             _wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False),
             _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False),
-            f"#define NQ {nq}\n#define NC {m.nz - m.nq}", '#include "transition.c"']
+            _wrapper("bx_flatsys", flatsys, ["wk", "x", "p", "s"], ["r", "J"]),
+            f"#define NQ {nq}\n#define NC {m.nz - m.nq}", '#include "transition.c"',
+            f'const char* bx_identity(void) {{ return "{key}"; }}']
     (work / "cold.c").write_text("\n\n".join(cold) + "\n")
-    return {"spec": repr(spec), "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq,
+    return {"spec": repr(spec), "key": key, "nxr": nxr, "nind": nind, "np": len(m.names), "nch": nch, "nq": nq,
             "nc": m.nz - m.nq, "nz": m.nz, "names": list(m.names), "channel_names": list(m.channel_names),
             "events": [list(e) for e in m.events], "normal_index": m.normal_index,
             "moment_index": m.moment_index, "idx": list(red.idx)}
@@ -170,8 +191,7 @@ def _build_all(specs: list[ModelSpec]) -> None:
 def _build_all_in(specs: list[ModelSpec]) -> None:
     cc = compiler()
     if cc is None:
-        raise EngineUnavailable("solver.formulation 'compiled' needs a C compiler (cc or gcc on PATH, or $CC); "
-                                "use formulation 'dae'")
+        raise EngineUnavailable("'compiled' needs a C compiler (cc or gcc on PATH, or $CC); use formulation 'dae'")
     cache_dir().mkdir(parents=True, exist_ok=True)      # before any work: an unwritable cache fails fast
     csrc = str(Path(__file__).parent / "csrc")
     with tempfile.TemporaryDirectory(prefix="bxopt-build-") as tmp:
@@ -180,7 +200,7 @@ def _build_all_in(specs: list[ModelSpec]) -> None:
         for k, spec in enumerate(specs):
             work = Path(tmp) / str(k)
             work.mkdir()
-            meta = _generate(spec, work)
+            meta = _generate(spec, work, spec_key(spec))
             units.append((spec, work, meta))
             for name, flags in (("cold", COLD_FLAGS), ("hot", HOT_FLAGS)):
                 jobs.submit([cc, *flags, "-fPIC", "-c", "-I", csrc, "-o", str(work / f"{name}.o"),
@@ -195,7 +215,7 @@ def _build_all_in(specs: list[ModelSpec]) -> None:
             tag = f".{os.getpid()}.tmp"
             tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
             shutil.copyfile(work / "lib.so", tmp_so)
-            tmp_meta.write_text(json.dumps(meta))
+            tmp_meta.write_text(_sidecar(meta, (work / "lib.so").read_bytes()))
             os.replace(tmp_meta, path.with_suffix(".json"))
             os.replace(tmp_so, path)
 
@@ -231,15 +251,62 @@ class _Jobs:
     def _check(c: list[str], pr: subprocess.Popen) -> None:
         _, err = pr.communicate()
         if pr.returncode != 0:
-            raise EngineUnavailable(f"compiling the engine failed ({c[-1]}): {err.strip()[:400]}")
+            raise EngineUnavailable(_compile_failure(c, pr.returncode, err))
+
+
+def _compile_failure(cmd: list[str], rc: int, err: str) -> str:
+    """One line on a failed compiler run: its message, or what it did when it said nothing."""
+    err = " ".join(err.split())[:400]
+    what = err if err else f"{cmd[0]!r} exited with status {rc} and printed nothing (is it a C compiler? check $CC)"
+    return f"compiling the engine failed ({Path(cmd[-1]).name}): {what}"
+
+
+def _sidecar(meta: dict, lib: bytes) -> str:
+    """The sidecar's JSON: the meta with its own checksum and the library's."""
+    return json.dumps({"meta": meta, "meta_sha256": _meta_sha(meta), "lib_sha256": hashlib.sha256(lib).hexdigest(),
+                       "lib_size": len(lib)})
+
+
+def _meta_sha(meta: dict) -> str:
+    return hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()
+
+
+def check_entry(path: Path, spec: ModelSpec | None = None, key: str | None = None) -> tuple[dict | None, str]:
+    """(the meta, "") of a valid cache entry (library ``path`` and its sidecar), else (None,
+    why not): missing, an unreadable or edited sidecar, another spec's, or a library that
+    does not match the sidecar's checksum (truncated, empty, replaced)."""
+    side = path.with_suffix(".json")
+    if not path.exists() or not side.exists():
+        return None, "missing"
+    try:
+        d = json.loads(side.read_text())
+        meta = d["meta"]
+        ok = isinstance(meta, dict) and d["meta_sha256"] == _meta_sha(meta)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return None, f"has an unreadable sidecar ({type(e).__name__})"
+    if not ok:
+        return None, "has a sidecar edited since it was written (checksum mismatch)"
+    if spec is not None and (meta.get("spec") != repr(spec) or meta.get("key") != key):
+        return None, "holds another model's library"
+    try:
+        lib = path.read_bytes()
+    except OSError as e:
+        return None, f"cannot be read ({e.strerror})"
+    if len(lib) != d.get("lib_size") or hashlib.sha256(lib).hexdigest() != d.get("lib_sha256"):
+        return None, (f"has a library of {len(lib)} bytes that does not match its checksum (truncated, empty or "
+                      "replaced)")
+    return meta, ""
+
+
+def _note(msg: str) -> None:
+    print(f"bxopt: {msg}", file=sys.stderr)
 
 
 class CModel:
     """One mode's compiled engine (see the module docstring). Pickles by its spec: a worker
     process loads the same cached library (or builds it)."""
 
-    def __init__(self, spec: ModelSpec, path: Path) -> None:
-        meta = json.loads(path.with_suffix(".json").read_text())
+    def __init__(self, spec: ModelSpec, path: Path, meta: dict) -> None:
         self.spec = spec
         self.path = path
         self.names = tuple(meta["names"])
@@ -253,8 +320,10 @@ class CModel:
         self._mech_size = sum(sizes)
         self._mech_off = [8 * sum(sizes[:k]) for k in range(8)]     # byte offsets of the outputs
         self._lib = lib = ctypes.CDLL(str(path))
+        lib.bx_identity.restype = ctypes.c_char_p
+        self.identity = lib.bx_identity().decode()
         lib.bx_run.restype = ctypes.c_int
-        lib.bx_run.argtypes = [_D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_int, _D, _D, _I, _D,
+        lib.bx_run.argtypes = [_D, _D, ctypes.c_double, ctypes.c_double, ctypes.c_int, _D, _D, _I, _D, _D,
                                ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_double,
                                ctypes.c_double, _D, _D, _I, _L, _D]
         lib.bx_chan.argtypes = [ctypes.c_int, _D, _D, _D, _D]
@@ -264,6 +333,16 @@ class CModel:
         lib.bx_init.argtypes = [_D] * 4
         lib.bx_touchdown.restype = ctypes.c_int
         lib.bx_touchdown.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D, _D, _D, _D, _I]
+        lib.bx_project.restype = ctypes.c_int
+        lib.bx_project.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D, _I]
+        lib.bx_impact.restype = ctypes.c_int
+        lib.bx_impact.argtypes = [_D] * 5
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, CModel) and (self.spec, str(self.path)) == (other.spec, str(other.path))
+
+    def __hash__(self) -> int:
+        return hash((self.spec, str(self.path)))
 
     def __reduce__(self):
         # the library travels with the object: a worker without it (another machine, an
@@ -297,22 +376,36 @@ class CModel:
         return (buf[:i1].reshape(nq, nq).T, buf[i1:i2].reshape(nq, nc).T, buf[i2:i2 + nc, None],
                 buf[i2 + nc:i2 + 2 * nc, None], buf[-4], buf[-3], buf[-2])
 
-    def touchdown(self, x, p, s: float, tol: float, maxit: int = 50):
+    def touchdown(self, x, p, s: float, tol: float = PROJECTION_TOL, maxit: int = PROJECTION_MAXIT):
         """The flattening projection and plastic impact onto this mode's constraints at the
-        full state x (``bxopt.simulate.project`` then ``impact``, in C). Returns (x
-        projected, x after the impact, impulses Lam, (T, V) before, (T, V) after);
-        RuntimeError if the projection does not converge or a KKT matrix is singular."""
+        full state x (``bxopt.transitions.touchdown``, in C). Returns (x flattened, x after
+        the impact, impulses Lam, (T, V) before, (T, V) after); TransitionError if the
+        flattening does not converge or a KKT matrix is singular."""
         x, p = _arr(x), _arr(p)
         xf, xp, lam, tv = np.empty(self.nx), np.empty(self.nx), np.empty(self.nc), np.empty(4)
         it = ctypes.c_int(0)
         sv = np.array([float(s)])
         rc = self._lib.bx_touchdown(_p(x), _p(p), _p(sv), tol, maxit, _p(xf), _p(xp), _p(lam), _p(tv),
                                     ctypes.addressof(it))
-        if rc == -1:
-            raise RuntimeError(f"flattening projection did not converge in {maxit} iterations")
-        if rc != 0:
-            raise RuntimeError("the impact's KKT matrix is singular")
+        _transition_rc(rc, maxit)
         return xf, xp, lam, (tv[0], tv[1]), (tv[2], tv[3])
+
+    def project(self, x, p, s: float, tol: float = PROJECTION_TOL, maxit: int = PROJECTION_MAXIT) -> np.ndarray:
+        """``bxopt.transitions.flatten`` in C: x with its configuration flattened."""
+        x, p = _arr(x), _arr(p)
+        xf = np.empty(self.nx)
+        it = ctypes.c_int(0)
+        sv = np.array([float(s)])
+        _transition_rc(self._lib.bx_project(_p(x), _p(p), _p(sv), tol, maxit, _p(xf), ctypes.addressof(it)), maxit)
+        return xf
+
+    def impact(self, x, p, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``bxopt.transitions.impact`` in C: (x after the plastic impact, impulses)."""
+        x, p = _arr(x), _arr(p)
+        xp, lam = np.empty(self.nx), np.empty(self.nc)
+        sv = np.array([float(s)])
+        _transition_rc(self._lib.bx_impact(_p(x), _p(p), _p(sv), _p(xp), _p(lam)), 0)
+        return xp, lam
 
     def init(self, phi, dphi, p) -> np.ndarray:
         """The DAE state at s = 0 from joint angles and rates (as ``Model.init``)."""
@@ -354,10 +447,13 @@ class CModel:
         return Y
 
     def run(self, xr0, p, s0: float, s1: float, s_out: np.ndarray, active_from: np.ndarray, rtol: float,
-            atol: float, max_steps: int, h_max: float, h_init: float = 0.0, s_tol: float = 1e-12) -> dict:
-        """Integrate from s0 to s1 or the first event (see ``dopri5.c``). Returns rc (0 end,
-        1 event, < 0 failure), the states at the s_out points reached (n, nxr), the event's
-        s, state and indicator index, the statistics and the proposed next step."""
+            atol: float, max_steps: int, h_max: float, h_init: float = 0.0, s_tol: float = 1e-12,
+            open_gap: np.ndarray | None = None) -> dict:
+        """Integrate from s0 to s1 or the first event (see ``dopri5.c``; ``open_gap``: per
+        indicator, 0 armed or the value it must reach before it counts, default all armed).
+        Returns rc (0 end, 1 event, < 0 failure), the states at the s_out points reached
+        (n, nxr), the event's s, state and indicator index, the statistics and the
+        proposed next step."""
         xr0, p = _arr(xr0), _arr(p)
         s_out = np.ascontiguousarray(s_out, dtype=float)
         n = s_out.size
@@ -371,12 +467,20 @@ class CModel:
         fr = np.ascontiguousarray(active_from, dtype=float)
         if fr.size == 0:
             fr = np.zeros(1)
-        rc = self._lib.bx_run(_p(xr0), _p(p), s0, s1, n, _p(s_out), _p(X), ctypes.addressof(nw), _p(fr), rtol,
-                              atol, int(max_steps), h_init, h_max, s_tol, ctypes.addressof(sev), _p(xev),
+        og = np.zeros(fr.size) if open_gap is None else np.ascontiguousarray(open_gap, dtype=float)
+        rc = self._lib.bx_run(_p(xr0), _p(p), s0, s1, n, _p(s_out), _p(X), ctypes.addressof(nw), _p(fr), _p(og),
+                              rtol, atol, int(max_steps), h_init, h_max, s_tol, ctypes.addressof(sev), _p(xev),
                               ctypes.addressof(iev), ctypes.addressof(st), ctypes.addressof(hn))
-        return {"rc": rc, "message": _RC.get(rc, f"code {rc}"), "x": X[:nw.value], "s_event": sev.value,
+        return {"rc": rc, "message": compiled_reason(rc), "x": X[:nw.value], "s_event": sev.value,
                 "x_event": xev, "i_event": iev.value, "h_next": hn.value,
                 "stats": {"nsteps": st[0], "nreject": st[1], "nfevals": st[2], "nind": st[3]}}
+
+
+def _transition_rc(rc: int, maxit: int) -> None:
+    if rc == -1:
+        raise TransitionError(f"the flattening projection did not converge in {maxit} Newton iterations")
+    if rc != 0:
+        raise TransitionError("the impact's KKT matrix is singular")
 
 
 def _arr(a) -> np.ndarray:
@@ -394,8 +498,13 @@ def _path(spec: ModelSpec) -> Path:
 
 
 def _cached(spec: ModelSpec) -> bool:
+    """Whether the spec's cache entry is valid (``check_entry``); a damaged one is reported
+    in one line (it is then rebuilt)."""
     path = _path(spec)
-    return path.exists() and path.with_suffix(".json").exists()
+    meta, why = check_entry(path, spec, spec_key(spec))
+    if meta is None and why != "missing":
+        _note(f"the compiled engine's cache entry {path} {why}; rebuilding it")
+    return meta is not None
 
 
 def prepare(specs) -> None:
@@ -417,7 +526,7 @@ def _shipped(spec: ModelSpec, name: str, lib: bytes, meta: str) -> CModel:
     """Unpickle a CModel: its library from the local cache, else from the shipped bytes
     (written to the cache under the sender's name: the sender's sources built it)."""
     path = cache_dir() / name
-    if not (path.exists() and path.with_suffix(".json").exists()):
+    if check_entry(path)[0] is None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tag = f".{os.getpid()}.tmp"
         tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
@@ -430,15 +539,31 @@ def _shipped(spec: ModelSpec, name: str, lib: bytes, meta: str) -> CModel:
 
 @lru_cache(maxsize=64)
 def _loaded(spec: ModelSpec, path: Path) -> CModel:
-    return CModel(spec, path)
+    meta, why = check_entry(path)
+    if meta is None:
+        raise EngineUnavailable(f"the shipped engine library {path} {why}")
+    return CModel(spec, path, meta)
 
 
 @lru_cache(maxsize=64)
 def compiled(spec: ModelSpec) -> CModel:
-    """The compiled engine of one mode (built and cached on disk on first use)."""
-    if not _cached(spec):
-        _build_all([spec])
-    cm = CModel(spec, _path(spec))
+    """The compiled engine of one mode (built and cached on disk on first use; a damaged
+    or foreign cache entry is rebuilt, see ``check_entry``)."""
+    path, key = _path(spec), spec_key(spec)
+    for _ in (0, 1):
+        if not _cached(spec):
+            _build_all([spec])
+        meta, why = check_entry(path, spec, key)
+        if meta is None:
+            raise EngineUnavailable(f"the engine library {path} {why} right after it was built")
+        cm = CModel(spec, path, meta)
+        if cm.identity == key:
+            break
+        _note(f"the compiled engine's library {path} identifies itself as {cm.identity[:24]!r}, not {key!r}; "
+              "rebuilding it")
+        path.unlink()
+    else:
+        raise EngineUnavailable(f"the engine library {path} does not identify itself as {key!r} after a rebuild")
     _LOADED.add((spec, str(cache_dir())))
     return cm
 
@@ -453,8 +578,8 @@ class _Util:
         lib.bx_phase.restype = ctypes.c_int
         lib.bx_phase.argtypes = ([_D, ctypes.c_int, _D, ctypes.c_double, ctypes.c_int, _D, ctypes.c_double,
                                   ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_int, ctypes.c_double,
-                                  ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int]
-                                 + [_D] * 16)
+                                  ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                                  ctypes.c_int, ctypes.c_int] + [_D] * 16)
 
     def linrec2(self, a11, a12, a21, a22, u0, u1, g0: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
         """x_{i+1} = A_i x_i + u_i for the 2-state x = (g, v); returns g, v at i = 0..n."""
@@ -470,28 +595,40 @@ def util() -> _Util | None:
     """The compiled utilities and the phase loop (``csrc/util.c``, ``csrc/hybrid.c``;
     built once into the cache), or None without a C compiler (callers then use their
     Python loops)."""
-    path = cache_dir() / f"bx-util-{_source_digest()[:24]}.so"
-    if not path.exists():
+    key = f"util-{_source_digest()[:24]}"
+    path = cache_dir() / f"bx-{key}.so"
+    meta, why = check_entry(path)
+    if meta is not None and meta.get("key") != key:
+        meta, why = None, "holds another library"
+    if meta is None:
+        if why != "missing":
+            _note(f"the compiled engine's cache entry {path} {why}; rebuilding it")
         cc = compiler()
         if cc is None:
+            UTIL_FAILURE[:] = ["no C compiler (cc or gcc on PATH, or $CC)"]
             return None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError:
+        except OSError as e:
+            UTIL_FAILURE[:] = [f"cannot write the cache {path.parent}: {e.strerror}"]
             return None
         tmp = path.with_suffix(f".{os.getpid()}.tmp.so")
         csrc = Path(__file__).parent / "csrc"
-        r = subprocess.run([cc, *HOT_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"),
-                            str(csrc / "hybrid.c"), "-lm"], capture_output=True, text=True)
+        cmd = [cc, *HOT_FLAGS, *_SIZE_FLAGS, "-fPIC", "-shared", "-o", str(tmp), str(csrc / "util.c"),
+               str(csrc / "hybrid.c"), "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
+            UTIL_FAILURE[:] = [_compile_failure(cmd[:-1], r.returncode, r.stderr)]
             return None
+        tmp_meta = path.with_suffix(f".{os.getpid()}.tmp.json")
+        tmp_meta.write_text(_sidecar({"key": key}, tmp.read_bytes()))
+        os.replace(tmp_meta, path.with_suffix(".json"))
         os.replace(tmp, path)
     return _Util(path)
 
 
-#: Sizes fixed in csrc/hybrid.c.
-_MAXX, _MAXC, _MAXI = 32, 16, 4
-_EVD = 1 + 3 * _MAXX + _MAXC + 4
+#: Why ``util()`` could not build its library (empty if it could).
+UTIL_FAILURE: list[str] = []
 
 
 class _Mode(ctypes.Structure):
@@ -499,27 +636,35 @@ class _Mode(ctypes.Structure):
                 ("touchdown", ctypes.c_void_p), ("p", ctypes.c_void_p),
                 ("nxr", ctypes.c_int), ("nch", ctypes.c_int), ("nq", ctypes.c_int), ("nc", ctypes.c_int),
                 ("nind", ctypes.c_int), ("nidx", ctypes.c_int), ("i_gap", ctypes.c_int),
-                ("idx", ctypes.c_int * 8), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI)]
+                ("idx", ctypes.c_int * _MAXIDX), ("ev_kind", ctypes.c_int * _MAXI), ("ev_target", ctypes.c_int * _MAXI),
+                ("ind", ctypes.c_void_p)]
 
 
-#: bx_phase's failure codes beyond bx_run's.
-_PHASE_RC = {-10: "too many events in one phase", -11: "the flattening projection did not converge",
-             -12: "the impact's KKT matrix is singular"}
 
 
-_TABLES: dict = {}
+
+def check_sizes(models) -> None:
+    """InputError if a mode's sizes exceed the compiled phase loop's buffers (``_MAXX`` ...)."""
+    for cm in models:
+        for what, n, lim in (("full state 2 nq", cm.nx, _MAXX), ("reduced state", cm.nxr, _MAXX),
+                             ("constraints", cm.nc, _MAXC), ("event indicators", cm.nind, _MAXI),
+                             ("reduced coordinates", len(cm.idx), _MAXIDX)):
+            if n > lim:
+                raise InputError("solver.formulation", f"the {cm.spec.plane} {cm.spec.mode} model has {n} {what}, "
+                                                       f"more than the compiled engine's {lim}; use \"dae\"")
 
 
+@lru_cache(maxsize=64)
 def _mode_table(models: tuple) -> ctypes.Array:
-    """The C table of a phase's modes (function addresses, sizes, events), built once."""
-    key = tuple(id(m) for m in models)
-    if key in _TABLES:
-        return _TABLES[key][1]
+    """The C table of a phase's modes (function addresses, sizes, events), built once per
+    tuple of models (keyed by value: spec and library; the cache keeps the models' libraries
+    loaded while their addresses are in use)."""
+    check_sizes(models)
     arr = (_Mode * len(models))()
     names = [m.spec.mode for m in models]
     for md, cm in zip(arr, models):
         md.run, md.chan = cm._fn("bx_run"), cm._fn("bx_chan")
-        md.full, md.touchdown = cm._fn("bx_full"), cm._fn("bx_touchdown")
+        md.full, md.touchdown, md.ind = cm._fn("bx_full"), cm._fn("bx_touchdown"), cm._fn("bx_ind")
         md.nxr, md.nch, md.nq, md.nc, md.nind, md.nidx = cm.nxr, cm.nch, cm.nq, cm.nc, cm.nind, len(cm.idx)
         md.i_gap = cm.channel_names.index("gap")
         for i, q in enumerate(cm.idx):
@@ -527,22 +672,22 @@ def _mode_table(models: tuple) -> ctypes.Array:
         for i, (kind, target) in enumerate(cm.events):
             md.ev_kind[i] = 0 if kind == "touchdown" else 1
             md.ev_target[i] = names.index(target) if target in names else -1
-    _TABLES[key] = (models, arr)             # the models are kept alive with their ids
     return arr
 
 
 def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: float, s_grid: np.ndarray, rtol: float,
-              atol: float, max_steps: int, s_tol: float, max_contacts: int, min_dwell: float, proj_tol: float,
-              proj_maxit: int) -> dict:
+              atol: float, max_steps: int, s_tol: float, max_contacts: int, min_dwell: float, rearm_gap: float,
+              proj_tol: float, proj_maxit: int) -> dict:
     """One phase of a hybrid run on the compiled phase loop (``csrc/hybrid.c``): the modes'
     integrators, channels and touch-down maps called from C, no Python per segment.
     ``models`` are the phase's modes in ``phase_modes`` order, ``ps`` their parameter
-    vectors (t_off = 0, T = the phase's duration), s_grid the normalized output grid.
+    vectors (t_off = 0, T = the phase's duration), s_grid the normalized output grid;
+    ``rearm_gap`` (m): after a release, the gap the touch-down back must see first.
     Returns the samples (S; Y, channels x samples), the segments, the events and the end
     state."""
     lib = util()
     if lib is None:
-        raise EngineUnavailable("the compiled phase loop needs a C compiler")
+        raise EngineUnavailable(f"the compiled phase loop cannot be built: {UTIL_FAILURE[0] if UTIL_FAILURE else '?'}")
     arr = _mode_table(tuple(models))
     keep = [_arr(p) for p in ps]
     for md, pa in zip(arr, keep):
@@ -566,13 +711,13 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     s_fail = ctypes.c_double(0.0)
     x0 = _arr(x0)
     rc = lib._lib.bx_phase(ctypes.addressof(arr), mode0, _p(x0), s_tol, s_grid.size, _p(s_grid), rtol, atol,
-                           int(max_steps), T, int(max_contacts), min_dwell, proj_tol, int(proj_maxit), max_rows,
-                           max_seg, max_ev, nch, _p(work), _p(S), _p(Y), _p(seg_start), _p(seg_mode), _p(seg_loss),
-                           _p(seg_stats), _p(ev_kind), _p(ev_from), _p(ev_to), _p(ev_s), _p(ev_data), _p(counts),
-                           _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
+                           int(max_steps), T, int(max_contacts), min_dwell, rearm_gap, proj_tol, int(proj_maxit),
+                           max_rows, max_seg, max_ev, nch, _p(work), _p(S), _p(Y), _p(seg_start), _p(seg_mode),
+                           _p(seg_loss), _p(seg_stats), _p(ev_kind), _p(ev_from), _p(ev_to), _p(ev_s), _p(ev_data),
+                           _p(counts), _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
     nr, ns, ne = (int(c) for c in counts)
     m_end = models[mode_end.value]
-    return {"rc": rc, "message": _PHASE_RC.get(rc, _RC.get(rc, f"code {rc}")), "S": S[:nr],
+    return {"rc": rc, "message": compiled_reason(rc), "S": S[:nr],
             "Y": np.ascontiguousarray(Y[:nr].T),
             "seg_start": seg_start[:ns + 1].copy(), "seg_mode": seg_mode[:ns].copy(), "seg_loss": seg_loss[:ns].copy(),
             "seg_stats": seg_stats[:4 * ns].reshape(ns, 4).copy(), "ev_kind": ev_kind[:ne].copy(),

@@ -64,11 +64,11 @@ import numpy as np
 
 from . import kinematics as kin
 from .dynamics import ModelSpec, build_model, param_names
-from .errors import solver_reason
+from .errors import sundials_reason
 from .lagrange import Sym, in_jit_directory
 from .laws import shackle_angle
-from .reduced import _ldl
-from .reduced import _ldl_solve as _ldl_vec
+from .reduced import ldl
+from .reduced import ldl_solve as ldl_vec
 
 __all__ = ["DEFAULT_METHOD", "FALLBACK_METHOD", "METHODS", "JointODE", "build_joint_ode", "integrate",
            "solver_stats", "supports"]
@@ -143,8 +143,8 @@ class JointODE:
 
 def _ldl_solve(A, b):
     """x = A^-1 b for a small symmetric positive definite SX matrix A, by LDL^T."""
-    L, D = _ldl(A)
-    return _ldl_vec(L, D, b)
+    L, D = ldl(A)
+    return ldl_vec(L, D, b)
 
 
 @lru_cache(maxsize=32)
@@ -236,11 +236,7 @@ def solver_stats(F: ca.Function) -> dict:
 
 
 def _reason(msg: str) -> str:
-    text, known = solver_reason(msg, (
-        ("CV_TOO_MUCH_WORK", "too many steps (CV_TOO_MUCH_WORK)"),
-        ("CV_CONV_FAILURE", "corrector iterations did not converge (CV_CONV_FAILURE)"),
-        ("CV_ERR_FAILURE", "error test failed repeatedly (CV_ERR_FAILURE)"),
-        ("CV_TOO_CLOSE", "output interval too short (CV_TOO_CLOSE)")), "unknown failure")
+    text, known = sundials_reason(msg, "CVODES", "unknown failure")
     return ("joint-ode (CVODES): " if known else "joint-ode: ") + text
 
 

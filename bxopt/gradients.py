@@ -13,9 +13,9 @@ or the dwell's end), imp: the average toe forces of the touch-downs' impacts, N.
 Each mode segment is one call of the mode's IDAS integrator (the cached one of
 ``Model.integrator``: calc_ic, suppress_algebraic, ad_weight 0, so its derivatives are
 forward sensitivities) on MX symbols, from the segment's start to its event; the
-transition between segments is the flattening projection (a Newton rootfinder on the
-nearest-point KKT system, as ``simulate.project``) and the plastic impact (a KKT solve,
-as ``simulate.impact``). The samples are fixed in normalized time per segment: at the
+transition between segments is ``bxopt.transitions``' touch-down map (the flattening
+projection, a Newton rootfinder on the nearest-point KKT system, then the plastic
+impact) or its release (the identity). The samples are fixed in normalized time per segment: at the
 base design they are exactly simulate's samples, and they move with the event times.
 
 ``function`` is the same map with the event times implicit (r(d, tau) = 0 solved by
@@ -37,11 +37,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import transitions
 from .config import scenario_from_dict
+from .design import apply_design, design_value
 from .dynamics import build_model
 from .errors import InputError
-from .params import Scenario
-from .simulate import PROJECTION_MAXIT, PROJECTION_TOL, model_spec, pack_params, phase_modes, simulate
+from .simulate import model_spec, pack_params, phase_modes, simulate
 
 __all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set_value", "DEFAULT_CHANNELS"]
 
@@ -49,6 +50,9 @@ __all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set
 DEFAULT_CHANNELS = ("F_toe_x", "F_toe_y", "F_toe_t", "F_toe_n", "gap", "N", "theta")
 #: Channels that need the integrated work (not offered: the graph does not carry W).
 _W_CHANNELS = {"W_diss", "W_in", "E_res", "W_events"}
+#: Shortest mode segment the run differentiates through, s: shorter ones are chatter (a
+#: release followed at once by a touch-down), whose sensitivities IDAS cannot start.
+MIN_SEGMENT = 1e-6
 #: Relative step of the finite-difference check that a design variable enters p affinely,
 #: and the tolerance of that check (relative to the entry's scale).
 _AFFINE_STEP = 1e-3
@@ -116,45 +120,6 @@ def set_value(raw: dict, name: str, value: float) -> None:
         node[last] = float(value)
 
 
-def design_value(raw: dict, name: str, scenario: Scenario | None = None) -> float:
-    """The current value of a design variable in the dict form; a key the file leaves
-    out is read from the validated scenario (its default), in the file's units."""
-    parts = _path(name)
-    node = raw
-    try:
-        for a in parts:
-            node = node[a]
-        return float(node)
-    except (KeyError, IndexError, TypeError):
-        pass
-    s = scenario if scenario is not None else scenario_from_dict(raw)
-    obj: object = s
-    conv = 1.0
-    for a in parts:
-        if a == "phase":
-            obj = s.phases
-        elif isinstance(a, int):
-            obj = obj[a]                               # type: ignore[index]
-        else:
-            key = a
-            if key.endswith("_deg"):
-                key, conv = key[:-4], 180.0 / math.pi
-            key = {"damping": "damping"}.get(key, key)
-            if not hasattr(obj, key):
-                raise InputError(name, "not a key of the scenario")
-            obj = getattr(obj, key)
-    return float(obj) * conv                           # type: ignore[arg-type]
-
-
-def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
-    """The scenario with the design ``values`` set in a copy of its dict form and
-    re-validated (``scenario_from_dict``), so every check of the file applies."""
-    d = copy.deepcopy(raw)
-    for n, v in values.items():
-        set_value(d, n, v)
-    return scenario_from_dict(d)
-
-
 @dataclass
 class _Seg:
     phase: int
@@ -199,7 +164,9 @@ class DifferentiableRun:
             d0.update(values)
         self.d0 = np.array([d0[n] for n in self.names], dtype=float)
         self.scenario = apply_design(raw, dict(zip(self.names, self.d0)))
-        self.trajectory = simulate(self.scenario)
+        starts: list = []
+        self.trajectory = simulate(self.scenario, on_phase_start=starts.append)
+        self._starts = starts
         self._segments()
         self._build()
         self._cache: tuple | None = None
@@ -211,9 +178,8 @@ class DifferentiableRun:
         segs: list[_Seg] = []
         events: list[tuple[int, str, float]] = []
         for k, ph in enumerate(sc.phases):
-            if k > 0 and ph.initial is None:
-                raise InputError(f"phase[{k}].initial", "the differentiable run needs an initial state for every "
-                                                       "phase (continuing phases are not supported yet)")
+            if getattr(ph, "motion", None) is not None:
+                raise InputError(f"phase[{k}].motion", "motion-law stages are not in the differentiable run yet")
             sel = np.flatnonzero(tr.phase == ph.name)
             tg = tr.t[sel]
             t_loc = tg - tg[0]
@@ -222,8 +188,7 @@ class DifferentiableRun:
             if len(cuts) != len(evs):
                 raise InputError("scenario", f"phase {ph.name}: {len(evs)} events but {len(cuts)} segment "
                                              "boundaries in the trajectory")
-            modes = phase_modes(ph)
-            mode = modes[0]
+            mode = self._starts[k].mode
             bounds = np.r_[0, cuts, len(tg)]
             for j in range(len(bounds) - 1):
                 tt = t_loc[bounds[j]:bounds[j + 1]]
@@ -233,6 +198,12 @@ class DifferentiableRun:
                     e = evs[j]
                     events.append((k, e["kind"], e["t"] - float(tg[0])))
                     mode = e["mode"]
+        short = [sg for sg in segs if sg.t_end - sg.t_start < MIN_SEGMENT]
+        if short:
+            sg = short[0]
+            raise InputError("scenario", f"phase {sc.phases[sg.phase].name}: a {sg.mode} segment of "
+                                         f"{sg.t_end - sg.t_start:.2g} s at t = {sg.t_start:.6g} s (events chatter: "
+                                         f"{len(events)} events); such a sequence is not differentiable")
         self.segs = segs
         self.events = events
         self.tau0 = np.array([e[2] for e in events], dtype=float)
@@ -295,6 +266,8 @@ class DifferentiableRun:
         yaw = ca.MX(0.0)
         t_glob0 = ca.MX(0.0)
         ie = 0
+        prev = None                        # (end state, was SF-2a, pallet rate) of the previous phase
+        x_side = None                      # the last side-plane (XY) phase's end state
         for k, ph in enumerate(sc.phases):
             models, v0, J = self._affine(k)
             vk = ca.DM(v0) + ca.mtimes(ca.DM(J), dd)
@@ -323,8 +296,7 @@ class DifferentiableRun:
                 p = self._with(model, pvec[sg.mode], T=t_b - t_a, t_off=t_a, theta0=theta0, yaw=yaw,
                                theta_p=slope)
                 if x is None:
-                    ini = ph.initial
-                    x = model.init(ca.DM(ini.phi), ca.DM(ini.dphi), p)
+                    x = self._start(k, model, p, sg.mode, prev, x_side, omg, yaw)
                 z0 = model.z_init(x, p, 0.0)
                 Fi = self._integrator(model, sg, sol, ca.Function("start", [d, tau], [x, z0, p]))
                 r = Fi(x0=x, z0=z0, p=p)
@@ -379,6 +351,9 @@ class DifferentiableRun:
                     yaw = theta_end
                 else:
                     slope = theta_end
+            prev = (x_end, xz, omg)
+            if not xz:
+                x_side = x_end
             t_glob0 = t_glob0 + T
         y = ca.vertcat(*[ca.vertcat(*c) for c in ys])
         self.n_samples = int(sum(len(sg.s_grid) for sg in self.segs))
@@ -392,6 +367,30 @@ class DifferentiableRun:
         self.mode_of_sample = np.array(self.mode_of_sample)
         self.phase_of_sample = np.array(self.phase_of_sample)
         self._fwd = self.graph.forward(nd + ne)
+
+    def _start(self, k: int, model, p, mode: str, prev, x_side, omg, yaw):
+        """A phase's start state, as ``simulate``'s start maps (``bxopt.transitions``): its
+        ``initial`` state; or the previous phase's end (XY -> XY: the change of the pallet's
+        rate superposed as a rigid rotation; XY -> SF-2a: the chain projected on the
+        horizontal; SF-2a -> XY: the last side-plane configuration at rest, carried by the
+        pallet), flattened onto a contact mode's constraints and mapped by the plastic impact."""
+        ph = self.scenario.phases[k]
+        if ph.initial is not None:
+            return model.init(ca.DM(ph.initial.phi), ca.DM(ph.initial.dphi), p)
+        x_prev, prev_xz, omg_prev = prev
+        nq = model.nq
+        if ph.kind == "SF2a" and not prev_xz:
+            xi = model.init(ca.DM.zeros(4), ca.DM.zeros(4), p)
+            x0 = transitions.plan_start(nq, x_prev.shape[0] // 2)(xi, x_prev, yaw)
+        elif ph.kind != "SF2a" and prev_xz:
+            x0 = transitions.corotation(nq)(ca.vertcat(x_side[:nq], ca.MX.zeros(nq)), omg)
+        elif ph.kind != "SF2a":
+            x0 = transitions.corotation(nq)(x_prev, omg - omg_prev)
+        else:
+            x0 = x_prev
+        if mode in ("slide", "wall_left", "wall_right"):
+            x0 = transitions.flatten(model)(x0, p, 0.0)
+        return transitions.impact(model)(x0, p, 0.0)[0]
 
     def _integrator(self, model, sg: _Seg, sol, start: ca.Function):
         """The segment's IDAS integrator: with IDACalcIC, or without it where IDACalcIC
@@ -425,26 +424,11 @@ class DifferentiableRun:
 
     @staticmethod
     def _touchdown(new, x_ev, pn):
-        """Flattening projection (rootfinder on the nearest-point KKT system, seeded by
-        the numeric projection at d0) and plastic impact onto ``new``'s constraints."""
-        nq = new.nq
-        xs = ca.MX.sym("x", 2 * nq)
-        ps = ca.MX.sym("p", pn.shape[0])
-        M0 = new.mech(xs, ps, 0.0)[0]
-        nc = new.mech(ca.DM.zeros(2 * nq), ca.DM.zeros(pn.shape[0]), 0.0)[1].shape[0]
-        w = ca.MX.sym("w", nq + nc)
-        y = w[:nq]
-        _, G, C, *_ = new.mech(ca.vertcat(y, xs[nq:]), ps, 0.0)
-        res = ca.vertcat(ca.mtimes(M0, y - xs[:nq]) - ca.mtimes(G.T, w[nq:]), C)
-        rf = ca.rootfinder("flatten", "newton", ca.Function("kkt", [w, xs, ps], [res]),
-                           {"abstol": PROJECTION_TOL, "max_iter": PROJECTION_MAXIT, "error_on_fail": True})
-        # Newton from the pre-event configuration, as simulate.project starts
-        wf = rf(ca.vertcat(x_ev[:nq], ca.MX.zeros(nc)), x_ev, pn)
-        xf = ca.vertcat(wf[:nq], x_ev[nq:])
-        M, G, _, Ct, *_ = new.mech(xf, pn, 0.0)
-        K = ca.blockcat([[M, -G.T], [G, ca.MX.zeros(nc, nc)]])
-        sol = ca.solve(K, ca.vertcat(ca.mtimes(M, xf[nq:]), -Ct))
-        return ca.vertcat(xf[:nq], sol[:nq]), sol[nq:]
+        """The touch-down map onto ``new``'s constraints (``bxopt.transitions.touchdown``:
+        flattening by Newton on the nearest-point KKT system, then the plastic impact), at
+        normalized time 0 of ``pn``: (state after, impulses)."""
+        _, xp, lam, _ = transitions.touchdown(new)(x_ev, pn, 0.0)
+        return xp, lam
 
     # ------------------------------------------------------------------ evaluation
     def split(self, y: np.ndarray) -> dict[str, np.ndarray]:

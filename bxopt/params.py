@@ -24,11 +24,17 @@ G_STANDARD = 9.81
 def _finite(name: str, x: float) -> float:
     try:
         x = float(x)
-    except (TypeError, ValueError):
-        raise InputError(name, f"must be a number, got {x!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(name, f"must be a number, got {short_repr(x)}") from None
     if not math.isfinite(x):
         raise InputError(name, f"must be finite, got {x!r}")
     return x
+
+
+def short_repr(x, n: int = 60) -> str:
+    """repr(x) cut to n characters (an error message stays one short line)."""
+    r = repr(x)
+    return r if len(r) <= n else r[:n - 3] + "..."
 
 
 def check_range(name: str, x: float, lo: float | None = None, hi: float | None = None,
@@ -42,15 +48,25 @@ def check_range(name: str, x: float, lo: float | None = None, hi: float | None =
         right = ")" if hi_open else "]"
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
-        raise InputError(name, f"must be in {left}{lo_s}, {hi_s}{right}, got {x:g}")
+        err = InputError(name, f"must be in {left}{lo_s}, {hi_s}{right}, got {x:g}")
+        err.bounds = (x, lo, hi, lo_open, hi_open)
+        raise err
     return x
+
+
+def check_int(name: str, x: float, lo: int, hi: int) -> int:
+    """Return ``x`` as an int in [lo, hi], or raise InputError (a fraction is refused, not cut)."""
+    v = check_range(name, x, lo, hi)
+    if v != int(v):
+        raise InputError(name, f"must be a whole number in [{lo}, {hi}], got {v:g}")
+    return int(v)
 
 
 def check_vec(name: str, xs: Sequence[float], n: int, lo: float | None = None,
               hi: float | None = None, lo_open: bool = False) -> tuple[float, ...]:
     """Validate a length-``n`` vector elementwise."""
-    if isinstance(xs, (str, bytes)) or not hasattr(xs, "__len__"):
-        raise InputError(name, f"must be a list of {n} numbers, got {xs!r}")
+    if isinstance(xs, (str, bytes, dict, set)) or not hasattr(xs, "__len__"):
+        raise InputError(name, f"must be a list of {n} numbers, got {short_repr(xs)}")
     if len(xs) != n:
         raise InputError(name, f"must have {n} entries, got {len(xs)}")
     return tuple(check_range(f"{name}[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
@@ -128,10 +144,9 @@ def default_inertia(m: Sequence[float], L: Sequence[float], a: float, b: float) 
             m[3] * (a ** 2 + b ** 2) / 5)
 
 
-#: The joints' rest angles when ``[joints] rest_deg`` is not given, rad: Table 4-2's F-1
-#: start angles (15, 58.38, 55.27, 4.89) deg, the value the Table 4-2 scenarios have used
-#: (until now as "the first phase's initial angles"; the fidelity readings choose the
-#: thesis's default).
+#: The bird's own rest angles, rad: Table 4-2's F-1 start angles (15, 58.38, 55.27,
+#: 4.89) deg. The default reading "thesis-equilibria" (``bxopt.readings``) takes the toe's
+#: and hip's from here and puts the hock and knee at (3-22)'s equilibria.
 DEFAULT_REST = tuple(math.radians(x) for x in (15.0, 58.38, 55.27, 4.89))
 
 
@@ -139,11 +154,13 @@ DEFAULT_REST = tuple(math.radians(x) for x in (15.0, 58.38, 55.27, 4.89))
 class Joints:
     """Joint springs and dampers at toe (1), hock (2), knee (3), hip (4).
 
-    law: a name in ``bxopt.laws.JOINT_LAWS`` ("linear", "thesis").
-    k: linear stiffness, N m/rad (the "thesis" law uses only k1 and k4).
+    law: a name in ``bxopt.laws.JOINT_LAWS`` ("linear", "thesis", "thesis-stiffness").
+    k: linear stiffness, N m/rad (the "thesis" laws use only k1 and k4).
     damping: viscous damping, N m s/rad (the thesis prints N-s/m, an erratum).
-    rest: rest angles phi_i0, rad: the bird's (never printed in the thesis); None means
-        ``DEFAULT_REST``, resolved by the scenario (not the first phase's start).
+    rest: rest angles phi_i0, rad: the bird's (not the first phase's start); None means the
+        named reading ``rest_reading`` of ``bxopt.readings.REST_READINGS`` (default: hock
+        and knee at (3-22)'s equilibria 80 and 120 deg, toe and hip at ``DEFAULT_REST``),
+        resolved by the scenario.
     blend: width of the smooth joining of the "thesis" law's branches, rad.
     """
 
@@ -152,6 +169,7 @@ class Joints:
     damping: tuple[float, float, float, float] = (0.05, 0.05, 0.05, 0.005)
     rest: tuple[float, float, float, float] | None = None
     blend: float = 0.02
+    rest_reading: str = "thesis-equilibria"
 
     def __post_init__(self) -> None:
         from .laws import JOINT_LAWS
@@ -193,7 +211,8 @@ class Finger:
         thesis's reading.
     peak, start, duration: the pulse, N, s, s (start relative to the phase start).
     times, values: table profile, s and N, linear in between, zero outside.
-    direction: theta_c, rad from the X axis (4-1a).
+    direction: theta_c, rad from the X axis (4-1a); default the reading "toward-pivot"
+        (210 deg) of ``bxopt.readings.FINGER_DIRECTIONS``, not the printed 30 deg.
     lever: (dXc, dYc), m; M = Fx dYc - Fy dXc (4-1b), levers fixed in the global frame
         as printed.
     """
@@ -204,7 +223,7 @@ class Finger:
     duration: float = 0.06
     times: tuple[float, ...] = ()
     values: tuple[float, ...] = ()
-    direction: float = math.radians(30.0)
+    direction: float = math.radians(210.0)
     lever: tuple[float, float] = (0.011, 0.03)
 
     def __post_init__(self) -> None:
@@ -235,13 +254,17 @@ class Initial:
     """Initial joint state of a phase: angles phi1..phi4 (rad) and rates (rad/s).
 
     Optional checks: ``phi_e`` (rad) and ``J5`` (m) given by a table are compared
-    with the forward kinematics and refused if they disagree.
+    with the forward kinematics and refused if they disagree. ``dq``: the nine
+    generalized velocities as a table prints them (side plane, m/s and rad/s), used as
+    given even where they break the velocity constraints (Table 3-5's SF-2b start; the
+    DAE path only, kept as printed with ``solver.baumgarte = 0``).
     """
 
     phi: tuple[float, float, float, float]
     dphi: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     phi_e: float | None = None
     J5: tuple[float, float] | None = None
+    dq: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "phi", check_vec("phase.initial.phi", self.phi, 4, -2 * math.pi, 2 * math.pi))
@@ -250,6 +273,8 @@ class Initial:
             object.__setattr__(self, "phi_e", check_range("phase.initial.phi_e", self.phi_e, -2 * math.pi, 2 * math.pi))
         if self.J5 is not None:
             object.__setattr__(self, "J5", check_vec("phase.initial.J5", self.J5, 2, -2.0, 2.0))
+        if self.dq is not None:
+            object.__setattr__(self, "dq", check_vec("phase.initial.dq", self.dq, 9, -1e3, 1e3))
 
 
 @dataclass(frozen=True)
@@ -275,7 +300,10 @@ class Contact:
     w_c: rounding length of the compliant force law, m.
     impact_duration: duration used to turn the rigid impact's impulse into the thesis's
         average force (eq 3-18a), s; default the thesis's F-1 value 6.8 ms (§4.4).
-    min_dwell: after a touch-down, release is not checked for this long, s (Zeno guard).
+    min_dwell: after a touch-down, release is not checked for this long, s. Default 0:
+        with the release re-arm rule (``bxopt.simulate.REARM_GAP``) a touch-down whose
+        normal force pulls at once releases at once and the body separates; a dwell
+        would hold it with a pulling force (issue 12).
     max_contacts: after this many touch-downs in a phase the body is held in contact
         (release disabled) and the summary says so (Zeno guard).
     """
@@ -290,7 +318,7 @@ class Contact:
     cap_moment: bool = True
     w_c: float = 1e-5
     impact_duration: float = 6.8e-3
-    min_dwell: float = 1e-3
+    min_dwell: float = 0.0
     max_contacts: int = 20
 
     def __post_init__(self) -> None:
@@ -312,8 +340,8 @@ class Contact:
                                                                 self.impact_duration, 0.0, 1.0, lo_open=True))
         object.__setattr__(self, "min_dwell", check_range("phase.contact_params.min_dwell", self.min_dwell,
                                                           0.0, 1.0))
-        object.__setattr__(self, "max_contacts", int(check_range("phase.contact_params.max_contacts",
-                                                                 self.max_contacts, 1, 1000)))
+        object.__setattr__(self, "max_contacts", check_int("phase.contact_params.max_contacts",
+                                                           self.max_contacts, 1, 1000))
 
 
 @dataclass(frozen=True)
@@ -342,6 +370,9 @@ class Pallet:
         for k in ("L_t", "L_b"):
             if getattr(self, k) is not None:
                 object.__setattr__(self, k, check_range(f"phase.{k}", getattr(self, k), -1.0, 1.0))
+        if self.L_t is not None and abs(self.L_t) < MIN_PLAN_LEG:
+            raise InputError("phase.L_t", f"a plan-view leg shorter than {MIN_PLAN_LEG:g} m is degenerate (the "
+                                          f"plan model has no toe-to-hip link), got {self.L_t:g}")
         object.__setattr__(self, "rest", check_vec("phase.rest_deg", self.rest, 2, -math.pi, math.pi))
 
 
@@ -401,7 +432,11 @@ class Line:
         return None if self.birds_per_minute is None else 60.0 / self.birds_per_minute
 
 
+#: Shortest plan-view leg |L_t| of SF-2a, m (L_t = 0 makes the plan model singular).
+MIN_PLAN_LEG = 1e-6
 PHASE_KINDS = ("F1", "SF2a", "SF2b")
+#: Shortest phase, s (a shorter one has no output interval to integrate over).
+MIN_DURATION = 1e-6
 #: Solver formulations (``Solver.formulation``).
 FORMULATIONS = ("dae", "joint-ode", "compiled")
 
@@ -455,7 +490,7 @@ class Phase:
             raise InputError("phase.motion.travel_deg", "an SF2a motion needs its swing angle (> 0 deg)")
         if self.kind not in PHASE_KINDS:
             raise InputError("phase.kind", f"must be one of {list(PHASE_KINDS)}, got {self.kind!r}")
-        object.__setattr__(self, "duration", check_range("phase.duration", self.duration, 0.0, 100.0, lo_open=True))
+        object.__setattr__(self, "duration", check_range("phase.duration", self.duration, MIN_DURATION, 100.0))
         object.__setattr__(self, "omega", check_range("phase.omega", self.omega, -100.0, 100.0))
         if self.kind in ("SF2a", "SF2b") and self.omega <= 0 and self.motion is None:
             raise InputError("phase.omega", f"an {self.kind} phase needs omega > 0 rad/s, got {self.omega:g}")
@@ -494,6 +529,11 @@ class Solver:
         ``bxopt.reduced``, integrated by our compiled Dormand-Prince 5(4) with error control
         and event location; the compliant contact keeps the DAE; needs a C compiler).
         With "compiled", max_steps limits the steps of each segment between events.
+    max_samples: most output samples of a run (checked up front; memory grows ~1 kB each).
+    max_run_steps: most integrator steps of a phase, as estimated up front from the stiffest
+        joint's natural frequency (``bxopt.plausibility.estimated_steps``).
+    max_wall_s: wall-clock limit of a run, s, checked between phases and between the
+        chunks of a long phase; beyond it the run stops with its partial trajectory.
     """
 
     reltol: float = 1e-8
@@ -503,6 +543,9 @@ class Solver:
     max_steps: int = 20000
     jit: bool = False
     formulation: str = "dae"
+    max_samples: int = 200_000
+    max_run_steps: int = 200_000
+    max_wall_s: float = 1800.0
 
     def __post_init__(self) -> None:
         if self.formulation not in FORMULATIONS:
@@ -513,8 +556,11 @@ class Solver:
         object.__setattr__(self, "abstol", check_range("solver.abstol", self.abstol, 1e-16, 1e-2))
         object.__setattr__(self, "output_dt", check_range("solver.output_dt", self.output_dt, 1e-6, 0.1))
         object.__setattr__(self, "baumgarte", check_range("solver.baumgarte", self.baumgarte, 0.0, 1e4))
-        ms = check_range("solver.max_steps", self.max_steps, 10, 1e8)
-        object.__setattr__(self, "max_steps", int(ms))
+        object.__setattr__(self, "max_steps", check_int("solver.max_steps", self.max_steps, 10, 10 ** 8))
+        object.__setattr__(self, "max_samples", check_int("solver.max_samples", self.max_samples, 2, 10 ** 9))
+        object.__setattr__(self, "max_run_steps", check_int("solver.max_run_steps", self.max_run_steps, 1, 10 ** 12))
+        object.__setattr__(self, "max_wall_s", check_range("solver.max_wall_s", self.max_wall_s, 0.0, None,
+                                                           lo_open=True))
 
 
 @dataclass(frozen=True)
@@ -545,7 +591,12 @@ class Scenario:
         object.__setattr__(self, "phases", tuple(self.phases))
         object.__setattr__(self, "g", check_range("g", self.g, 0.0, 100.0))
         if self.joints.rest is None:
-            object.__setattr__(self, "joints", replace(self.joints, rest=DEFAULT_REST))
+            from .readings import rest_angles
+
+            ini = self.phases[0].initial
+            start = ini.phi if ini is not None and ini != "rest" else None
+            rest = rest_angles(self.joints.rest_reading, start, DEFAULT_REST)
+            object.__setattr__(self, "joints", replace(self.joints, rest=rest))
         from .cycle import resolve_motions
 
         object.__setattr__(self, "phases", resolve_motions(self.phases, self.shackle.theta))

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import csv
-import json
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .errors import Status
 
 
 @dataclass
@@ -22,14 +23,17 @@ class PhaseInfo:
     stats: dict = field(default_factory=dict)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Trajectory:
-    """Samples of a run on the output grid.
+    """Samples of a run on the output grid, built once (frozen: ``dataclasses.replace``
+    makes a changed copy).
 
     t: global time, s, shape (n,). phase: phase name per sample, shape (n,); at a
     phase boundary the end of one phase and the start of the next share a time.
-    channels: name -> array (n,), SI units in ``units``. ``status`` is "ok" or
-    "failed", with a human ``message``; a failed run keeps what it computed.
+    channels: name -> array (n,), SI units in ``units``. ``status`` a ``Status`` ("ok",
+    "failed", ...; both backends), with a human ``message``; a failed run keeps what it
+    computed. ``stacked``: (names, matrix) when the channels are the rows of one matrix
+    (``concat`` then stacks phases in one copy).
     """
 
     t: np.ndarray
@@ -37,10 +41,11 @@ class Trajectory:
     channels: dict[str, np.ndarray]
     units: dict[str, str]
     phases: list[PhaseInfo]
-    status: str = "ok"
+    status: Status = Status.OK
     message: str = "ok"
     scenario: dict = field(default_factory=dict)
     events: list[dict] = field(default_factory=list)
+    stacked: tuple | None = field(default=None, repr=False, compare=False)
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "t":
@@ -55,7 +60,7 @@ class Trajectory:
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        return self.status == Status.OK
 
     def select(self, phase: str) -> Trajectory:
         """The samples of one phase (by name)."""
@@ -197,7 +202,9 @@ class Trajectory:
             "peak_report": self.peak_report() if len(self) and "N" in self.channels else {},
             "residuals": self.residuals() if len(self) else {},
             "contact": self.contact_summary() if len(self) else {},
-            "phases": [p.__dict__ for p in self.phases],
+            # wall times are left out (they go to the console): a summary is deterministic
+            "phases": [{**p.__dict__, "stats": {k: v for k, v in p.stats.items() if k != "wall_s"}}
+                       for p in self.phases],
             "cycle": cycle_summary(self) if len(self) else {},
             "events": self.events,
             "versions": {"bxopt": __version__, "casadi": casadi.__version__,
@@ -206,8 +213,13 @@ class Trajectory:
         }
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write t, phase and every channel; the header names carry units, e.g. ``F_toe_x [N]``."""
-        path = Path(path)
+        """Write t, phase and every channel; the header names carry units, e.g. ``F_toe_x [N]``
+        (to a temporary file renamed at the end: never a truncated file under ``path``)."""
+        from .output import atomic_write
+
+        return atomic_write(path, self._csv)
+
+    def _csv(self, path: Path) -> None:
         names = list(self.channels)
         with path.open("w", newline="") as f:
             w = csv.writer(f)
@@ -215,15 +227,19 @@ class Trajectory:
             cols = np.column_stack([self.channels[n] for n in names]) if names else np.zeros((len(self), 0))
             for i in range(len(self)):
                 w.writerow([f"{self.t[i]:.9g}", self.phase[i]] + [f"{x:.9g}" for x in cols[i]])
-        return path
+
+    def write_summary(self, path: str | Path, extra: dict | None = None) -> Path:
+        """``summary()`` (updated by ``extra``) as JSON, written atomically."""
+        from .output import write_json
+
+        return write_json(path, {**self.summary(), **(extra or {})}, default=jsonable)
 
     def write(self, out_dir: str | Path) -> dict[str, Path]:
         """Write ``trajectory.csv`` and ``summary.json`` into ``out_dir``."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         csv_path = self.to_csv(out / "trajectory.csv")
-        js = out / "summary.json"
-        js.write_text(json.dumps(self.summary(), indent=2, default=jsonable))
+        js = self.write_summary(out / "summary.json")        # last: its status marks the pair complete
         return {"trajectory": csv_path, "summary": js}
 
 
@@ -238,27 +254,36 @@ def jsonable(o):
     return str(o)
 
 
-def concat(parts: list[Trajectory]) -> Trajectory:
-    """Join phase trajectories in order."""
+def concat(parts: list[Trajectory], events: list[dict] | None = None) -> Trajectory:
+    """Join phase trajectories in order (status and message of the last; ``events`` the
+    run's event records, default: the parts' own)."""
     if not parts:
         raise ValueError("nothing to join")
-    if len(parts) == 1:
-        return parts[0]
+    if events is None:
+        events = [e for p in parts for e in p.events]
     first = parts[0]
     names = list(first.channels)
-    rows = [getattr(p, "_rows", None) for p in parts]       # (names, matrix) kept by simulate
-    if all(r is not None and r[0] == names for r in rows):
-        channels = dict(zip(names, np.hstack([r[1] for r in rows])))
+    rows = [p.stacked for p in parts]                        # (names, matrix) kept by simulate
+    stacked = None
+    if len(parts) == 1:
+        channels = dict(first.channels)
+        stacked = first.stacked
+    elif all(r is not None and r[0] == names for r in rows):
+        M = np.hstack([r[1] for r in rows])
+        channels = dict(zip(names, M))
+        stacked = (names, M)
     elif all(list(p.channels) == names for p in parts):      # one stacked copy, channels as its rows
         M = np.hstack([np.array([p.channels[n] for n in names], dtype=float) for p in parts])
         channels = dict(zip(names, M))
+        stacked = (names, M)
     else:
         channels = {n: np.concatenate([p.channels[n] for p in parts]) for n in names}
     return Trajectory(
-        t=np.concatenate([p.t for p in parts]),
-        phase=np.concatenate([p.phase for p in parts]),
+        t=np.concatenate([p.t for p in parts]) if len(parts) > 1 else first.t,
+        phase=np.concatenate([p.phase for p in parts]) if len(parts) > 1 else first.phase,
         channels=channels,
-        units=first.units,
+        units=dict(first.units),
         phases=[ph for p in parts for ph in p.phases],
-        status=parts[-1].status, message=parts[-1].message, scenario=first.scenario,
+        status=parts[-1].status, message=parts[-1].message, scenario=first.scenario, events=list(events),
+        stacked=stacked,
     )

@@ -19,18 +19,28 @@ import math
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from contextvars import ContextVar
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
 
-from . import fast
+from . import fast, forces, transitions
 from . import kinematics as kin
-from .cycle import motion_params, motion_spec, stages
+from .cycle import motion_spec, stages
 from .dynamics import CHANNELS, ModelSpec, build_model
-from .errors import InputError, SolverError, solver_reason
+from .errors import (
+    COMPILED_EVENT_LIMIT,
+    InputError,
+    RunInterrupted,
+    SolverError,
+    Status,
+    TransitionError,
+    sundials_reason,
+)
 from .lagrange import Model
-from .params import Phase, Scenario
+from .param_vector import param_values
+from .params import MIN_PLAN_LEG, Phase, Scenario
 from .plan import IDX_BE
 from .results import PhaseInfo, Trajectory, concat
 
@@ -41,10 +51,26 @@ PHIE_CHECK_TOL = math.radians(0.5)
 #: Event time tolerance, s (far below any output step), and the refinement's limit.
 EVENT_T_TOL = 1e-10
 EVENT_MAX_ITER = 60
-#: Newton tolerance of the flattening projection (constraint residual and step), m or rad,
-#: and its iteration limit.
-PROJECTION_TOL = 1e-13
-PROJECTION_MAXIT = 100
+#: Newton tolerance of the flattening projection and its iteration limit (bxopt.transitions).
+PROJECTION_TOL = transitions.PROJECTION_TOL
+PROJECTION_MAXIT = transitions.PROJECTION_MAXIT
+
+_SOLVER_HINT = ("loosen solver.reltol/abstol, raise solver.max_steps, or check the initial state and the "
+                "joint stiffness")
+#: The release re-arm rule (both backends): after a release, the touch-down back into the
+#: mode just left is armed only once its gap has reached REARM_GAP at a sample point (an
+#: output point; the compiled engine also checks its step ends), and until then fires only
+#: on a penetration deeper than REARM_GAP, m. Far above the located gap's error at a
+#: release (~1e-10 m), far below the body's scale: a body released on the surface does not
+#: touch down again at once, and a real re-contact is still caught.
+REARM_GAP = 1e-7
+
+#: Output samples per integrator call in a long phase (DAE and joint-ode paths): between
+#: the calls a run reports progress, checks solver.max_wall_s and can be stopped (Ctrl-C)
+#: keeping what it computed. Shorter phases are integrated in one call.
+CHUNK_SAMPLES = 2000
+#: Least time between two progress lines of a long phase, s.
+PROGRESS_EVERY_S = 5.0
 
 EXTRA_UNITS = {"E_res": "J", "W_events": "J"}
 _UNITS = dict(CHANNELS, **EXTRA_UNITS)
@@ -89,39 +115,11 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
     """The parameter vector p of ``model`` for one phase (SI units); the integrator covers
     phase-local times t_off .. t_off + T. theta0 is the phase's initial shackle slope
     (XY) or pallet turn (SF-2a), rad; yaw the pallet's turn about the vertical axis
-    during an XY phase (after an SF-2a), rad."""
-    b, j, f, c = scenario.bird, scenario.joints, phase.finger, phase.contact
-    vals = {"T": T, "t_off": t_off, "D": scenario.shackle.D, "theta0": theta0, "omega": phase.omega,
-            "g": scenario.g, "alpha": scenario.solver.baumgarte, "phi5": b.phi5, "a": b.a, "b": b.b,
-            "blend": j.blend, "mu": c.mu, "eps_v": c.eps_v, "k_n": c.k_n, "c_n": c.c_n, "k_rot": c.k_rot,
-            "c_rot": c.c_rot, "cap_moment": float(c.cap_moment), "w_c": c.w_c,
-            "F_dir": f.direction, "F_dX": f.lever[0], "F_dY": f.lever[1],
-            "R": scenario.shackle.R, "yaw": yaw}
-    vals.update(motion_params(phase, theta0))
-    for i in range(4):
-        vals[f"m{i + 1}"] = b.m[i]
-        vals[f"L{i + 1}"] = b.L[i]
-        vals[f"I{i + 1}"] = b.I[i]
-        vals[f"k{i + 1}"] = j.k[i]
-        vals[f"c{i + 1}"] = j.damping[i]
-        vals[f"rest{i + 1}"] = j.rest[i]
-    if phase.kind == "SF2a":
-        pal = phase.pallet
-        th_p = scenario.shackle.theta if slope is None else slope
-        if plan is None:
-            cp = math.cos(th_p)
-            plan = ((b.L[0] + b.L[1] + b.L[2]) * cp, b.L[3] * cp)
-        walls = pal.walls if (pal.walls is not None and c.model != "none") else (1e3, 1e3)
-        vals.update(theta_p=th_p, L_t=plan[0], L_b=plan[1], I4p=b.m[3] * (b.a ** 2 + b.c ** 2) / 5, c=b.c,
-                    g_incline=float(pal.gravity), w_l=walls[0], w_r=walls[1], rest1=pal.rest[0],
-                    rest4=pal.rest[1])
-    if model.spec.finger == "table":
-        for n, (tt, vv) in enumerate(zip(f.times, f.values)):
-            vals[f"F_t{n}"] = tt
-            vals[f"F_v{n}"] = vv
-    else:
-        peak = f.peak if f.profile in ("half-sine", "raised-cosine") else 0.0
-        vals.update(F_peak=peak, F_start=f.start, F_dur=f.duration)
+    during an XY phase (after an SF-2a), rad. The entries and their values are declared
+    once in ``bxopt.param_vector.PARAMS`` (the motion laws' by ``bxopt.cycle``)."""
+    vals = param_values(model.spec, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
+    # other modules' entry families join here, one call each (e.g. the motion laws':
+    # vals.update(motion_params(phase, theta0))); declare them with param_vector.register
     return np.array([vals[n] for n in model.names], dtype=float)
 
 
@@ -175,7 +173,8 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
             r = F(x0=x0, z0=z0, p=p)
     except RuntimeError:
         F = model.integrator(tuple(grid), reltol, abstol, max_steps, jit, calc_ic=not calc_ic)
-        r = F(x0=x0, z0=z0, p=p)
+        with _quiet_stderr():   # its failure is raised as RuntimeError with the reason
+            r = F(x0=x0, z0=z0, p=p)
     wall = time.perf_counter() - t0
     X = np.hstack([x0[:, None], np.asarray(r["xf"])])
     W = np.hstack([np.zeros((2, 1)), np.asarray(r["qf"])])
@@ -232,12 +231,118 @@ def _integrate_partial(integ, model, p, x0, grid, reltol, abstol, max_steps, n_s
     return {"x": np.vstack(xs), "W": np.vstack(ws)}, grid[-1], grid[-1]
 
 
+@dataclass
+class _Control:
+    """A run's progress callback, start and wall-clock limit (``simulate`` sets it)."""
+
+    progress: Callable[[str], None] | None
+    max_wall_s: float
+    t0: float = field(default_factory=time.perf_counter)
+    last: float = field(default_factory=time.perf_counter)
+
+    def check(self) -> None:
+        if STOP_REQUESTS:
+            raise _Stopped(STOP_REQUESTS[-1], signal=True)
+        if time.perf_counter() - self.t0 > self.max_wall_s:
+            raise _Stopped(f"the run exceeded solver.max_wall_s = {self.max_wall_s:g} s", signal=False)
+
+    def report(self, msg: str) -> None:
+        now = time.perf_counter()
+        if self.progress and now - self.last >= PROGRESS_EVERY_S:
+            self.last = now
+            self.progress(f"{msg} ({now - self.t0:.0f} s)")
+
+
+_CONTROL: ContextVar[_Control | None] = ContextVar("bxopt_run_control", default=None)
+#: Reasons a stop was requested (``request_stop``; a signal handler may append): the run
+#: stops at its next check (between phases, chunks of a long phase, blocks of channels).
+STOP_REQUESTS: list[str] = []
+
+
+def request_stop(reason: str) -> None:
+    """Ask the running ``simulate`` to stop at its next check, keeping what it computed
+    (safe from a signal handler: it only appends to a list)."""
+    STOP_REQUESTS.append(reason)
+
+
+class _Stopped(Exception):
+    """A run stopped before its end (Ctrl-C or a limit); ``res`` what a phase computed."""
+
+    def __init__(self, reason: str, signal: bool, res: dict | None = None, s_end: float = 0.0) -> None:
+        super().__init__(reason)
+        self.reason, self.signal, self.res, self.s_end = reason, signal, res, s_end
+
+
+class _ChunkFailed(Exception):
+    def __init__(self, res: dict, sa: float, sb: float, error: RuntimeError) -> None:
+        super().__init__(str(error))
+        self.res, self.sa, self.sb, self.error = res, sa, sb, error
+
+
+def _integrate_watched(integ, model, p, x0, grid, sol, label: str, t0: float, T: float) -> dict:
+    """``integ`` over ``grid``; a long grid (> CHUNK_SAMPLES) in chunks with progress lines,
+    the wall-clock limit and Ctrl-C checked between them (_Stopped with what was done; a
+    chunk's failure is _ChunkFailed with the partial result)."""
+    n = len(grid)
+    if n <= CHUNK_SAMPLES + 1:
+        return integ(model, p, x0, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+    ctl = _CONTROL.get()
+    xs, ws = [x0[None, :]], [np.zeros((1, 2))]
+    wacc, x = np.zeros(2), x0
+    stats: dict = {}
+
+    def done() -> dict:
+        return {"x": np.vstack(xs), "W": np.vstack(ws), "stats": stats}
+
+    for a in range(0, n - 1, CHUNK_SAMPLES):
+        b = min(a + CHUNK_SAMPLES, n - 1)
+        try:
+            if ctl is not None:
+                ctl.check()
+            r = integ(model, p, x, grid[a:b + 1], sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+        except KeyboardInterrupt:
+            raise _Stopped("interrupted (Ctrl-C)", True, done(), float(grid[a])) from None
+        except _Stopped as e:
+            e.res, e.s_end = done(), float(grid[a])
+            raise
+        except RuntimeError as e:
+            part, sa, sb = _integrate_partial(integ, model, p, x, grid[a:b + 1], sol.reltol, sol.abstol,
+                                              sol.max_steps)
+            xs.append(part["x"][1:])
+            ws.append(part["W"][1:] + wacc)
+            raise _ChunkFailed(done(), sa, sb, e) from None
+        xs.append(r["x"][1:])
+        ws.append(r["W"][1:] + wacc)
+        wacc = wacc + r["W"][-1]
+        x = r["x"][-1]
+        for k, v in r["stats"].items():         # counts and times add up; the rest is the last chunk's
+            stats[k] = stats.get(k, 0) + v if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+        if ctl is not None:
+            ctl.report(f"{label}: t = {t0 + T * grid[b]:.4g} of {t0 + T:.4g} s")
+    return done()
+
+
 def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np.ndarray) -> dict[str, np.ndarray]:
     """Channels at the states ``x`` (n, nx) on ``grid`` (n,). z (accelerations,
     multipliers) is recomputed from x by the exact KKT solve rather than taken from
     IDAS's interpolant, so the reported forces satisfy the equations of motion of the
     reported state to round-off."""
     n = x.shape[0]
+    if n > CHUNK_SAMPLES:                   # blocks: bounded work memory, the same values
+        ctl, parts = _CONTROL.get(), []
+        for a in range(0, n, CHUNK_SAMPLES):
+            try:
+                if ctl is not None:
+                    ctl.check()
+                parts.append(channels(model, p, grid[a:a + CHUNK_SAMPLES], x[a:a + CHUNK_SAMPLES],
+                                      W[a:a + CHUNK_SAMPLES]))
+            except (KeyboardInterrupt, _Stopped) as ex:
+                e = ex if isinstance(ex, _Stopped) else _Stopped("interrupted (Ctrl-C)", True)
+                e.ch = {name: np.concatenate([c[name] for c in parts]) for name in CHANNELS} if parts else None
+                raise e from None
+            if ctl is not None:
+                ctl.report(f"channels: sample {min(a + CHUNK_SAMPLES, n)} of {n}")
+        return {name: np.concatenate([c[name] for c in parts]) for name in CHANNELS}
     P = np.tile(p[:, None], (1, n))
     S = np.asarray(grid)[None, :n]
     Zx = model.z_init.map(n)(x.T, P, S)
@@ -248,58 +353,33 @@ def channels(model: Model, p: np.ndarray, grid: np.ndarray, x: np.ndarray, W: np
 # --------------------------------------------------------------------------- events
 
 
-def impact(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x.
-
-    Generalized momentum balance M (v+ - v-) = G^T Lam with G v+ + dC/dt = 0 (moving
-    shackle included). Returns (x with v+, Lam: the impulses of every constraint, N s).
-    """
-    nq = x.size // 2
-    M, G, _, Ct, *_ = (np.asarray(o) for o in model.mech(x, p, s))
-    nc = G.shape[0]
-    K = np.block([[M, -G.T], [G, np.zeros((nc, nc))]])
-    rhs = np.concatenate([M @ x[nq:], -Ct.ravel()])
-    sol = np.linalg.solve(K, rhs)
-    return np.concatenate([x[:nq], sol[:nq]]), sol[nq:]
+def impact(model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x
+    (``bxopt.transitions.impact``; a compiled model runs the same solve in C). Returns
+    (x with v+, Lam: the impulses of every constraint, N s)."""
+    if isinstance(model, Model):
+        return transitions.impact_state(model, x, p, s)
+    return model.impact(x, p, s)
 
 
-def project(model: Model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
+def project(model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
     """The configuration nearest to x's on ``model``'s constraint set in the kinetic-energy
-    metric M(q-) (Newton iterations of the KKT system until both the constraint residual
-    and the step are below PROJECTION_TOL: the iteration converges linearly along the
-    constraint set, so a small residual alone stops short of the nearest point); the
-    velocity is left as is."""
-    nq = x.size // 2
-    M0 = np.asarray(model.mech(x, p, s)[0])
-    y = x.copy()
-    K = rhs = None
-    for _ in range(PROJECTION_MAXIT):
-        _, G, C, *_ = model.mech(y, p, s)
-        G, C = np.asarray(G), np.asarray(C).ravel()
-        if K is None:
-            nc = G.shape[0]
-            K = np.zeros((nq + nc, nq + nc))
-            K[:nq, :nq] = M0
-            rhs = np.empty(nq + nc)
-        K[:nq, nq:] = G.T
-        K[nq:, :nq] = G
-        rhs[:nq] = M0 @ (x[:nq] - y[:nq])
-        rhs[nq:] = -C
-        dq = np.linalg.solve(K, rhs)[:nq]
-        y[:nq] += dq
-        if np.max(np.abs(C)) < PROJECTION_TOL and np.max(np.abs(dq)) < PROJECTION_TOL:
-            return y
-    raise RuntimeError(f"flattening projection did not converge (|C| = {np.max(np.abs(C)):.2e})")
+    metric M(q-) (``bxopt.transitions.flatten``: Newton on the KKT system; a compiled model
+    runs the same iteration in C); the velocity is left as is. TransitionError if Newton
+    does not converge."""
+    if isinstance(model, Model):
+        return transitions.flatten_state(model, x, p, s)
+    return model.project(x, p, s)
 
 
 def flatten_and_impact(model, x: np.ndarray, p: np.ndarray, s: float):
-    """``project`` then ``impact`` at state x: (x projected, x after the impact, impulses,
-    (T, V) before, (T, V) after). The compiled phase loop does the same in C
-    (``bxopt/csrc/transition.c``, the same iteration and stopping rule)."""
-    pre = model.mech(x, p, s)
+    """``project`` then ``impact`` at state x (``bxopt.transitions.touchdown``): (x projected,
+    x after the impact, impulses, (T, V) before, (T, V) after)."""
+    if not isinstance(model, Model):
+        return model.touchdown(x, p, s)
     xf = project(model, x, p, s)
     xp, Lam = impact(model, xf, p, s)
-    post = model.mech(xp, p, s)
+    pre, post = model.mech(x, p, s), model.mech(xp, p, s)
     return xf, xp, Lam, (float(pre[4]), float(pre[5])), (float(post[4]), float(post[5]))
 
 
@@ -319,8 +399,17 @@ def _indicator(model: Model, i: int, x: np.ndarray, p: np.ndarray, s: float) -> 
     return float(np.asarray(model.indicator(x, p, s)).ravel()[i])
 
 
-def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback=None):
-    """Illinois root refinement of the indicator on (t_left, t_right]; returns (t*, x*).
+def _armed_from(gap: np.ndarray) -> int:
+    """The first sample at which a touch-down indicator after a release is armed (its gap
+    has reached REARM_GAP), or len(gap)."""
+    k = np.nonzero(gap >= REARM_GAP)[0]
+    return int(k[0]) if k.size else gap.size
+
+
+def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback=None, shift=0.0):
+    """Illinois root refinement of the indicator (plus ``shift``) on (t_left, t_right];
+    returns (t*, x*) at the bracket's non-negative end, within EVENT_T_TOL of the root (a
+    release keeps N >= 0, a touch-down a gap >= 0; the compiled engine does the same).
 
     Each trial integrates from the left output point; if IDAS's initialization fails
     there (it can near a stick or a vanishing normal force), from ``fallback`` =
@@ -336,7 +425,7 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback
             return _advance(model, pf, xf, t_left + dt - tf, sol)
 
     a, b, fa, fb = t_left, t_right, f_left, f_right
-    xb = None
+    xa = x_left
     side = 0
     for _ in range(EVENT_MAX_ITER):
         tc = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
@@ -344,23 +433,20 @@ def _refine(model, i, p, x_left, t_left, t_right, f_left, f_right, sol, fallback
             tc = 0.5 * (a + b)
         pc = with_interval(model, p, t_left, tc - t_left)
         xc = advance(pc, tc - t_left)
-        fc = _indicator(model, i, xc, pc, 1.0)
+        fc = _indicator(model, i, xc, pc, 1.0) + shift
         if fc < 0:
-            b, fb, xb = tc, fc, xc
+            b, fb = tc, fc
             if side == -1:
                 fa *= 0.5
             side = -1
         else:
-            a, fa = tc, fc
+            a, fa, xa = tc, fc, xc
             if side == 1:
                 fb *= 0.5
             side = 1
         if b - a < EVENT_T_TOL or fc == 0.0:
             break
-    if xb is None:  # the right end itself
-        pc = with_interval(model, p, t_left, b - t_left)
-        xb = advance(pc, b - t_left)
-    return b, xb
+    return a, xa
 
 
 def _advance(model, p, x, dt, sol):
@@ -417,22 +503,43 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
         #      ODE in the joint angles (CVODES); the same states, W and channels come back
         if sol.formulation == "joint-ode" and contact.model == "none" and fast.supports(model.spec):
             integ = fast.integrate
-            fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
+            if len(grid) <= CHUNK_SAMPLES + 1:      # build errors: not IDAS's
+                fast.build_joint_ode(model.spec).integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps,
+                                                            sol.jit)
         else:
             integ = integrate
-            model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)  # build errors: not IDAS's
+            if len(grid) <= CHUNK_SAMPLES + 1:      # build errors: not IDAS's
+                model.integrator(tuple(grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit)
         # ---- end of the joint-ode branch
         try:
-            res = integ(model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps, sol.jit)
-        except RuntimeError as e:
-            res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
+            res = _integrate_watched(integ, model, p, x, grid, sol, f"phase {phase.name}", t_global0 + t_cur, Tseg)
+        except _Stopped as e:
+            res = e.res
+            n = res["x"].shape[0]
+            ch = channels(model, p, grid[:n], res["x"], res["W"])
+            segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": e.reason},
+                                 book.pending_loss))
+            t_stop = t_global0 + t_cur + Tseg * e.s_end
+            raise _PhaseFailure(segs, t_stop, t_stop, e.reason, mode, stopped=e) from None
+        except (RuntimeError, _ChunkFailed) as e:
+            if isinstance(e, _ChunkFailed):
+                res, sa, sb, e = e.res, e.sa, e.sb, e.error
+            else:
+                res, sa, sb = _integrate_partial(integ, model, p, x, grid, sol.reltol, sol.abstol, sol.max_steps)
             n = res["x"].shape[0]
             ch = channels(model, p, grid[:n], res["x"], res["W"])
             segs.append(_Segment(mode, t_cur + Tseg * grid[:n], ch, res["x"][-1], {"error": str(e)}, book.pending_loss))
             raise _PhaseFailure(segs, t_global0 + t_cur + Tseg * sa, t_global0 + t_cur + Tseg * sb,
                                 _idas_reason(str(e)), mode) from None
         tt = t_cur + Tseg * grid
-        ch = channels(model, p, grid, res["x"], res["W"])
+        try:
+            ch = channels(model, p, grid, res["x"], res["W"])
+        except _Stopped as e:
+            m = len(next(iter(e.ch.values()))) if e.ch else 0
+            if m:
+                segs.append(_Segment(mode, tt[:m], e.ch, res["x"][m - 1], {"error": e.reason}, book.pending_loss))
+            raise _PhaseFailure(segs, t_global0 + tt[max(m - 1, 0)], t_global0 + tt[max(m - 1, 0)], e.reason, mode,
+                                stopped=e) from None
         # ---- look for the first event on the output grid
         k_ev, i_ev = None, None
         if any(tg in phase_modes(phase) for _, tg in model.events):
@@ -446,6 +553,9 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                     if book.n_touch >= contact.max_contacts:
                         continue
                     e[tt < book.release_after] = 1.0
+                elif target == book.released_from:
+                    k_arm = _armed_from(e)
+                    e[:k_arm] += REARM_GAP
                 neg = np.nonzero(e[1:] < 0)[0]
                 if neg.size and (k_ev is None or neg[0] + 1 < k_ev):
                     k_ev, i_ev = int(neg[0]) + 1, i
@@ -474,8 +584,11 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
                     t_ev, x_ev = _refine(model, i_ev, p, x_d, t_d, tt[k_ev], f_d, float(E[i_ev, k_ev]), sol,
                                          fallback=(x, t_cur))
             else:
-                t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]),
-                                     float(E[i_ev, k_ev]), sol, fallback=(x, t_cur))
+                shift = 0.0
+                if kind == "touchdown" and target == book.released_from and k_ev < _armed_from(E[i_ev]):
+                    shift = REARM_GAP                   # not armed yet: a penetration beyond REARM_GAP
+                t_ev, x_ev = _refine(model, i_ev, p, res["x"][k0], tt[k0], tt[k_ev], float(E[i_ev, k0]) + shift,
+                                     float(E[i_ev, k_ev]) + shift, sol, fallback=(x, t_cur), shift=shift)
             W_ev = _work_to(model, p, res, k0, tt, t_ev, (x, t_cur), sol)
             pe = with_interval(model, p, tt[k0], t_ev - tt[k0])
         except RuntimeError as e:
@@ -492,7 +605,11 @@ def _run_phase(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0
             return new, pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope,
                                     plan=plan), 0.0
 
-        x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events)
+        try:
+            x, mode = book.transition(kind, target, x_ev, t_ev, float(ch_ev["gap"][0]), touch_model, events, mode)
+        except TransitionError as e:
+            raise _PhaseFailure(segs, t_global0 + t_ev, t_global0 + t_ev, f"the {kind} map failed: {e}",
+                                mode) from None
         t_cur = t_ev
     return segs, mode
 
@@ -533,7 +650,7 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     try:
         r = run_phase(cms, ps, modes.index(mode), x0, T_end, grid, sol.reltol, sol.abstol,
                       sol.max_steps, EVENT_T_TOL / T_end, phase.contact.max_contacts, phase.contact.min_dwell,
-                      PROJECTION_TOL, PROJECTION_MAXIT)
+                      REARM_GAP, PROJECTION_TOL, PROJECTION_MAXIT)
     except EngineUnavailable as e:
         raise InputError("solver.formulation", str(e)) from None
     names = cms[0].channel_names
@@ -561,7 +678,8 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
     if r["rc"] < 0:
         t_fail = t_global0 + T_end * r["s_fail"]
         raise _PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"],
-                            modes[int(r["seg_mode"][-1])])
+                            modes[int(r["seg_mode"][-1])],
+                            Status.EVENT_LIMIT if r["rc"] == COMPILED_EVENT_LIMIT else Status.SOLVER_FAILURE)
     return segs, modes[r["mode_end"]]
 
 
@@ -569,18 +687,20 @@ def _run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: 
 class _Book:
     """The DAE loop's event bookkeeping (``bxopt/csrc/hybrid.c`` keeps the same for the
     compiled one): touch-downs so far, the release's dwell, the energy the last event
-    removed (J)."""
+    removed (J), the mode the last release left (its touch-down waits for REARM_GAP)."""
 
     phase: Phase
     t_global0: float
     n_touch: int = 0
     release_after: float = 0.0
     pending_loss: float = 0.0
+    released_from: str | None = None
 
     def transition(self, kind: str, target: str, x_ev: np.ndarray, t_ev: float, gap_ev: float,
-                   touch_model: Callable, events: list) -> tuple[np.ndarray, str]:
-        """Apply an event at phase-local t_ev; returns the new state and mode.
-        ``touch_model()`` gives (model of the new mode, its p, normalized time)."""
+                   touch_model: Callable, events: list, source: str | None = None) -> tuple[np.ndarray, str]:
+        """Apply an event at phase-local t_ev from mode ``source``; returns the new state
+        and mode. ``touch_model()`` gives (model of the new mode, its p, normalized time)."""
+        self.released_from = source if kind == "release" else None
         contact = self.phase.contact
         tg = self.t_global0 + t_ev
         if kind == "touchdown":
@@ -592,6 +712,14 @@ class _Book:
             self.release_after = t_ev + contact.min_dwell
             if self.n_touch >= contact.max_contacts:
                 events.append(_zeno_record(self.phase, tg, self.n_touch))
+            elif contact.min_dwell <= 0.0:
+                # a normal force that pulls right after the impact: the body leaves at once
+                # (no contact segment; csrc/hybrid.c does the same)
+                rel = [(i, tg2) for i, (k, tg2) in enumerate(new.events) if k == "release"]
+                if rel and _indicator(new, rel[0][0], x, pn, s) < 0:
+                    events.append(_release_record(self.phase, rel[0][1], tg))
+                    self.released_from = target
+                    return x, rel[0][1]
             return x, target
         events.append(_release_record(self.phase, target, tg))
         self.pending_loss = 0.0
@@ -646,13 +774,16 @@ def _release_record(phase: Phase, target: str, t_global: float) -> dict:
 
 
 class _PhaseFailure(Exception):
-    def __init__(self, segs, ta, tb, reason, mode):
+    def __init__(self, segs, ta, tb, reason, mode, status: Status = Status.SOLVER_FAILURE,
+                 stopped: _Stopped | None = None):
         super().__init__(reason)
-        self.segs, self.ta, self.tb, self.reason, self.mode = segs, ta, tb, reason, mode
+        self.segs, self.ta, self.tb, self.reason, self.mode, self.status = segs, ta, tb, reason, mode, status
+        self.stopped = stopped
 
 
 def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
-                            e_off: float, stats: dict, sdict: dict) -> Trajectory:
+                            e_off: float, stats: dict, sdict: dict, status: Status = Status.OK,
+                            message: str = "ok") -> Trajectory:
     """Join a phase's segments: cumulative work, event losses and the energy residual."""
     names = list(segs[0].ch)
     mats = [sg.mat if sg.mat is not None else np.array([sg.ch[n] for n in names]) for sg in segs]
@@ -682,9 +813,8 @@ def _segments_to_trajectory(segs: list[_Segment], phase: Phase, t_global0: float
     ch["E_res"] = M[nc + 1]
     t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
-    traj = Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], scenario=sdict)
-    traj._rows = (names + ["W_events", "E_res"], M)     # lets concat stack the phases in one copy
-    return traj
+    return Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], status=status, message=message,
+                      scenario=sdict, stacked=(names + ["W_events", "E_res"], M))   # concat stacks in one copy
 
 
 @dataclass
@@ -703,16 +833,14 @@ class _Carry:
 
 
 def _corotate(x: np.ndarray, dw: float) -> np.ndarray:
-    """Add a rigid rotation of rate dw (rad/s) about the pivot O to an XY state: the toe,
-    the body centre and phi_e turn with it; the joint angles (relative to the shackle)
-    keep their rates."""
-    x = x.copy()
-    nq = x.size // 2
-    for i in (0, 2):
-        x[nq + i] += -dw * x[i + 1]
-        x[nq + i + 1] += dw * x[i]
-    x[nq + 7] += dw
-    return x
+    """``bxopt.transitions.corotation``: a rigid rotation of rate dw (rad/s) about O added."""
+    return np.asarray(transitions.corotation(x.size // 2)(x, dw)).ravel()
+
+
+def _plan_start(model, x_side: np.ndarray, p: np.ndarray, yaw: float) -> np.ndarray:
+    """``bxopt.transitions.plan_start`` (XY -> SF-2a) for the SF-2a model."""
+    xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
+    return np.asarray(transitions.plan_start(model.nq, x_side.size // 2)(xi, x_side, yaw)).ravel()
 
 
 def _model_for(scenario: Scenario, phase: Phase, mode: str):
@@ -800,6 +928,9 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    (carry.plan_lengths[0] if carry.plan_lengths else (b.L[0] + b.L[1] + b.L[2]) * cp),
                    phase.pallet.L_b if phase.pallet.L_b is not None else
                    (carry.plan_lengths[1] if carry.plan_lengths else b.L[3] * cp))
+        if abs(lengths[0]) < MIN_PLAN_LEG:
+            raise InputError(f"phase[{idx}].L_t", f"the leg's plan projection from the previous phase's end is "
+                                                  f"{lengths[0]:.3g} m, degenerate: give L_t and L_b (m)")
     note = "plastic map of the velocities onto the new phase's constraints"
     extra = {}
     moving = phase.motion is not None          # a motion law: the pallet is at rest before the start
@@ -814,28 +945,33 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
         x0 = np.asarray(model.init(phase.initial.phi, phase.initial.dphi, _at_rest(model, p, phase))).ravel()
+        if phase.initial.dq is not None:            # the velocities as printed (DAE path only)
+            if xz or scenario.solver.formulation == "compiled":
+                raise InputError(f"phase[{idx}].initial.dq", "printed velocities need a side-plane phase (F1, SF2b) "
+                                 "on solver.formulation = \"dae\" (the compiled engine's joint angles cannot "
+                                 "hold velocities off the constraints)")
+            x0[model.nq:] = phase.initial.dq
         if not xz:
             _check_initial(phase, idx, x0)
         if phase.contact.model != "none":
             g0 = float(model.mech(x0, p, 0.0)[6])
+            if g0 < 0 and xz:
+                w = phase.pallet.walls
+                raise InputError(f"phase[{idx}].walls",
+                                 f"the sidewalls ({w[0]:g}, {w[1]:g}) m leave the body {-g0 * 1e3:.2f} mm inside one "
+                                 f"at the phase's start (body half-width c = {b.c:g} m); widen the walls or "
+                                 "change initial.phi_deg")
             if g0 < 0:
                 raise InputError(f"phase[{idx}].initial.phi_deg",
-                                 f"the body starts {-g0 * 1e3:.2f} mm inside the "
-                                 f"{'sidewall' if xz else 'shackle surface'}; choose angles with the body clear "
-                                 "of it (gap >= 0)")
+                                 f"the body starts {-g0 * 1e3:.2f} mm inside the shackle surface; choose angles "
+                                 "with the body clear of it (gap >= 0)")
         if not moving:
             return model, mode, x0, theta0, lengths
         note = "the given state with the pallet at rest, then " + note
     elif xz and carry.plane == "XY":
         mode = modes[0]
         model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
-        xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), _at_rest(model, p, phase))).ravel()
-        nq = model.nq
-        xs, nqs = carry.x, carry.x.size // 2
-        u = np.array([math.cos(carry.yaw), math.sin(carry.yaw)])
-        xi[nq:nq + 2] = xs[nqs] * u                      # horizontal velocities of toe and centre
-        xi[nq + 2:nq + 4] = xs[nqs + 2] * u
-        x0 = xi
+        x0 = _plan_start(model, carry.x, _at_rest(model, p, phase), carry.yaw)
         note = "XY -> SF-2a: side-plane chain projected on the horizontal, horizontal velocities kept, " + note
         full = (b.L[0] + b.L[1] + b.L[2]) * math.cos(carry.slope)
         if phase.pallet.L_t is None and abs(lengths[0]) < 0.25 * full:
@@ -872,6 +1008,12 @@ def _start_state(scenario, phase, idx, carry: _Carry, T, events, t_start):
                    "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
                    "T_before_J": T_before, "T_after_J": T_after,
                    "energy_removed_J": T_before - T_after, "note": note, **extra})
+    rel = [(i, tg) for i, (k, tg) in enumerate(model.events) if k == "release" and tg in modes]
+    if rel and phase.contact.min_dwell <= 0.0 and _release_indicator(model, rel[0][0], x0, p) < 0:
+        # continued in contact with a normal force that pulls: the body leaves at once
+        mode = rel[0][1]
+        events.append(_release_record(phase, mode, t_start))
+        model, p = _model_and_params(scenario, phase, mode, theta0, T, carry.yaw, carry.slope, lengths)
     return model, mode, x0, theta0, lengths
 
 
@@ -914,8 +1056,12 @@ def _run_stages(scenario: Scenario, phase: Phase, theta0: float, x0: np.ndarray,
     prev = None
     for k, (st, T) in enumerate(stages(phase)):
         if k:
-            x, mode, loss = _stop(scenario, prev, st, theta0, T, x, mode, events, t_global0 + t_off, yaw, slope,
-                                  plan)
+            try:
+                x, mode, loss = _stop(scenario, prev, st, theta0, T, x, mode, events, t_global0 + t_off, yaw, slope,
+                                      plan)
+            except TransitionError as e:
+                raise _PhaseFailure(segs, t_global0 + t_off, t_global0 + t_off, f"the motion's stop map failed: {e}",
+                                    mode) from None
         try:
             part, mode = _run_phase(scenario, st, theta0, T, x, mode, events, t_global0 + t_off, yaw=yaw,
                                     slope=slope, plan=plan)
@@ -956,47 +1102,128 @@ def _stop(scenario, prev, st, theta0, T, x, mode, events, t_global, yaw, slope, 
     return xp, mode, T_before - T_after
 
 
-def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None) -> Trajectory:
+def _release_indicator(model, i: int, x: np.ndarray, p: np.ndarray) -> float:
+    """Release indicator i (the normal force, N) at a full state at s = 0, for a DAE Model
+    or a compiled CModel."""
+    if hasattr(model, "from_full"):
+        return float(model.indicators(model.from_full(x), p, 0.0)[i])
+    return _indicator(model, i, x, p, 0.0)
+
+
+@dataclass(frozen=True)
+class PhaseStart:
+    """A phase's start as ``simulate`` used it: its index, the start mode and full state x0
+    (SI), the simulated duration T (s), the start values of its p (theta0, yaw, slope in
+    rad; plan: SF-2a's (L_t, L_b) in m or None) and the global start time (s). The public
+    phase API (``bxopt.design``) is built on it."""
+
+    index: int
+    phase: Phase
+    mode: str
+    x0: np.ndarray
+    T: float
+    theta0: float
+    yaw: float
+    slope: float
+    plan: tuple[float, float] | None
+    t_start: float
+
+
+def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = None,
+             on_phase_start: Callable[[PhaseStart], None] | None = None) -> Trajectory:
     """Simulate all phases of ``scenario`` in order.
 
     Each phase starts from its ``initial`` state, or else from the previous phase's end
-    by the mappings of ``_start_state``. Raises InputError for inconsistent initial data
-    and SolverError (with ``partial``) when IDAS fails.
+    by the mappings of ``_start_state``; ``on_phase_start`` (if given) is called with
+    each phase's ``PhaseStart`` before it is integrated. Raises InputError for inconsistent initial data
+    or a run above its limits (``bxopt.plausibility.check_run_size``, before any
+    integration), SolverError (with ``partial``) when IDAS fails or the run passes
+    ``solver.max_wall_s``, and RunInterrupted (a KeyboardInterrupt, with the partial
+    trajectory marked "incomplete") on Ctrl-C or ``request_stop``. ``progress`` gets one
+    line per phase and, in a long phase, one every PROGRESS_EVERY_S seconds.
     """
+    from .plausibility import check_run_size
+
+    check_run_size(scenario)
+    STOP_REQUESTS.clear()
+    token = _CONTROL.set(_Control(progress, scenario.solver.max_wall_s))
+    acc: dict = {"parts": [], "events": [], "at": (scenario.phases[0].name, 0.0)}
+    try:
+        return _simulate(scenario, progress, acc, on_phase_start)
+    except RunInterrupted:
+        raise
+    except KeyboardInterrupt:       # outside a phase's integration (between phases, progress)
+        partial = concat(acc["parts"], events=acc["events"]) if acc["parts"] else None
+        raise _stopped_error(*acc["at"], "interrupted (Ctrl-C)", True, partial) from None
+    finally:
+        _CONTROL.reset(token)
+
+
+def _stopped_error(phase: str, t: float, reason: str, signal: bool, partial) -> Exception:
+    """RunInterrupted (a signal) or SolverError (a limit), with the partial trajectory
+    marked "incomplete"."""
+    if partial is not None:
+        partial = replace(partial, status=Status.INTERRUPTED, message=f"stopped in phase {phase} at t = {t:.6g} s: "
+                                                                       f"{reason}")
+    if signal:
+        return RunInterrupted(phase, t, reason, partial)
+    return SolverError(phase, t, reason, "raise solver.max_wall_s or run a shorter scenario (the partial "
+                       "trajectory up to the stop is kept)", partial)
+
+
+def _simulate(scenario: Scenario, progress, acc: dict, on_phase_start=None) -> Trajectory:
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
     if scenario.solver.formulation == "compiled":
         _prepare_compiled(scenario)
-    parts: list[Trajectory] = []
-    events: list[dict] = []
+    parts: list[Trajectory] = acc["parts"]       # shared with simulate(): kept on an interrupt
+    events: list[dict] = acc["events"]
     carry = _Carry(slope=scenario.shackle.theta)
     t_start = 0.0
     w_off = np.zeros(2)
     e_off = 0.0
     for idx, phase in enumerate(scenario.phases):
+        acc["at"] = (phase.name, t_start)
         xz = phase.kind == "SF2a"
         T = phase_duration(phase, carry.slope)
         n_ev0 = len(events)
-        model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
-        t0 = time.perf_counter()
+        ctl = _CONTROL.get()
         try:
+            if ctl is not None:
+                ctl.check()
+            try:
+                model, mode, x0, theta0, lengths = _start_state(scenario, phase, idx, carry, T, events, t_start)
+            except TransitionError as e:
+                partial = concat(parts, events=events) if parts else None
+                raise SolverError(phase.name, t_start, f"the start map failed: {e}", _SOLVER_HINT, partial) from None
+            if on_phase_start is not None:
+                on_phase_start(PhaseStart(idx, phase, mode, np.array(x0, dtype=float), T, theta0, carry.yaw,
+                                          carry.slope, lengths, t_start))
+            t0 = time.perf_counter()
             if phase.motion is not None:
                 segs, mode_end = _run_stages(scenario, phase, theta0, x0, mode, events, t_start, carry.yaw,
                                              carry.slope, lengths)
             else:
                 segs, mode_end = _run_phase(scenario, phase, theta0, T, x0, mode, events, t_start, yaw=carry.yaw,
                                             slope=carry.slope, plan=lengths)
+        except (KeyboardInterrupt, _Stopped) as e:
+            partial = concat(parts, events=events) if parts else None
+            sig = isinstance(e, KeyboardInterrupt) or e.signal
+            raise _stopped_error(phase.name, t_start, "interrupted (Ctrl-C)" if isinstance(e, KeyboardInterrupt)
+                                 else e.reason, sig, partial) from None
         except _PhaseFailure as f:
-            part = _segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict)
-            part.status = "failed"
-            part.message = (f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
-                            f"{f.tb:.6g} s: {f.reason}")
-            partial = concat(parts + [part])
-            partial.events = events
-            raise SolverError(phase.name, f.ta, f.reason,
-                              "loosen solver.reltol/abstol, raise solver.max_steps, or check the "
-                              "initial state and the joint stiffness", partial) from None
+            if f.stopped is not None:
+                done = parts + ([_segments_to_trajectory(f.segs, phase, t_start, w_off, e_off, {"error": f.reason},
+                                                         sdict)] if f.segs else [])
+                partial = concat(done, events=events) if done else None
+                raise _stopped_error(phase.name, f.ta, f.reason, f.stopped.signal, partial) from None
+            part = _segments_to_trajectory(
+                f.segs, phase, t_start, w_off, e_off, {"error": f.reason}, sdict, status=f.status,
+                message=(f"the integrator failed in phase {phase.name} ({f.mode} mode) between t = {f.ta:.6g} s and "
+                         f"{f.tb:.6g} s: {f.reason}"))
+            partial = concat(parts + [part], events=events)
+            raise SolverError(phase.name, f.ta, f.reason, _SOLVER_HINT, partial) from None
         wall = time.perf_counter() - t0
         stats = {"wall_s": wall, "segments": len(segs),
                  "nsteps": sum(sg.stats.get("nsteps", 0) for sg in segs),
@@ -1018,10 +1245,10 @@ def simulate(scenario: Scenario, *, progress: Callable[[str], None] | None = Non
             carry.slope = float(part["theta"][-1])
             carry.x_side, carry.mode_side = segs[-1].x_end, mode_end
             carry.plan_lengths = (float(part["J1x"][-1] - part["J4x"][-1]), float(part["J4x"][-1] - part["J5x"][-1]))
-    traj = concat(parts)
-    traj.events = events
-    _add_head(traj, scenario)
-    return traj
+    traj = concat(parts, events=events)
+    head, units = _head_channels(traj, scenario)
+    fc, fu = forces.channels(traj)          # the thesis's Fc1 beside the toe and body forces
+    return replace(traj, channels={**traj.channels, **head, **fc}, units={**traj.units, **units, **fu})
 
 
 def _end_rate(phase: Phase) -> float:
@@ -1033,12 +1260,12 @@ def _end_rate(phase: Phase) -> float:
     return m.travel / m.time if (m.law == "constant-rate" and not phase.dwell) else 0.0
 
 
-def _add_head(traj: Trajectory, scenario: Scenario) -> None:
+def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     """Head swing (§4.6.1, eq 4-2) driven by the body's orientation in plan: the pallet's
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
     J5 - a u(beta_e) - l u(gamma), at the body centre's height."""
-    from .head import _response
+    from .head import response_recurrence
 
     neck = scenario.head
     n = len(traj.t)
@@ -1062,7 +1289,7 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     tk, bk = t[keep], beta[keep]
     h = np.diff(tk)
     slope = np.diff(bk) / h
-    g_u, _ = _response(h, bk, slope, neck.k / neck.J, neck.b / neck.J, float(bk[0]), float(slope[0]))
+    g_u, _ = response_recurrence(h, bk, slope, neck.k / neck.J, neck.b / neck.J, float(bk[0]), float(slope[0]))
     gamma = np.interp(t, tk, g_u)
     # the hip lies along +u(beta) from the centre (J5 = J4 - L_b u(beta_e)), so the front
     # of the body, where the neck sits, is along u(beta + pi), and so is the neck at rest;
@@ -1070,15 +1297,11 @@ def _add_head(traj: Trajectory, scenario: Scenario) -> None:
     # (bxopt.head.head_position, here without its input checks)
     be, ga = beta + np.pi, gamma + np.pi
     a_b, l_n = scenario.bird.a, neck.l
-    traj.channels.update(head_beta=beta, head_gamma=gamma,
-                         head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
-                         head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga))
-    traj.units.update(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m")
+    return (dict(head_beta=beta, head_gamma=gamma,
+                 head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
+                 head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga)),
+            dict(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m"))
 
 
 def _idas_reason(msg: str) -> str:
-    return solver_reason(msg, (
-        ("IDA_TOO_MUCH_WORK", "too many steps (IDA_TOO_MUCH_WORK)"),
-        ("IDA_CONV_FAIL", "Newton iterations did not converge (IDA_CONV_FAIL)"),
-        ("IDA_ERR_FAIL", "error test failed repeatedly (IDA_ERR_FAIL)"),
-        ("IDA_LSETUP_FAIL", "linear solver set-up failed, the KKT matrix may be singular")), "unknown IDAS failure")[0]
+    return sundials_reason(msg, "IDAS")[0]

@@ -60,13 +60,29 @@ def row(id_: str, quantity: str, thesis, ours: float, unit: str, reason: str, wh
 
 def write_comparison(out: Path, study: str, command: str, rows: list[dict], figures: list[str],
                      notes: list[str] | None = None, wall_s: float | None = None, extra: dict | None = None) -> Path:
-    """Write ``out/comparison.json``: {study, command, rows, figures (relative to out), notes, wall_s}."""
+    """Write ``out/comparison.json``: {study, command, rows, figures (relative to out), notes}.
+    ``wall_s`` is printed, not written: committed results hold no timings (deterministic)."""
     out.mkdir(parents=True, exist_ok=True)
     doc = {"study": study, "command": command, "rows": rows, "figures": figures, "notes": notes or [],
-           "wall_s": wall_s, **(extra or {})}
+           **(extra or {})}
+    if wall_s is not None:
+        print(f"{study}: {wall_s:.1f} s")
     p = out / "comparison.json"
     p.write_text(json.dumps(doc, indent=2, default=jsonable))
     return p
+
+
+def with_old(rows: list[dict], old_rows: list[dict], label: str) -> list[dict]:
+    """Each row with the old readings' value beside it (``ours_old``, ``old_reading``) where
+    the old readings' run (``bxopt.readings.old_readings``) has the same row id."""
+    old = {r["id"]: r for r in old_rows}
+    out = []
+    for r in rows:
+        o = old.get(r["id"])
+        if o is not None:
+            r = {**r, "ours_old": o["ours"], "old_reading": label}
+        out.append(r)
+    return out
 
 
 def with_output_dt(s: Scenario, output_dt: float | None) -> Scenario:

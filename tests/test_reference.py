@@ -1,5 +1,5 @@
 """bxopt's constrained Lagrange DAE (CasADi AD + IDAS) against the independent
-minimal-coordinate Newton-Euler/Kane model in ``bxopt.reference`` (numpy + scipy).
+minimal-coordinate Newton-Euler/Kane model in ``studies.bench.peers.reference`` (numpy + scipy).
 
 Tolerance (stated): bxopt integrates at reltol 1e-8 / abstol 1e-10, the reference at
 rtol 1e-11 / atol 1e-12, so the difference is bxopt's global integration error. It
@@ -22,7 +22,8 @@ import pytest
 from scipy.integrate import cumulative_simpson, solve_ivp
 
 import bxopt
-from bxopt.reference import ReferenceModel, rk5_thesis, solve_scipy
+from bxopt.readings import old_readings
+from studies.bench.peers.reference import ReferenceModel, rk5_thesis, solve_scipy
 
 SCENARIO = Path(__file__).resolve().parents[1] / "studies" / "scenarios" / "f1_table4-2.toml"
 K_TOL = 20.0
@@ -123,7 +124,7 @@ def test_comparison_detects_a_small_model_change(f1):
 def test_reference_energy_balance(case):
     """T + V - (T + V)(0) = int (P_in - P_diss) dt: a check of the reference alone
     (undamped and unforced on a fixed shackle: energy conserved)."""
-    sc = bxopt.load_scenario(SCENARIO)
+    sc = old_readings(bxopt.load_scenario(SCENARIO))     # pinned to the readings before issue 12
     if case.startswith("sf2b"):
         ini = bxopt.Initial(phi=tuple(math.radians(x) for x in SF2B_PHI_DEG), dphi=SF2B_DPHI)
         phase = bxopt.Phase(kind="SF2b", duration=0.12, omega=8.73, initial=ini)
