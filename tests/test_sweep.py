@@ -94,31 +94,44 @@ def test_same_seed_same_cases_lhs_strata(tmp_path):
     assert sorted(np.floor(u * 40).astype(int).tolist()) == list(range(40))
 
 
-def test_any_exception_is_recorded_and_the_others_finish(tmp_path):
-    """Bad cases from the issue's own report: a 1e-12 s phase (an IndexError inside
-    simulate), a degenerate plan view (the integrator fails), a rejected start."""
+def test_any_exception_is_recorded_and_the_others_finish(tmp_path, monkeypatch):
+    """A bad input (a 1e-12 s phase), a solver failure (10 steps allowed) and an exception
+    of any other kind (a ZeroDivisionError planted in simulate for one design) are each
+    recorded with their message; the other cases finish."""
+    import importlib
+
+    sim = importlib.import_module("bxopt.simulate")     # the module (bxopt.simulate is also the function)
+    real = sim.simulate
+
+    def planted(sc, **kw):
+        if sc.shackle.D == 0.2 and sc.solver.max_steps == 20000 and sc.phases[0].duration == 0.22:
+            raise ZeroDivisionError("planted")
+        return real(sc, **kw)
+
+    monkeypatch.setattr(sim, "simulate", planted)
     text = textwrap.dedent(f"""
         base = "{BASE}"
         outputs = ["peak.F_toe"]
         [fixed]
         "solver.formulation" = "compiled"
         [parameters]
-        "phase[1].L_t" = [0.0, 0.1725]
+        "shackle.D" = [0.178, 0.2]
+        "solver.max_steps" = [20000, 10]
         "phase[0].duration" = [1e-12, 0.22]
-        "shackle.D" = [0.178, 0.21]
         """)
     r = sweep(_write(tmp_path, text), tmp_path / "o", workers=1, progress=False)
     rows = r.rows()
     assert [x["case"] for x in rows] == list(range(8))
-    by = {(x["phase[1].L_t"], x["phase[0].duration"], x["shackle.D"]): x for x in rows}
-    ok = by[(0.1725, 0.22, 0.178)]
+    by = {(x["shackle.D"], x["solver.max_steps"], x["phase[0].duration"]): x for x in rows}
+    ok = by[(0.178, 20000, 0.22)]
     assert ok["status"] == "ok" and ok["error"] == "" and ok["peak.F_toe"] > 0
-    short = by[(0.1725, 1e-12, 0.178)]
-    assert short["status"] != "ok" and short["error"] and short["peak.F_toe"] is None
-    flat = by[(0.0, 0.22, 0.178)]
-    assert flat["status"] == "failed" and "phase SF2a failed" in flat["error"]
-    assert sum(x["status"] == "ok" for x in rows) >= 2 and r.counts == {
-        s: sum(x["status"] == s for x in rows) for s in {x["status"] for x in rows}}
+    short = by[(0.178, 20000, 1e-12)]
+    assert short["status"] == "invalid" and "phase[0].duration" in short["error"] and short["peak.F_toe"] is None
+    steps = by[(0.178, 10, 0.22)]
+    assert steps["status"] == "failed" and "failed" in steps["error"]
+    boom = by[(0.2, 20000, 0.22)]
+    assert boom["status"] == "error" and boom["error"].startswith("ZeroDivisionError: planted")
+    assert r.counts == {s: sum(x["status"] == s for x in rows) for s in {x["status"] for x in rows}}
 
 
 def test_pool_and_in_process_rows_identical_and_refuse_overwrite(tmp_path):
