@@ -58,7 +58,7 @@ def test_local_sensitivities_agree_with_central_differences():
              "phase[0].duration", "bird.m[3]", "bird.L[1]", "bird.a", "joints.k[0]", "joints.damping[3]",
              "joints.rest_deg[2]"]
     ex = local_sensitivities(d, names, method="idas")
-    fd = local_sensitivities(d, names, method="fd", h=1e-4)
+    fd = local_sensitivities(d, names, method="fd", h=1e-3)
     assert ex.method == "idas" and fd.method == "fd"
     np.testing.assert_allclose(ex.y, fd.y, rtol=1e-12)                    # the same nominal peaks as simulate
     for k, o in enumerate(ex.outputs):
