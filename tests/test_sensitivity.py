@@ -42,7 +42,9 @@ def test_sobol_indices_of_ishigami_within_their_confidence_intervals():
 def test_local_sensitivities_agree_with_central_differences():
     """Exact (IDAS forward sensitivities on MX) against central differences of simulate, on
     Table 4-2's F-1 without contact (one event-free phase). Tolerances tight (reltol 1e-10)
-    so the differences' noise, ~reltol / h = 1e-6, is small: 1e-5 of each output's largest
+    and a relative step of 1e-3 (with 1e-4 the noise reached 2e-5 for the hip's small
+    damping), so the differences' noise (~reltol / h = 1e-7) and truncation (O(h^2) ~ 1e-6)
+    are small: 1e-5 of each output's largest
     derivative; the finger's start moves the pulse's edges (an if_else in the force) that
     IDAS steps over without error control of the sensitivities (CasADi 3.8.2 never reads
     fsens_err_con), so it is held to 3e-4. The duration is 0.2205 s so that +-h does not
