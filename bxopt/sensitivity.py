@@ -1,6 +1,6 @@
 """Sensitivities: global (Sobol, Morris; SALib) over a sweep, local (exact, IDAS) at a design.
 
-Global: ``sample`` draws SALib's Sobol (Saltelli) or Morris design over the sweep file's
+Global: ``bxopt.sweep.global_sample`` draws SALib's Sobol (Saltelli) or Morris design over the sweep file's
 ranges (``bxopt.sweep`` methods "sobol" and "morris" use it, so a global study is a
 resumable sweep); ``analyze`` turns the rows into first-order and total Sobol indices
 (or Morris mu*, sigma) with bootstrap confidence intervals (95 %).
@@ -37,42 +37,18 @@ LOCAL_OUTPUTS = ("peak.F_toe", "peak.F_toe_n", "peak.F_toe_t", "peak.M_body", "p
 CONF_LEVEL = 0.95
 
 
-def _salib():
-    try:
-        import SALib  # noqa: F401
-    except ImportError:
-        raise InputError("method", "global sensitivity needs SALib: pip install 'bxopt[sensitivity]'") from None
-
-
 def problem(params) -> dict:
     """SALib's problem dict of sweep parameters (``bxopt.sweep.Param`` with low/high)."""
     return {"num_vars": len(params), "names": [p.name for p in params],
             "bounds": [[p.low, p.high] for p in params]}
 
 
-def sample(method: str, params, n: int, seed: int) -> np.ndarray:
-    """The global design in the unit cube, shape (cases, d): Sobol's (Saltelli's scheme,
-    n base samples, n (d + 2) cases, first-order and total indices) or Morris's (n
-    trajectories, n (d + 1) cases, 4 levels)."""
-    _salib()
-    unit = {"num_vars": len(params), "names": [p.name for p in params], "bounds": [[0.0, 1.0]] * len(params)}
-    if method == "sobol":
-        from SALib.sample import sobol
-
-        if n & (n - 1):
-            raise InputError("n", f"Sobol sampling needs a power of 2 base samples, got {n}")
-        return sobol.sample(unit, n, calc_second_order=False, seed=seed)
-    if method == "morris":
-        from SALib.sample import morris
-
-        return morris.sample(unit, n, num_levels=4, seed=seed)
-    raise InputError("method", f"must be one of {list(GLOBAL_METHODS)}, got {method!r}")
-
-
 def analyze(method: str, prob: dict, X: np.ndarray, Y: np.ndarray, seed: int = 0) -> dict:
     """Indices of one output: Sobol S1, ST with confidence half-widths (``*_conf``), or
     Morris mu, mu_star, sigma, mu_star_conf; lists in ``prob["names"]`` order."""
-    _salib()
+    from .sweep import salib_available
+
+    salib_available()
     Y = np.asarray(Y, dtype=float)
     if not np.all(np.isfinite(Y)):
         raise InputError("outputs", f"{int(np.sum(~np.isfinite(Y)))} of {Y.size} cases have no value "
@@ -390,8 +366,9 @@ def gradient_jacobian(d: dict, names: list[str], outputs=LOCAL_OUTPUTS):
             val, J = one_run(todo)
             return val, J, todo, refused
         except InputError as e:
-            if e.field not in todo:
-                raise
+            if e.field not in todo:         # the run itself is refused: every name to another method
+                refused["(run)"] = one_line(str(e), 200)
+                return val, J, [], refused
             refused[e.field] = e.message
             todo.remove(e.field)
         except RuntimeError as e:       # e.g. IDACalcIC failing in the sensitivities: name by name

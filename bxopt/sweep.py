@@ -484,9 +484,7 @@ def cases(spec: SweepSpec) -> list[tuple[float, ...]]:
         return list(zip(*(p.values for p in spec.params)))
     d = len(spec.params)
     if spec.method in ("sobol", "morris"):
-        from .sensitivity import sample
-
-        u = sample(spec.method, spec.params, spec.n, spec.seed)
+        u = global_sample(spec.method, spec.params, spec.n, spec.seed)
         return [tuple(float(p.at(u[i:i + 1, j])[0]) for j, p in enumerate(spec.params)) for i in range(len(u))]
     if spec.method == "lhs":
         u = (np.array([rng.permutation(spec.n) for _ in range(d)]).T + rng.random((spec.n, d))) / spec.n
@@ -532,6 +530,33 @@ def _population_bird(pop: Population, d: dict, s: float, base) -> dict:
                     if key in ph:
                         d = set_value(d, f"phase[{j}].{key}", ph[key] * f, base)
     return d
+
+
+def salib_available() -> None:
+    """InputError unless SALib is installed."""
+    try:
+        import SALib  # noqa: F401
+    except ImportError:
+        raise InputError("method", "global sensitivity needs SALib: pip install 'bxopt[sensitivity]'") from None
+
+
+def global_sample(method: str, params, n: int, seed: int) -> np.ndarray:
+    """The global design in the unit cube, shape (cases, d): Sobol's (Saltelli's scheme,
+    n base samples, n (d + 2) cases, first-order and total indices) or Morris's (n
+    trajectories, n (d + 1) cases, 4 levels)."""
+    salib_available()
+    unit = {"num_vars": len(params), "names": [p.name for p in params], "bounds": [[0.0, 1.0]] * len(params)}
+    if method == "sobol":
+        from SALib.sample import sobol
+
+        if n & (n - 1):
+            raise InputError("n", f"Sobol sampling needs a power of 2 base samples, got {n}")
+        return sobol.sample(unit, n, calc_second_order=False, seed=seed)
+    if method == "morris":
+        from SALib.sample import morris
+
+        return morris.sample(unit, n, num_levels=4, seed=seed)
+    raise InputError("method", f"must be sobol or morris, got {method!r}")
 
 
 # ---------------------------------------------------------------------------- outputs

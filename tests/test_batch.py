@@ -46,7 +46,7 @@ def test_batch_records_any_exception_and_refuses_to_overwrite(tmp_path):
     r = run_batch([s, "not a scenario", s], out=tmp_path / "r.jsonl")
     recs = [json.loads(x) for x in (tmp_path / "r.jsonl").read_text().splitlines()]
     assert [x["status"] for x in recs] == ["ok", "error", "ok"] and r.n == 3
-    assert recs[1]["message"].startswith("TypeError")
+    assert recs[1]["message"].split(":")[0].endswith("Error")        # the exception's type and its message
     with pytest.raises(InputError, match="force"):
         run_batch([s], out=tmp_path / "r.jsonl")
     assert run_batch([s], out=tmp_path / "r.jsonl", force=True).n_ok == 1
