@@ -1,6 +1,6 @@
 """Sensitivities: global (Sobol, Morris; SALib) over a sweep, local (exact, IDAS) at a design.
 
-Global: ``bxopt.sweep.global_sample`` draws SALib's Sobol (Saltelli) or Morris design over the sweep file's
+Global: ``bxopt.sampling.sample`` draws SALib's Sobol (Saltelli) or Morris design over the sweep file's
 ranges (``bxopt.sweep`` methods "sobol" and "morris" use it, so a global study is a
 resumable sweep); ``analyze`` turns the rows into first-order and total Sobol indices
 (or Morris mu*, sigma) with bootstrap confidence intervals (95 %).
@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .sampling import GLOBAL_METHODS, require_salib, sample  # noqa: F401 (sample is part of the API)
 
-GLOBAL_METHODS = ("sobol", "morris")
 #: Outputs of the local sensitivities (peaks of the model's channels; ``peak.F_toe`` is
 #: the toe force magnitude).
 LOCAL_OUTPUTS = ("peak.F_toe", "peak.F_toe_n", "peak.F_toe_t", "peak.M_body", "peak.tau1", "peak.tau4")
@@ -46,9 +46,7 @@ def problem(params) -> dict:
 def analyze(method: str, prob: dict, X: np.ndarray, Y: np.ndarray, seed: int = 0) -> dict:
     """Indices of one output: Sobol S1, ST with confidence half-widths (``*_conf``), or
     Morris mu, mu_star, sigma, mu_star_conf; lists in ``prob["names"]`` order."""
-    from .sweep import salib_available
-
-    salib_available()
+    require_salib()
     Y = np.asarray(Y, dtype=float)
     if not np.all(np.isfinite(Y)):
         raise InputError("outputs", f"{int(np.sum(~np.isfinite(Y)))} of {Y.size} cases have no value "

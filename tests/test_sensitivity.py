@@ -16,8 +16,8 @@ def test_sobol_indices_of_ishigami_within_their_confidence_intervals():
     """Ishigami y = sin x1 + 7 sin^2 x2 + 0.1 x3^4 sin x1 on [-pi, pi]^3, exact indices
     (Ishigami & Homma 1990; Saltelli et al. 2008): through our sampling (the unit design
     mapped by Param) and our analysis (SALib, 95 % bootstrap intervals), fixed seed."""
+    from bxopt.sampling import sample
     from bxopt.sensitivity import analyze, problem
-    from bxopt.sweep import global_sample as sample
 
     a, b = 7.0, 0.1
     V = a ** 2 / 8 + b * math.pi ** 4 / 5 + b ** 2 * math.pi ** 8 / 18 + 0.5
