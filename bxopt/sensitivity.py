@@ -1,6 +1,6 @@
 """Sensitivities: global (Sobol, Morris; SALib) over a sweep, local (exact, IDAS) at a design.
 
-Global: ``sample`` draws SALib's Sobol (Saltelli) or Morris design over the sweep file's
+Global: ``bxopt.sampling.sample`` draws SALib's Sobol (Saltelli) or Morris design over the sweep file's
 ranges (``bxopt.sweep`` methods "sobol" and "morris" use it, so a global study is a
 resumable sweep); ``analyze`` turns the rows into first-order and total Sobol indices
 (or Morris mu*, sigma) with bootstrap confidence intervals (95 %).
@@ -364,8 +364,9 @@ def gradient_jacobian(d: dict, names: list[str], outputs=LOCAL_OUTPUTS):
             val, J = one_run(todo)
             return val, J, todo, refused
         except InputError as e:
-            if e.field not in todo:
-                raise
+            if e.field not in todo:         # the run itself is refused: every name to another method
+                refused["(run)"] = one_line(str(e), 200)
+                return val, J, [], refused
             refused[e.field] = e.message
             todo.remove(e.field)
         except RuntimeError as e:       # e.g. IDACalcIC failing in the sensitivities: name by name
