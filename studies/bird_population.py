@@ -21,7 +21,8 @@ instead.
 The optimized design: ``--design FILE`` (the ``optimum.json`` that ``bxopt optimize``
 writes, whose "design" maps design names to values, or a TOML table of design names and
 values) runs the same birds through it and overlays its distribution;
-``OPTIMIZED_DESIGN`` is the hook to fix one in the study.
+``OPTIMIZED_DESIGN`` is the hook to fix one in the study; without either, the main job's
+optimum (``results/design_optimization/optimum.json``, when it exists) is used.
 
 Writes ``results/bird_population/``: rows.csv per design (one row per bird), peaks.png
 (histogram of the peak toe force and its scatter against the body mass) and README.md
@@ -78,10 +79,19 @@ def prepare(n: int = N_BIRDS, design: dict | None = None, posture: str = "rest")
             "method": "population", "n": n, "seed": SEED, "outputs": OUTPUTS, "population": pop}
 
 
+def _optimum_beside(out: Path) -> dict | None:
+    """The design of the main job's optimization (``design_optimization/optimum.json`` beside
+    ``out``), if it has run: the population then goes through the optimized machine too."""
+    import json
+
+    p = out.parent / "design_optimization" / "optimum.json"
+    return json.loads(p.read_text())["design"] if p.is_file() else None
+
+
 def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: dict | None = None,
          workers: int | None = None, plots: bool = True, posture: str = "rest") -> Path:
     out = Path(out)
-    design = design if design is not None else OPTIMIZED_DESIGN
+    design = design if design is not None else (OPTIMIZED_DESIGN or _optimum_beside(out))
     runs = {"thesis machine": prepare(n, posture=posture)}
     if design:
         runs["optimized design"] = prepare(n, design, posture)
