@@ -339,11 +339,13 @@ def comparison(ms: dict, info: dict) -> list[dict]:
     rows = []
     m, lg = ms["medium"], ms["large"]
     T = THESIS
-    f1_note = ("Same F-1 as studies/contact_cases.py's f1_table4-2 (rigid), which analyses it in depth "
-               "(finger profile lost, phi5 derived, rest angles assumed). ")
+    f1_note = ("Default readings (docs/model.md, Readings: the finger toward the pivot, hock and knee resting at "
+               "(3-22)'s equilibria); studies/contact_cases.py analyses this F-1 under the old readings in depth and "
+               "studies/calibration.py fits its unknowns (finger profile lost, phi5 derived). ")
     if "F1_td_xc" in m:
         rows.append(row("f1_xc_td", "F-1: body centre Xc at touch-down", T["f1_xc_td"], m["F1_td_xc"], "m",
-                        f1_note + f"Ours lands at t = {fmt(m['F1_td_t'])} s; not explained.", "§4.4"))
+                        f1_note + f"Ours lands at t = {fmt(m['F1_td_t'])} s; how close the unknowns can bring it: "
+                        "studies/calibration.py.", "§4.4"))
         vx, vy = m["F1_td_v_after"]
         rows.append(row("f1_vx_post", "F-1: centre velocity after impact, Vx", T["f1_vx_post"], vx, "m/s",
                         f1_note + f"Ours after the plastic impact: ({fmt(vx)}, {fmt(vy)}) m/s.", "§4.4"))

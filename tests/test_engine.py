@@ -282,13 +282,15 @@ def test_every_scenario_file_agrees(path):
     """Every shipped scenario on both formulations at its own tolerances: the same samples
     and contact events (times within 1e-6 s), angles within the derived bound."""
     sc = load_scenario(path)
-    if any(p.initial is not None and p.initial.dq is not None for p in sc.phases):
+    if any(p.initial is not None and not isinstance(p.initial, str) and p.initial.dq is not None for p in sc.phases):
         pytest.skip("printed velocities off the constraints: the DAE path only (the engine refuses them)")
     dae = bxopt.simulate(replace(sc, solver=replace(sc.solver, formulation="dae")))
     comp = bxopt.simulate(replace(sc, solver=replace(sc.solver, formulation="compiled")))
     ev_d, ev_c = _contact_events(dae), _contact_events(comp)
     assert [e[:2] for e in ev_c] == [e[:2] for e in ev_d]
     assert all(abs(a[2] - b[2]) < 1e-6 for a, b in zip(ev_c, ev_d))
+    # no pulling normal force on either backend (issue 12; tests/test_rearm.py states the tolerance)
+    assert np.all(dae["N"] >= -1e-9) and np.all(comp["N"] >= -1e-9)
     assert len(comp.t) == len(dae.t)
     bound = AMPLIFICATION * max(sc.solver.reltol, 1e-9) * max(1.0, max(np.max(np.abs(dae[n])) for n in ANGLES))
     for n in ANGLES:

@@ -6,7 +6,9 @@ touch down again at once, 20 times, then be held by the Zeno guard with a pullin
 force of -6 to -20 N on the DAE path; the compiled engine gave 4 events) gives the same
 event list on both backends and never pulls; and no shipped or test scenario with contact
 has a pulling normal force (N >= -1e-9 N: the event states sit on the bracket's
-non-negative end, so what is left is round-off of the KKT solve) on either backend.
+non-negative end, so what is left is round-off of the KKT solve) on either backend (the shipped
+files the compiled engine runs are checked in tests/test_engine.py's
+test_every_scenario_file_agrees, on the same runs as its agreement check).
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ T_TOL = 1e-6
 def _both(sc):
     """The DAE and compiled runs; a start with printed (constraint-breaking) velocities
     runs on the DAE path only (the compiled engine refuses it as an input error)."""
-    forms = ("dae",) if any(p.initial is not None and p.initial.dq is not None for p in sc.phases) else \
+    forms = ("dae",) if any(p.initial is not None and not isinstance(p.initial, str) and p.initial.dq is not None
+                            for p in sc.phases) else \
         ("dae", "compiled")
     return [bxopt.simulate(replace(sc, solver=replace(sc.solver, formulation=f))) for f in forms]
 
@@ -73,7 +76,11 @@ def test_release_on_the_surface_does_not_touch_down_again():
 
 
 def _cases():
-    files = {p.stem: p for p in sorted((ROOT / "studies" / "scenarios").glob("*.toml"))}
+    # the shipped files: those the engine can run are checked in tests/test_engine.py's
+    # test_every_scenario_file_agrees (the same runs); here the DAE-only ones
+    files = {p.stem: p for p in sorted((ROOT / "studies" / "scenarios").glob("*.toml"))
+             if any(ph.initial is not None and not isinstance(ph.initial, str) and ph.initial.dq is not None
+                    for ph in load_scenario(p).phases)}
     out = [pytest.param(lambda p=p: load_scenario(p), id=k) for k, p in files.items()]
     out += [pytest.param(f, id=f.__name__) for f in (f1_rigid, lift_and_land, slide_conservative, chain_mapped,
                                                       released_on_the_surface)]
