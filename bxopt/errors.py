@@ -14,6 +14,9 @@ class InputError(ValueError):
     def __init__(self, field: str, message: str) -> None:
         self.field = field
         self.message = message
+        #: (value, lo, hi, lo_open, hi_open) when raised by a range check (``check_range``):
+        #: lets a reader re-state the range in the user's units (degrees for ``_deg`` keys)
+        self.bounds: tuple | None = None
         super().__init__(f"{field}: {message}")
 
 
@@ -55,7 +58,7 @@ class Status(StrEnum):
     EVENT_LIMIT = "event_limit"
     SOLVER_FAILURE = "failed"
     INPUT_ERROR = "invalid"
-    INTERRUPTED = "interrupted"
+    INTERRUPTED = "incomplete"        # stopped (Ctrl-C, SIGTERM, a wall-clock limit): what it computed is kept
 
     @property
     def text(self) -> str:
@@ -69,7 +72,7 @@ _STATUS_TEXT = {
                         "check for chattering contact)",
     Status.SOLVER_FAILURE: "the integrator or a transition map failed",
     Status.INPUT_ERROR: "the scenario is invalid",
-    Status.INTERRUPTED: "the run was interrupted",
+    Status.INTERRUPTED: "the run was stopped before its end (Ctrl-C, SIGTERM or solver.max_wall_s)",
 }
 
 #: Failure reasons, one table: SUNDIALS return flags (IDAS: the DAE; CVODES: the joint-angle
@@ -106,3 +109,18 @@ def sundials_reason(msg: str, solver: str, unknown: str | None = None) -> tuple[
 def compiled_reason(rc: int) -> str:
     """The compiled engine's return code as text."""
     return COMPILED_REASONS.get(rc, f"code {rc}")
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """The run was stopped by Ctrl-C or SIGTERM before its end; ``partial`` holds what was
+    computed (status "incomplete"). A KeyboardInterrupt, so a batch or a caller's loop stops
+    as on any Ctrl-C; the CLI writes the partial trajectory and exits with status 130.
+    (A run past ``solver.max_wall_s`` is a SolverError with such a partial, exit 3.)"""
+
+    def __init__(self, phase: str, t: float, reason: str, partial=None) -> None:
+        self.phase, self.t, self.reason, self.partial = phase, t, reason, partial
+        super().__init__(f"phase {phase} stopped at t = {t:.6g} s: {reason}; the partial trajectory up to the "
+                         "stop is kept")
+
+    def __str__(self) -> str:
+        return self.args[0]

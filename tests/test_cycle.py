@@ -320,3 +320,19 @@ def test_energy_balance_over_the_shipped_cycle(law):
         k = tr.phase == ph.name
         scale = np.max(np.abs(tr["T"][k])) + np.max(np.abs(tr["V"][k]))
         assert np.max(np.abs(tr["E_res"][k])) < 1e3 * s.solver.reltol * scale, ph.name
+
+
+@pytest.mark.parametrize("law, n", [("cycloidal", 0), ("servo", 2)])
+@pytest.mark.parametrize("plane", ["XY", "XZ"])
+def test_motion_entries_of_p_are_declared(law, n, plane):
+    """The motion laws' p entries (travel, t_motion, hold, mc..) are declared with units and
+    sources in bxopt.param_vector, like every other entry."""
+    from bxopt.dynamics import ModelSpec, build_model
+    from bxopt.param_vector import declared
+
+    spec = ModelSpec(shackle_law=law, n_motion=n, plane=plane, joint_law="linear")
+    m = build_model(spec)
+    decl = declared(spec)
+    assert set(m.names) == set(decl)
+    assert {"travel", "t_motion", "hold", *(f"mc{j}" for j in range(n))} <= set(m.names)
+    assert decl["t_motion"].unit == "s" and decl["travel"].unit == "rad"
