@@ -25,6 +25,16 @@ def _raw(name, **solver):
     return raw
 
 
+def _old(raw):
+    """``raw`` pinned to the readings before issue 12 (bxopt.readings.old_readings): rest
+    at the F-1 start, a 1 ms release dwell. Under the new defaults this SF-2b's touch-down
+    releases at once (no contact segment), which the differentiable run does not replay."""
+    raw["joints"]["rest_deg"] = [15.0, 58.38, 55.27, 4.89]
+    for ph in raw["phase"]:
+        ph.setdefault("contact_params", {})["min_dwell"] = 1e-3
+    return raw
+
+
 def _sim_events(raw, names, d):
     tr = bxopt.simulate(apply_design(raw, dict(zip(names, d))))
     ev = [e for e in tr.events if e["kind"] in ("touchdown", "release")]
@@ -38,7 +48,7 @@ def test_values_equal_simulate():
     to the integration tolerance (reltol 1e-8: a few 1e-6 N on forces of ~20 N, a gap
     of ~1e-9 m at the event, so the graph's own event time lies within ~1e-8 s of
     simulate's: the gap closes at 0.2 m/s)."""
-    raw = _raw("sf2b_contact_table4-2")
+    raw = _old(_raw("sf2b_contact_table4-2"))
     run = DifferentiableRun(raw, ["shackle.D"])
     tr = run.trajectory
     assert [k for _, k, _ in run.events] == ["touchdown", "release"]
@@ -61,7 +71,7 @@ def test_jacobian_through_touchdown_and_release():
     ~1e-14 m (7.6e-9 s late; e.g. omega = 8.73 (1 + 1e-4)), which would dominate a
     difference quotient: the step is 2e-4 relative, where all four neighbours are
     located to |gap| < 1e-12 m, and that precondition is asserted."""
-    raw = _raw("sf2b_contact_table4-2", **TIGHT)
+    raw = _old(_raw("sf2b_contact_table4-2", **TIGHT))
     names = ["shackle.D", "phase[0].omega"]
     run = DifferentiableRun(raw, names)
     r = run.evaluate(jacobian=True)
@@ -106,7 +116,7 @@ def test_jacobian_smooth_samples_and_callback():
 
 
 def test_nonlinear_design_variable_is_refused():
-    raw = _raw("sf2b_contact_table4-2")
+    raw = _old(_raw("sf2b_contact_table4-2"))
     with pytest.raises(InputError, match="bird.a"):
         DifferentiableRun(raw, ["bird.a"])
 
