@@ -5,6 +5,8 @@ studies/problems/f1_finger_start.toml: the finger pulse's start in F-1 with rigi
 tests of this module.
 """
 
+import copy
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -20,9 +22,24 @@ from bxopt.simulate import simulate
 PROBLEM = "studies/problems/f1_finger_start.toml"
 
 
+def _old(problem):
+    """The problem on the readings before issue 12 (bxopt.readings.old_readings), which its
+    bounds and the assertions were set for: the finger along the printed 30 deg (under the
+    default push toward the pivot the body lands at ~0.155 s, after this 0.12 s F-1), rest
+    at the F-1 start, a 1 ms release dwell."""
+    base = copy.deepcopy(problem.base)
+    base["joints"]["rest_deg"] = [15.0, 58.38, 55.27, 4.89]
+    for ph in base["phase"]:
+        if "finger" in ph:
+            ph["finger"].pop("direction", None)
+            ph["finger"]["direction_deg"] = 30.0
+        ph.setdefault("contact_params", {})["min_dwell"] = 1e-3
+    return dataclasses.replace(problem, base=base)
+
+
 @pytest.fixture(scope="module")
 def solved():
-    problem = load_problem(PROBLEM)
+    problem = _old(load_problem(PROBLEM))
     return problem, optimize(problem)
 
 
@@ -113,7 +130,7 @@ def test_lse_variant_and_birds_side_by_side():
     from bxopt.gradients import DifferentiableRun
     from bxopt.optimize.transcription import run_channels, transcribe
 
-    problem = load_problem(PROBLEM)
+    problem = _old(load_problem(PROBLEM))
     problem.birds = ("small", "large")
     d0 = np.array([0.02])
     runs = [DifferentiableRun(raw, problem.names, channels=run_channels(problem), values={problem.names[0]: 0.02})
