@@ -15,8 +15,12 @@ Each mode segment is one call of the mode's IDAS integrator (the cached one of
 forward sensitivities) on MX symbols, from the segment's start to its event; the
 transition between segments is ``bxopt.transitions``' touch-down map (the flattening
 projection, a Newton rootfinder on the nearest-point KKT system, then the plastic
-impact) or its release (the identity). The samples are fixed in normalized time per segment: at the
-base design they are exactly simulate's samples, and they move with the event times.
+impact) or its release (the identity). A touch-down whose contact pulls at once (release
+dwell 0: simulate releases it at the same instant, a zero-length contact segment) is one
+event: its time defined by gap = 0, the touch-down map onto the contact mode, and the
+mode the release leads to continues from the post-impact state. The samples are fixed
+in normalized time per segment: at the base design they are exactly simulate's samples,
+and they move with the event times.
 
 ``function`` is the same map with the event times implicit (r(d, tau) = 0 solved by
 Newton, derivatives by the implicit-function theorem): a CasADi Function d -> y with a
@@ -138,7 +142,9 @@ class DifferentiableRun:
 
     Attributes: ``names``, ``channels``, ``d0`` (design), ``tau0`` (event times at d0,
     phase-local s), ``events`` (per event: phase index, kind, time), ``t0`` (global
-    sample times at d0, s), ``mode_of_sample``, ``phase_of_sample``, ``impacts``
+    sample times at d0, s), ``sequence`` (every touch-down and release, as (phase index,
+    kind), those at once after a touch-down included: ``events`` has one entry per event
+    time, i.e. per tau), ``released_at_once`` (per event), ``mode_of_sample``, ``phase_of_sample``, ``impacts``
     (per touch-down: phase index), ``durations`` (d -> phase durations, s, a CasADi
     Function free of integrations), ``residual_kinds`` (per event: "gap" in m, "N" in N,
     "dwell" in s), ``segs`` (the mode segments), ``graph``, ``function``, ``trajectory`` (the
@@ -177,6 +183,9 @@ class DifferentiableRun:
         sc, tr = self.scenario, self.trajectory
         segs: list[_Seg] = []
         events: list[tuple[int, str, float]] = []
+        sequence: list[tuple[int, str]] = []
+        self.contact_mode: list[str] = []
+        self.released_at_once: list[bool] = []
         for k, ph in enumerate(sc.phases):
             if getattr(ph, "motion", None) is not None:
                 raise InputError(f"phase[{k}].motion", "motion-law stages are not in the differentiable run yet")
@@ -184,20 +193,43 @@ class DifferentiableRun:
             tg = tr.t[sel]
             t_loc = tg - tg[0]
             evs = [e for e in tr.events if e["phase"] == ph.name and e["kind"] in ("touchdown", "release")]
-            cuts = np.flatnonzero(np.diff(tg) == 0.0) + 1       # an event duplicates its time
-            if len(cuts) != len(evs):
-                raise InputError("scenario", f"phase {ph.name}: {len(evs)} events but {len(cuts)} segment "
-                                             "boundaries in the trajectory")
+            if evs and evs[0]["kind"] == "release" and evs[0]["t"] == float(tg[0]):
+                raise InputError("scenario", f"phase {ph.name}: the phase starts in contact with a normal force "
+                                             "that pulls (released at its start); such a start is not in the "
+                                             "differentiable run yet")
+            # located events: a touch-down whose contact pulls at once is released at the same
+            # instant (release dwell 0, simulate's _Book.transition): one event, the touch-down's
+            # map onto the contact mode, then the mode the release leads to; no segment between
+            located: list[tuple[dict, dict | None]] = []
+            i = 0
+            while i < len(evs):
+                e = evs[i]
+                nxt = evs[i + 1] if i + 1 < len(evs) else None
+                if e["kind"] == "touchdown" and nxt is not None and nxt["kind"] == "release" and nxt["t"] == e["t"]:
+                    located.append((e, nxt))
+                    i += 2
+                else:
+                    located.append((e, None))
+                    i += 1
+            cuts = np.flatnonzero(np.diff(tg) == 0.0) + 1       # a located event duplicates its time
+            if len(cuts) != len(located):
+                raise InputError("scenario", f"phase {ph.name}: {len(located)} located events but {len(cuts)} "
+                                             "segment boundaries in the trajectory")
             mode = self._starts[k].mode
             bounds = np.r_[0, cuts, len(tg)]
             for j in range(len(bounds) - 1):
                 tt = t_loc[bounds[j]:bounds[j + 1]]
                 ta, tb = float(tt[0]), float(tt[-1])
                 segs.append(_Seg(k, mode, ta, tb, (tt - ta) / (tb - ta)))
-                if j < len(evs):
-                    e = evs[j]
+                if j < len(located):
+                    e, rel = located[j]
                     events.append((k, e["kind"], e["t"] - float(tg[0])))
-                    mode = e["mode"]
+                    self.contact_mode.append(e["mode"])
+                    self.released_at_once.append(rel is not None)
+                    sequence.append((k, e["kind"]))
+                    if rel is not None:
+                        sequence.append((k, "release"))
+                    mode = e["mode"] if rel is None else rel["mode"]
         short = [sg for sg in segs if sg.t_end - sg.t_start < MIN_SEGMENT]
         if short:
             sg = short[0]
@@ -206,6 +238,7 @@ class DifferentiableRun:
                                          f"{len(events)} events); such a sequence is not differentiable")
         self.segs = segs
         self.events = events
+        self.sequence = sequence
         self.tau0 = np.array([e[2] for e in events], dtype=float)
 
     def _affine(self, k: int):
@@ -322,8 +355,8 @@ class DifferentiableRun:
                 if j == len(segs) - 1:
                     break
                 kind = self.events[ie][1]
-                target = segs[j + 1].mode
-                if kind == "touchdown":
+                target = self.contact_mode[ie]           # the touch-down's mode (the next segment's,
+                if kind == "touchdown":                   # unless the contact is released at once)
                     i_ind = [e[0] for e in model.events].index("touchdown")
                     resid.append(model.indicator(x_end, p, 1.0)[i_ind])
                     self.residual_kinds.append("gap")
@@ -490,7 +523,7 @@ class DifferentiableRun:
         """Whether a simulation at ``values`` goes through the same events as at d0."""
         tr = simulate(apply_design(self.raw, dict(zip(self.names, values))))
         seq = [(e["phase"], e["kind"]) for e in tr.events if e["kind"] in ("touchdown", "release")]
-        return seq == [(self.scenario.phases[k].name, kind) for k, kind, _ in self.events]
+        return seq == [(self.scenario.phases[k].name, kind) for k, kind in self.sequence]
 
 
 class _ImplicitFunction(ca.Callback):

@@ -25,6 +25,21 @@ def _raw(name, **solver):
     return raw
 
 
+#: shackle.D giving the shipped SF-2b contact case a contact segment (under the default
+#: readings): touch-down at 0.0527 s, a 6 ms slide, release when N reaches 0 at 0.0589 s.
+#: At the file's D = 0.178 m the contact pulls at once (release dwell 0): touch-down and
+#: release at one instant (test_touchdown_released_at_once). (At D = 0.2 m IDACalcIC of
+#: the free segment's forward sensitivities fails at the tight tolerances; at 0.205 m a
+#: neighbour's touch-down is located only to |gap| = 1.5e-12 m.)
+D_SLIDE = 0.195
+
+
+def _slide_raw(**solver):
+    raw = _raw("sf2b_contact_table4-2", **solver)
+    raw["shackle"]["D"] = D_SLIDE
+    return raw
+
+
 def _sim_events(raw, names, d):
     tr = bxopt.simulate(apply_design(raw, dict(zip(names, d))))
     ev = [e for e in tr.events if e["kind"] in ("touchdown", "release")]
@@ -37,8 +52,9 @@ def test_values_equal_simulate():
     whole phase grid and truncates it: the adaptive steps differ, so the values agree
     to the integration tolerance (reltol 1e-8: a few 1e-6 N on forces of ~20 N, a gap
     of ~1e-9 m at the event, so the graph's own event time lies within ~1e-8 s of
-    simulate's: the gap closes at 0.2 m/s)."""
-    raw = _raw("sf2b_contact_table4-2")
+    simulate's: the gap closes at 0.2 m/s). The case: the shipped SF-2b contact file at
+    D = D_SLIDE, under the default readings (a touch-down, a slide, a release)."""
+    raw = _slide_raw()
     run = DifferentiableRun(raw, ["shackle.D"])
     tr = run.trajectory
     assert [k for _, k, _ in run.events] == ["touchdown", "release"]
@@ -55,19 +71,23 @@ def test_values_equal_simulate():
 
 def test_jacobian_through_touchdown_and_release():
     """d(event times, impact force, end-of-phase toe force)/d(D, omega) against central
-    differences of simulate, through a touch-down and a release.
+    differences of simulate, through a touch-down and a release (the case of
+    test_values_equal_simulate: D = D_SLIDE under the default readings).
 
     simulate's touch-down locator sometimes stops with the gap at -1.5e-9 m instead of
     ~1e-14 m (7.6e-9 s late; e.g. omega = 8.73 (1 + 1e-4)), which would dominate a
-    difference quotient: the step is 2e-4 relative, where all four neighbours are
-    located to |gap| < 1e-12 m, and that precondition is asserted."""
-    raw = _raw("sf2b_contact_table4-2", **TIGHT)
+    difference quotient: the four neighbours' touch-downs must be located to
+    |gap| < 1e-12 m, and that precondition is asserted. The step is 5e-5 relative: in
+    this case the central difference's O(h^2) error of d(release time)/d(omega) is 1e-5
+    relative at 2e-4 and quarters with each halving (the quotients at 4e-4 ... 5e-5
+    converge to the analytic value)."""
+    raw = _slide_raw(**TIGHT)
     names = ["shackle.D", "phase[0].omega"]
     run = DifferentiableRun(raw, names)
     r = run.evaluate(jacobian=True)
     n = run.n_samples
     for j in range(len(names)):
-        h = 2e-4 * abs(run.d0[j])
+        h = 5e-5 * abs(run.d0[j])
         e = np.zeros(len(names))
         e[j] = h
         (tp, ep), (tm, em) = _sim_events(raw, names, run.d0 + e), _sim_events(raw, names, run.d0 - e)
@@ -76,6 +96,51 @@ def test_jacobian_through_touchdown_and_release():
                       + [(ep[0]["avg_force_toe_N"] - em[0]["avg_force_toe_N"]) / (2 * h),
                          (tp["F_toe_x"][-1] - tm["F_toe_x"][-1]) / (2 * h),
                          (tp["F_toe_y"][-1] - tm["F_toe_y"][-1]) / (2 * h)])
+        an = np.r_[r["dtau"][:, j], r["dimp"][:, j], r["dy"][n - 1, j], r["dy"][2 * n - 1, j]]
+        np.testing.assert_allclose(an, fd, rtol=1e-5, atol=1e-9)
+
+
+def test_touchdown_released_at_once():
+    """The shipped SF-2b contact case at its D under the default readings: the contact
+    pulls right after the impact, so simulate releases it at the touch-down's instant
+    (release dwell 0). The run has one event (gap = 0), the touch-down map then free
+    flight: samples as simulate's (tolerances of test_values_equal_simulate), and
+    d(touch-down time, impact force, end-of-phase toe force)/d(D, omega) against central
+    differences of simulate (tolerances of test_jacobian_through_touchdown_and_release,
+    the same precondition asserted). The step is 5e-5 relative: the end force's second
+    derivative in omega is large here, the central difference's O(h^2) error is 1.3e-5
+    relative at 2e-4 and quarters with each halving (6e-7 at 5e-5)."""
+    raw = _raw("sf2b_contact_table4-2")
+    run = DifferentiableRun(raw, ["shackle.D"])
+    tr = run.trajectory
+    assert [k for _, k, _ in run.events] == ["touchdown"] and run.released_at_once == [True]
+    assert [k for _, k in run.sequence] == ["touchdown", "release"]
+    assert [sg.mode for sg in run.segs] == ["free", "free"]
+    y, res, imp, t, _ = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))
+    np.testing.assert_allclose(t, tr.t, rtol=0, atol=1e-12)
+    for c, v in run.split(y).items():
+        np.testing.assert_allclose(v, tr[c], rtol=0, atol=1e-5 if c not in ("gap", "theta") else 1e-8)
+    assert abs(res[0]) < 1e-8
+    assert imp[0] == pytest.approx(tr.events[0]["avg_force_toe_N"], rel=1e-5)
+
+    raw = _raw("sf2b_contact_table4-2", **TIGHT)
+    names = ["shackle.D", "phase[0].omega"]
+    run = DifferentiableRun(raw, names)
+    assert run.released_at_once == [True]
+    r = run.evaluate(jacobian=True)
+    n = run.n_samples
+    for j in range(len(names)):
+        h = 5e-5 * abs(run.d0[j])
+        e = np.zeros(len(names))
+        e[j] = h
+        (tp, ep), (tm, em) = _sim_events(raw, names, run.d0 + e), _sim_events(raw, names, run.d0 - e)
+        assert [x["kind"] for x in ep] == [x["kind"] for x in em] == ["touchdown", "release"]
+        assert ep[0]["t"] == ep[1]["t"] and em[0]["t"] == em[1]["t"]
+        assert abs(ep[0]["gap_at_event_m"]) < 1e-12 and abs(em[0]["gap_at_event_m"]) < 1e-12
+        fd = np.array([(ep[0]["t"] - em[0]["t"]) / (2 * h),
+                       (ep[0]["avg_force_toe_N"] - em[0]["avg_force_toe_N"]) / (2 * h),
+                       (tp["F_toe_x"][-1] - tm["F_toe_x"][-1]) / (2 * h),
+                       (tp["F_toe_y"][-1] - tm["F_toe_y"][-1]) / (2 * h)])
         an = np.r_[r["dtau"][:, j], r["dimp"][:, j], r["dy"][n - 1, j], r["dy"][2 * n - 1, j]]
         np.testing.assert_allclose(an, fd, rtol=1e-5, atol=1e-9)
 

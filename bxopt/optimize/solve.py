@@ -300,7 +300,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             raise InfeasibleError(f"constraints.{worst[0]}", _infeasible_message(problem, *worst))
         ev = evaluate_design(problem, dae_bases, d_new)
         counter.sims["verify"] += len(dae_bases)
-        same = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind, _ in r.events]
+        same = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind in r.sequence]
                    for b, r in zip(ev["birds"], runs))
         agree = abs(ev["peak"] - peak_nlp) / max(abs(ev["peak"]), 1e-12)
         wall = time.perf_counter() - t0
