@@ -3,6 +3,16 @@
 studies/problems/f1_finger_start.toml: the finger pulse's start in F-1 with rigid contact
 (the peak includes the touch-down's impact). One optimization (~20 s) is shared by the
 tests of this module.
+
+The problem was built on bxopt's readings before issue 12 (the phase shortened to 0.12 s
+around a touch-down at ~0.08 s), and the tests pin it to them (``_old_readings``: the
+finger as printed, rest at the start, a 1 ms release dwell; checked equal to
+``bxopt.readings.old_readings``): under the default readings the finger pushes toward the
+pivot, the body touches down only at ~0.15 s (after the shortened phase ends), and over
+0.2 s the scan's peak rises monotonically from the bound 0 with a chattering sequence
+(touch-down, release at once, touch-down again), so no interior one-variable optimum.
+Under the old readings a scan at 5 ms steps has its minimum inside (at ~0.03 s), one
+touch-down throughout.
 """
 
 import json
@@ -20,9 +30,24 @@ from bxopt.simulate import simulate
 PROBLEM = "studies/problems/f1_finger_start.toml"
 
 
+def _old_readings(problem):
+    """The problem's base under the readings before issue 12 (module doc), in place."""
+    from bxopt.config import scenario_from_dict
+    from bxopt.readings import old_readings
+
+    raw = problem.base
+    before = scenario_from_dict(raw)
+    for ph in raw["phase"]:
+        ph.setdefault("finger", {})["direction"] = "as-printed"
+        ph.setdefault("contact_params", {})["min_dwell"] = 1e-3
+    raw["joints"]["rest"] = "initial"
+    assert scenario_from_dict(raw) == old_readings(before)
+    return problem
+
+
 @pytest.fixture(scope="module")
 def solved():
-    problem = load_problem(PROBLEM)
+    problem = _old_readings(load_problem(PROBLEM))
     return problem, optimize(problem)
 
 
@@ -113,7 +138,7 @@ def test_lse_variant_and_birds_side_by_side():
     from bxopt.gradients import DifferentiableRun
     from bxopt.optimize.transcription import run_channels, transcribe
 
-    problem = load_problem(PROBLEM)
+    problem = _old_readings(load_problem(PROBLEM))
     problem.birds = ("small", "large")
     d0 = np.array([0.02])
     runs = [DifferentiableRun(raw, problem.names, channels=run_channels(problem), values={problem.names[0]: 0.02})
