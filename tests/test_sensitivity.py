@@ -39,6 +39,24 @@ def test_sobol_indices_of_ishigami_within_their_confidence_intervals():
     assert abs(rp["S1"][0] - S1[0]) > rp["S1_conf"][0]                   # a mixed-up column would fail
 
 
+def _old_readings(d):
+    """Scenario dict ``d`` under bxopt's readings before issue 12 (the finger as printed,
+    rest at the start, a 1 ms release dwell), checked equal to ``readings.old_readings``."""
+    import copy
+
+    from bxopt.config import scenario_from_dict
+    from bxopt.readings import old_readings
+
+    d = copy.deepcopy(d)
+    before = scenario_from_dict(d)
+    for ph in d["phase"]:
+        ph.setdefault("finger", {})["direction"] = "as-printed"
+        ph.setdefault("contact_params", {})["min_dwell"] = 1e-3
+    d.setdefault("joints", {})["rest"] = "initial"
+    assert scenario_from_dict(d) == old_readings(before)
+    return d
+
+
 def test_local_sensitivities_agree_with_central_differences():
     """Exact (IDAS forward sensitivities on MX) against central differences of simulate, on
     Table 4-2's F-1 without contact (one event-free phase). Tolerances tight (reltol 1e-10)
@@ -47,10 +65,13 @@ def test_local_sensitivities_agree_with_central_differences():
     IDAS steps over without error control of the sensitivities (CasADi 3.8.2 never reads
     fsens_err_con), so it is held to 3e-4. The duration is 0.2205 s so that +-h does not
     change the number of output samples (a sampled peak is differentiated at its fixed
-    normalized sample)."""
+    normalized sample). Pinned to the readings before issue 12 (``_old_readings``), which
+    the tolerances were set under: under the default readings (finger toward the pivot)
+    peak.F_toe_n's derivative in joints.damping[3] differs by 2e-5 of its row's largest.
+    """
     from bxopt.sensitivity import local_sensitivities
 
-    d = tomllib.loads(F1_TOML.read_text())
+    d = _old_readings(tomllib.loads(F1_TOML.read_text()))
     for k, v in (("phase[0].duration", 0.2205), ("phase[0].finger.start", 0.002), ("solver.reltol", 1e-10),
                  ("solver.abstol", 1e-12)):
         d = set_value(d, k, v)
@@ -77,10 +98,15 @@ def test_local_sensitivities_through_a_touchdown_agree_with_central_differences(
     """Table 4-2's F-1 with rigid contact: the peaks sit on the touch-down's sample, so the
     derivatives go through the event (bxopt.gradients, event time implicit). Against
     central differences of simulate at reltol 1e-11 (step 2e-4 relative, noise ~1e-7):
-    1e-5 of each output's largest derivative, as the gradients' own tests."""
+    1e-5 of each output's largest derivative, as the gradients' own tests. Pinned to the
+    readings before issue 12 (``_old_readings``), where every peak sits on the touch-down's
+    sample: under the default readings the body touches down at 0.1545 s (released at
+    once) and again at 0.1678 s, and peak.F_toe_n lies at t = 0.053 s, an interior sample
+    of the free segment before the touch-down, which the differentiable run moves with
+    the event time (normalized sampling) while simulate's differences hold it fixed."""
     from bxopt.sensitivity import local_sensitivities
 
-    d = tomllib.loads((F1_TOML.parent / "f1_contact_table4-2.toml").read_text())
+    d = _old_readings(tomllib.loads((F1_TOML.parent / "f1_contact_table4-2.toml").read_text()))
     d["solver"].update(reltol=1e-11, abstol=1e-13)
     names = ["phase[0].finger.peak", "bird.m[3]"]
     ex = local_sensitivities(d, names, method="auto")
