@@ -67,7 +67,9 @@ def test_local_sensitivities_agree_with_central_differences():
     change the number of output samples (a sampled peak is differentiated at its fixed
     normalized sample). Pinned to the readings before issue 12 (``_old_readings``), which
     the tolerances were set under: under the default readings (finger toward the pivot)
-    peak.F_toe_n's derivative in joints.damping[3] differs by 2e-5 of its row's largest.
+    the central differences of peak.F_toe_n in joints.damping[3] (0.005 N m s/rad, so a
+    5e-7 step) are noise-bound: at h = 2.5e-5, 1e-4, 4e-4 they scatter by 5e-3 N m s/rad
+    around the exact -29.5009, up to 2e-5 of the row's largest derivative.
     """
     from bxopt.sensitivity import local_sensitivities
 
