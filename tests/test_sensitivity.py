@@ -16,8 +16,7 @@ def test_sobol_indices_of_ishigami_within_their_confidence_intervals():
     """Ishigami y = sin x1 + 7 sin^2 x2 + 0.1 x3^4 sin x1 on [-pi, pi]^3, exact indices
     (Ishigami & Homma 1990; Saltelli et al. 2008): through our sampling (the unit design
     mapped by Param) and our analysis (SALib, 95 % bootstrap intervals), fixed seed."""
-    from bxopt.sampling import sample
-    from bxopt.sensitivity import analyze, problem
+    from bxopt.sensitivity import analyze, problem, sample
 
     a, b = 7.0, 0.1
     V = a ** 2 / 8 + b * math.pi ** 4 / 5 + b ** 2 * math.pi ** 8 / 18 + 0.5
@@ -40,34 +39,41 @@ def test_sobol_indices_of_ishigami_within_their_confidence_intervals():
     assert abs(rp["S1"][0] - S1[0]) > rp["S1_conf"][0]                   # a mixed-up column would fail
 
 
-def _old(d):
-    """A scenario dict pinned to the readings before issue 12 (bxopt.readings.old_readings),
-    which these tolerances were set for: the finger along the printed 30 deg, rest at the
-    F-1 start, a 1 ms release dwell (under the new defaults the F-1 touch-down releases at
-    once, a sequence the differentiable run does not replay)."""
-    d["joints"]["rest_deg"] = [15.0, 58.38, 55.27, 4.89]
+def _old_readings(d):
+    """Scenario dict ``d`` under bxopt's readings before issue 12 (the finger as printed,
+    rest at the start, a 1 ms release dwell), checked equal to ``readings.old_readings``."""
+    import copy
+
+    from bxopt.config import scenario_from_dict
+    from bxopt.readings import old_readings
+
+    d = copy.deepcopy(d)
+    before = scenario_from_dict(d)
     for ph in d["phase"]:
-        if "finger" in ph:
-            ph["finger"].pop("direction", None)
-            ph["finger"]["direction_deg"] = 30.0
+        ph.setdefault("finger", {})["direction"] = "as-printed"
         ph.setdefault("contact_params", {})["min_dwell"] = 1e-3
+    d.setdefault("joints", {})["rest"] = "initial"
+    assert scenario_from_dict(d) == old_readings(before)
     return d
 
 
 def test_local_sensitivities_agree_with_central_differences():
     """Exact (IDAS forward sensitivities on MX) against central differences of simulate, on
     Table 4-2's F-1 without contact (one event-free phase). Tolerances tight (reltol 1e-10)
-    and a relative step of 1e-3 (with 1e-4 the noise reached 2e-5 for the hip's small
-    damping), so the differences' noise (~reltol / h = 1e-7) and truncation (O(h^2) ~ 1e-6)
-    are small: 1e-5 of each output's largest
+    so the differences' noise, ~reltol / h = 1e-6, is small: 1e-5 of each output's largest
     derivative; the finger's start moves the pulse's edges (an if_else in the force) that
     IDAS steps over without error control of the sensitivities (CasADi 3.8.2 never reads
     fsens_err_con), so it is held to 3e-4. The duration is 0.2205 s so that +-h does not
     change the number of output samples (a sampled peak is differentiated at its fixed
-    normalized sample)."""
+    normalized sample). Pinned to the readings before issue 12 (``_old_readings``), which
+    the tolerances were set under: under the default readings (finger toward the pivot)
+    the central differences of peak.F_toe_n in joints.damping[3] (0.005 N m s/rad, so a
+    5e-7 step) are noise-bound: at h = 2.5e-5, 1e-4, 4e-4 they scatter by 5e-3 N m s/rad
+    around the exact -29.5009, up to 2e-5 of the row's largest derivative.
+    """
     from bxopt.sensitivity import local_sensitivities
 
-    d = _old(tomllib.loads(F1_TOML.read_text()))
+    d = _old_readings(tomllib.loads(F1_TOML.read_text()))
     for k, v in (("phase[0].duration", 0.2205), ("phase[0].finger.start", 0.002), ("solver.reltol", 1e-10),
                  ("solver.abstol", 1e-12)):
         d = set_value(d, k, v)
@@ -75,7 +81,7 @@ def test_local_sensitivities_agree_with_central_differences():
              "phase[0].duration", "bird.m[3]", "bird.L[1]", "bird.a", "joints.k[0]", "joints.damping[3]",
              "joints.rest_deg[2]"]
     ex = local_sensitivities(d, names, method="idas")
-    fd = local_sensitivities(d, names, method="fd", h=1e-3)
+    fd = local_sensitivities(d, names, method="fd", h=1e-4)
     assert ex.method == "idas" and fd.method == "fd"
     np.testing.assert_allclose(ex.y, fd.y, rtol=1e-12)                    # the same nominal peaks as simulate
     for k, o in enumerate(ex.outputs):
@@ -94,15 +100,18 @@ def test_local_sensitivities_through_a_touchdown_agree_with_central_differences(
     """Table 4-2's F-1 with rigid contact: the peaks sit on the touch-down's sample, so the
     derivatives go through the event (bxopt.gradients, event time implicit). Against
     central differences of simulate at reltol 1e-11 (step 2e-4 relative, noise ~1e-7):
-    1e-5 of each output's largest derivative, as the gradients' own tests."""
+    1e-5 of each output's largest derivative, as the gradients' own tests. Pinned to the
+    readings before issue 12 (``_old_readings``), where every peak sits on the touch-down's
+    sample: under the default readings the body touches down at 0.1545 s (released at
+    once) and again at 0.1678 s, and peak.F_toe_n lies at t = 0.053 s, an interior sample
+    of the free segment before the touch-down, which the differentiable run moves with
+    the event time (normalized sampling) while simulate's differences hold it fixed."""
     from bxopt.sensitivity import local_sensitivities
 
-    d = _old(tomllib.loads((F1_TOML.parent / "f1_contact_table4-2.toml").read_text()))
+    d = _old_readings(tomllib.loads((F1_TOML.parent / "f1_contact_table4-2.toml").read_text()))
     d["solver"].update(reltol=1e-11, abstol=1e-13)
     names = ["phase[0].finger.peak", "bird.m[3]"]
     ex = local_sensitivities(d, names, method="auto")
-    if "(run)" in ex.extra["refused"]:
-        pytest.xfail(f"bxopt.gradients cannot build this run: {ex.extra['refused']['(run)']}")
     assert ex.extra["per_name"] == {"phase[0].finger.peak": "gradients", "bird.m[3]": "gradients"}
     fd = local_sensitivities(d, names, method="fd", h=2e-4)
     np.testing.assert_allclose(ex.y, fd.y, rtol=1e-8)
