@@ -19,6 +19,17 @@ class InputError(ValueError):
         self.bounds: tuple | None = None
         super().__init__(f"{field}: {message}")
 
+    def __reduce__(self):
+        """Picklable (a worker process's error reaches the parent whole), subclasses too."""
+        return _rebuild_input_error, (type(self), self.field, self.message, self.bounds)
+
+
+def _rebuild_input_error(cls, field: str, message: str, bounds):
+    e = InputError.__new__(cls)
+    InputError.__init__(e, field, message)
+    e.bounds = bounds
+    return e
+
 
 class SolverError(RuntimeError):
     """IDAS (or the initialization) failed in a phase.
