@@ -26,9 +26,9 @@ from bxopt.optimize.report import write_outputs
 
 HERE = Path(__file__).resolve().parent
 PROBLEM = HERE / "problems" / "table4-2_three_birds.toml"
-#: The main job's settings: enough to move well away from the thesis's design and verify
-#: the result, a fraction of the problem file's budget.
-SHORT = {"global_evals": 8, "max_iter": 12, "starts": 1, "outer_rounds": 2, "map_n": 5}
+#: The main job's settings: the file's global stage (24 CMA-ES evaluations; with 8 the polish
+#: started where the switching conditions could not hold), a short polish, one outer round.
+SHORT = {"global_evals": 24, "max_iter": 10, "starts": 1, "outer_rounds": 1, "map_n": 5}
 
 
 def prepare(short: bool = True, problem_path: Path = PROBLEM):
