@@ -173,7 +173,9 @@ _LISTS = {("bird", "m"): 4, ("bird", "L"): 4, ("joints", "k"): 4, ("joints", "da
           ("joints", "rest_deg"): 4}
 
 
-def _path(name: str) -> list:
+def name_path(name: str) -> list:
+    """A design name's path in the scenario's dict form: ``phase[1].finger.start`` ->
+    ``['phase', 1, 'finger', 'start']``."""
     parts: list = []
     for tok in name.split("."):
         m = _TOKEN.fullmatch(tok)
@@ -219,7 +221,7 @@ def _resolved(scenario: Scenario, parts: list) -> float | None:
 def design_value(raw: dict, name: str, scenario: Scenario | None = None) -> float:
     """The current value of a design variable (the file's unit): the dict form's, or the
     validated scenario's where the file leaves the key to a default or a preset."""
-    parts = _path(name)
+    parts = name_path(name)
     node = raw
     try:
         for k in parts:
@@ -240,7 +242,7 @@ def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
     d = copy.deepcopy(raw)
     base = None
     for name, v in values.items():
-        parts = _path(name)
+        parts = name_path(name)
         node = d
         for j, k in enumerate(parts[:-1]):
             nxt = parts[j + 1]

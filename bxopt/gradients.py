@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import copy
 import math
-import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,8 +40,8 @@ import casadi as ca
 import numpy as np
 
 from . import transitions
-from .config import scenario_from_dict
-from .design import apply_design, design_value
+from .config import read_toml, scenario_from_dict
+from .design import apply_design, design_value, name_path
 from .dynamics import build_model
 from .errors import InputError
 from .simulate import model_spec, pack_params, phase_modes, simulate
@@ -67,38 +65,19 @@ EVENT_NEWTON_TOL = 1e-12
 EVENT_STEP_TOL = 1e-10
 EVENT_NEWTON_MAXIT = 30
 
-_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
 
 
 def load_raw(path: str | Path) -> dict:
     """A scenario file's TOML tables (the dict form designs are applied to)."""
-    path = Path(path)
-    try:
-        d = tomllib.loads(path.read_text())
-    except OSError as e:
-        raise InputError(str(path), f"cannot read: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(str(path), f"not valid TOML: {e}") from None
+    d = read_toml(path)
     scenario_from_dict(d)
     return d
-
-
-def _path(name: str) -> list:
-    parts: list = []
-    for tok in name.split("."):
-        m = _TOKEN.fullmatch(tok)
-        if not m:
-            raise InputError(name, "not a design-variable name (e.g. shackle.D, phase[1].finger.start)")
-        parts.append(m.group(1))
-        if m.group(2) is not None:
-            parts.append(int(m.group(2)))
-    return parts
 
 
 def set_value(raw: dict, name: str, value: float) -> None:
     """Set a design variable's key (a path such as ``phase[0].finger.start``) in a
     scenario's dict form, in place (numbers only; validate with scenario_from_dict)."""
-    parts = _path(name)
+    parts = name_path(name)
     node = raw
     for a, b in zip(parts[:-1], parts[1:]):
         if isinstance(a, int):

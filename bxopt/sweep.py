@@ -69,6 +69,7 @@ from typing import Any
 
 import numpy as np
 
+from .config import read_toml
 from .errors import InputError
 
 METHODS = ("grid", "list", "lhs", "mc", "population", "sobol", "morris")
@@ -465,12 +466,7 @@ def parse_spec(d: dict, root: str | Path = ".") -> SweepSpec:
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and check a sweep file."""
     path = Path(path)
-    try:
-        d = tomllib.loads(path.read_text())
-    except OSError as e:
-        raise InputError(str(path), f"cannot read: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(str(path), f"not valid TOML: {e}") from None
+    d = read_toml(path)
     return parse_spec(d, path.parent)
 
 

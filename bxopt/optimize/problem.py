@@ -45,11 +45,10 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import scenario_from_dict
+from ..config import read_toml, scenario_from_dict
 from ..errors import InputError
 from ..gradients import design_value, load_raw
 from ..gradients import set_value as _set_value  # noqa: I001
@@ -171,12 +170,7 @@ def _check(d: dict, allowed: set[str], where: str) -> dict:
 def load_problem(path: str | Path) -> Problem:
     """Read and validate a problem file (module doc)."""
     path = Path(path)
-    try:
-        d = tomllib.loads(path.read_text())
-    except OSError as e:
-        raise InputError(str(path), f"cannot read: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(str(path), f"not valid TOML: {e}") from None
+    d = read_toml(path)
     _check(d, _TOP, "")
     if "base" not in d:
         raise InputError("base", "missing: the scenario file to optimize")
