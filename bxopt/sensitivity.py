@@ -486,19 +486,13 @@ def run(path: str | Path, out: str | Path, *, workers: int | None = None, schedu
     ``[sensitivity]`` table: local, local_method, names, output, h) or a plain scenario
     file (local sensitivities only). Writes sensitivity.json, report.md and its figures."""
     import json
-    import tomllib
 
-    from .config import scenario_from_dict
+    from .config import read_toml, scenario_from_dict
     from .sweep import parse_spec, read_rows, sweep
 
     path, out = Path(path), Path(out)
-    try:
-        text = path.read_text()
-        raw = tomllib.loads(text)
-    except OSError as e:
-        raise InputError(str(path), f"cannot read: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(str(path), f"not valid TOML: {e}") from None
+    raw = read_toml(path)                      # checked: encodings, size, nesting
+    text = path.read_text(encoding="utf-8-sig")   # echoed in the report
     if "base" not in raw:                      # a scenario file: local sensitivities at it
         raw = {"base": raw, "method": "list", "parameters": {}}
         spec = None
