@@ -125,6 +125,17 @@ def _sigterm(signum, frame) -> None:
     request_stop("terminated (SIGTERM)")
 
 
+def _sigint(signum, frame) -> None:
+    """Ctrl-C: the run stops at its next check (between phases, chunks and channel blocks)
+    with its partial trajectory; a KeyboardInterrupt raised in the middle of a CasADi call
+    could be swallowed there. A second Ctrl-C interrupts at once."""
+    from .simulate import STOP_REQUESTS, request_stop
+
+    if any(r.startswith("interrupted") for r in STOP_REQUESTS):
+        raise KeyboardInterrupt
+    request_stop("interrupted (Ctrl-C)")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .config import load_scenario
     from .output import begin_run, prepare_out
@@ -145,7 +156,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     begin_run(out)
     extra = {"warnings": warns}
     try:
-        prev = signal.signal(signal.SIGTERM, _sigterm)
+        prev = signal.signal(signal.SIGTERM, _sigterm), signal.signal(signal.SIGINT, _sigint)
     except ValueError:                        # not the main thread
         prev = None
     try:
@@ -158,7 +169,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 traj, failure = e.partial, e
     finally:
         if prev is not None:
-            signal.signal(signal.SIGTERM, prev)
+            signal.signal(signal.SIGTERM, prev[0])
+            signal.signal(signal.SIGINT, prev[1])
     solver_log = "".join(clog)
     if failure is not None:
         code = EXIT_INTERRUPTED if isinstance(failure, RunInterrupted) else 3
