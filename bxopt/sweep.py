@@ -876,7 +876,8 @@ def _finish(out: Path, spec: SweepSpec, cols: list[str], man: dict, counts: dict
     os.replace(tmp, rows_path)
     if spec.format == "parquet":
         write_parquet(rows_path, out / "rows.parquet")
-    man = dict(man, counts=counts, complete=len(body) == man["n_cases"], last_run={"cases": ran, "wall_s": wall})
+    # the wall time is the SweepResult's and the console's, not the file's: results stay deterministic
+    man = dict(man, counts=counts, complete=len(body) == man["n_cases"], last_run={"cases": ran})
     (out / MANIFEST).write_text(json.dumps(man, indent=2, default=str))
 
 

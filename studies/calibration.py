@@ -336,7 +336,7 @@ def main(out: str | Path = "results/calibration", quick: bool = False) -> Path:
           "s; none of the fitted unknowns acts before the touch-down (no finger in SF-2b, mu only in contact), so it "
           "stays out of reach."]
     (out / "README.md").write_text("\n".join(L) + "\n")
-    doc = {"f1": f1, "walls": walls, "t35_touchdown_s": t35, "best": best, "wall_s": wall_s}
+    doc = {"f1": f1, "walls": walls, "t35_touchdown_s": t35, "best": best}     # no timings: deterministic
     (out / "calibration.json").write_text(json.dumps(doc, indent=2, default=float))
     rows = [row(f"cal_{k}", f"calibrated ({best['law']}, rest {best['rest']}): {k}", QUOTED[k][0],
                 best["fitted"][k], QUOTED[k][1], f"fitted mu = {fmt(best['x']['mu'])}, finger "
