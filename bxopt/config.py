@@ -110,6 +110,13 @@ def _check_keys(d: dict, allowed: set[str], where: str) -> None:
                              f"unknown key; allowed: {', '.join(sorted(allowed))}")
 
 
+def check_table(d: Any, allowed: set[str], where: str) -> dict:
+    """``d`` if it is a table whose keys are all in ``allowed``, else a one-line InputError
+    naming ``where`` (the file's path to it): the check every input file's tables share."""
+    _check_keys(_table(d, where), allowed, where)
+    return d
+
+
 def _require(d: dict, key: str, where: str):
     if key not in d:
         raise InputError(f"{where}.{key}" if where else key, "missing (required)")
@@ -263,8 +270,7 @@ def _relabel(e: InputError, internal: str, where: str) -> InputError:
 
 
 def _motion(d: dict, where: str) -> Motion:
-    d = _table(d, where)
-    _check_keys(d, _MOTION_KEYS, where)
+    d = check_table(d, _MOTION_KEYS, where)
     kw: dict[str, Any] = {}
     if "law" in d:
         kw["law"] = _str(d["law"], f"{where}.law")
@@ -273,13 +279,11 @@ def _motion(d: dict, where: str) -> Motion:
     if "travel_deg" in d:
         kw["travel"] = _deg(d["travel_deg"], f"{where}.travel_deg")
     if "coeffs" in d:
-        if not isinstance(d["coeffs"], list):
-            raise InputError(f"{where}.coeffs", "must be a list of numbers")
-        kw["coeffs"] = tuple(_num(x, f"{where}.coeffs") for x in d["coeffs"])
+        kw["coeffs"] = tuple(_num(x, f"{where}.coeffs") for x in _list(d["coeffs"], f"{where}.coeffs"))
     try:
         return Motion(**kw)
     except InputError as e:
-        raise InputError(e.field.replace("phase.motion", where, 1), e.message) from None
+        raise _relabel(e, "phase.motion", where) from None
 
 
 def _phase(d: dict, i: int) -> Phase:

@@ -487,7 +487,7 @@ def run(path: str | Path, out: str | Path, *, workers: int | None = None, schedu
     file (local sensitivities only). Writes sensitivity.json, report.md and its figures."""
     import json
 
-    from .config import read_toml, scenario_from_dict
+    from .config import check_table, read_toml, scenario_from_dict
     from .sweep import parse_spec, read_rows, sweep
 
     path, out = Path(path), Path(out)
@@ -498,12 +498,7 @@ def run(path: str | Path, out: str | Path, *, workers: int | None = None, schedu
         spec = None
     else:
         spec = parse_spec(raw, path.parent)
-    st = raw.get("sensitivity", {})
-    if not isinstance(st, dict):
-        raise InputError("sensitivity", "must be a table")
-    for k in st:
-        if k not in _SENS_KEYS:
-            raise InputError(f"sensitivity.{k}", f"unknown key; allowed: {', '.join(sorted(_SENS_KEYS))}")
+    st = check_table(raw.get("sensitivity", {}), _SENS_KEYS, "sensitivity")
     d = spec.base_dict() if spec is not None else raw["base"]
     base = scenario_from_dict(d)
     main = st.get("output", (spec.outputs[0] if spec is not None else "peak.F_toe"))

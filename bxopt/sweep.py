@@ -69,7 +69,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import read_toml
+from .config import check_table, read_toml
 from .errors import InputError
 
 METHODS = ("grid", "list", "lhs", "mc", "population", "sobol", "morris")
@@ -387,12 +387,7 @@ def parse_spec(d: dict, root: str | Path = ".") -> SweepSpec:
         params.append(Param(name, vals, lo, hi, num, scale))
     pop = None
     if method == "population":
-        pt = d.get("population", {})
-        if not isinstance(pt, dict):
-            raise InputError("population", "must be a table")
-        for k in pt:
-            if k not in _POP_KEYS:
-                raise InputError(f"population.{k}", f"unknown key; allowed: {', '.join(sorted(_POP_KEYS))}")
+        pt = check_table(d.get("population", {}), _POP_KEYS, "population")
         kw: dict[str, Any] = {}
         size = pt.get("size", {"dist": "uniform"})
         if not isinstance(size, dict) or size.get("dist", "uniform") not in ("uniform", "normal"):

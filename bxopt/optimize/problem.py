@@ -48,7 +48,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import read_toml, scenario_from_dict
+from ..config import check_table, read_toml, scenario_from_dict
 from ..errors import InputError
 from ..gradients import design_value, load_raw
 from ..gradients import set_value as _set_value  # noqa: I001
@@ -158,24 +158,15 @@ class Problem:
         return out
 
 
-def _check(d: dict, allowed: set[str], where: str) -> dict:
-    if not isinstance(d, dict):
-        raise InputError(where, "must be a table")
-    for k in d:
-        if k not in allowed:
-            raise InputError(f"{where}.{k}" if where else k, f"unknown key; allowed: {', '.join(sorted(allowed))}")
-    return d
-
-
 def load_problem(path: str | Path) -> Problem:
     """Read and validate a problem file (module doc)."""
     path = Path(path)
     d = read_toml(path)
-    _check(d, _TOP, "")
+    check_table(d, _TOP, "")
     if "base" not in d:
         raise InputError("base", "missing: the scenario file to optimize")
     base = load_raw(path.parent / d["base"])
-    sets = _check(d.get("set", {}), set(d.get("set", {})), "set")
+    sets = check_table(d.get("set", {}), set(d.get("set", {})), "set")
     if sets:
         base = copy.deepcopy(base)
         for k, v in sets.items():
@@ -183,14 +174,14 @@ def load_problem(path: str | Path) -> Problem:
         scenario_from_dict(base)
     variables = []
     for i, v in enumerate(d.get("variable", [])):
-        _check(v, _VAR, f"variable[{i}]")
+        check_table(v, _VAR, f"variable[{i}]")
         for k in ("name", "lower", "upper"):
             if k not in v:
                 raise InputError(f"variable[{i}].{k}", "missing (required)")
         variables.append(Variable(str(v["name"]), float(v["lower"]), float(v["upper"]), str(v.get("reason", ""))))
-    o = _check(d.get("objective", {}), _OBJ, "objective")
-    c = _check(d.get("constraints", {}), _CON, "constraints")
-    s = _check(d.get("solver", {}), _SOL, "solver")
+    o = check_table(d.get("objective", {}), _OBJ, "objective")
+    c = check_table(d.get("constraints", {}), _CON, "constraints")
+    s = check_table(d.get("solver", {}), _SOL, "solver")
     so = SolverOptions(**{("global_stage" if k == "global" else k): (tuple(v) if k == "map" else v)
                           for k, v in s.items()})
     return Problem(base=base, variables=variables, objective=o.get("kind", "peak_toe_resultant"),
