@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from bxopt.config import load_scenario
-from bxopt.errors import SolverError
+from bxopt.errors import InputError, SolverError
 from bxopt.simulate import simulate
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -37,6 +37,8 @@ def record_one(path: Path, formulation: str) -> dict:
     except SolverError as e:
         tr = e.partial
         status = "failed"
+    except InputError as e:     # e.g. printed velocities on the compiled engine: recorded as such
+        return {"status": f"input error: {e}", "events": [], "peaks": {}}
     events = [[e["kind"], e.get("phase"), float(e["t"])] for e in (tr.events if tr is not None else [])]
     peaks = {k: [v["value"], v["t"]] for k, v in tr.peaks().items()} if tr is not None and len(tr) else {}
     return {"status": status, "events": events, "peaks": peaks}
