@@ -1,13 +1,14 @@
 """bxopt: dynamics and design optimization of live-broiler shackling and inversion.
 
 Walk the package from parameters to model to simulation to results:
-``params`` / ``presets`` / ``laws`` -> ``kinematics`` -> ``dynamics`` -> ``simulate``
--> ``results`` -> ``plotting``; ``config`` and ``cli`` are the edges.
+``params`` / ``presets`` -> ``model/`` (kinematics, laws, the Lagrange DAE of the side and
+plan views, contact, the joint-angle ODEs) -> ``hybrid/`` (phase kinds, the p declaration,
+the hybrid rules, the transition maps, phase starts, the machine cycle) -> ``backends/``
+(IDAS, the compiled engine) -> ``simulate`` -> ``results`` -> ``design`` / ``gradients`` /
+``optimize`` / ``sweep`` / ``sensitivity`` -> ``plotting``; ``config`` and ``cli`` are the
+edges.
 """
 
-__version__ = "0.1.0"
-
-from . import transitions  # noqa: E402
 from .config import load_scenario, scenario_from_dict  # noqa: E402
 from .design import (  # noqa: E402
     DesignUse,
@@ -20,12 +21,14 @@ from .design import (  # noqa: E402
     phase_setup,
     phase_setups,
 )
-from .dynamics import ModelSpec, build_model  # noqa: E402
 from .errors import InputError, SolverError  # noqa: E402
+from .hybrid import transitions  # noqa: E402
+from .model.side import ModelSpec, build_model  # noqa: E402
 from .params import Bird, Finger, Initial, Joints, Phase, Scenario, Shackle, Solver  # noqa: E402
 from .presets import PRESETS, preset  # noqa: E402
 from .results import Trajectory  # noqa: E402
 from .simulate import PhaseStart, simulate  # noqa: E402
+from .version import VERSION as __version__  # noqa: E402
 
 __all__ = [
     "Bird", "Finger", "Initial", "InputError", "Joints", "ModelSpec", "PRESETS", "Phase",

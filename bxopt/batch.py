@@ -80,7 +80,8 @@ SIMULATE_LOCK = threading.Lock()
 def run_one(job: tuple[int, Scenario], reduce: Callable = summarize) -> dict:
     """Simulate one scenario; never raises: any exception becomes the record's status and
     message. SUNDIALS's own lines are kept off stderr."""
-    from .simulate import quiet_stderr, simulate
+    from .backends.idas import quiet_stderr
+    from .simulate import simulate
 
     i, sc = job
     t0 = time.perf_counter()

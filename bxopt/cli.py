@@ -120,7 +120,7 @@ def _solver_output() -> Iterator[tuple[object, list[str]]]:
 
 def _sigterm(signum, frame) -> None:
     """SIGTERM: the run stops at its next check with its partial trajectory (as Ctrl-C)."""
-    from .simulate import request_stop
+    from .backends.base import request_stop
 
     request_stop("terminated (SIGTERM)")
 
@@ -129,7 +129,7 @@ def _sigint(signum, frame) -> None:
     """Ctrl-C: the run stops at its next check (between phases, chunks and channel blocks)
     with its partial trajectory; a KeyboardInterrupt raised in the middle of a CasADi call
     could be swallowed there. A second Ctrl-C interrupts at once."""
-    from .simulate import STOP_REQUESTS, request_stop
+    from .backends.base import STOP_REQUESTS, request_stop
 
     if any(r.startswith("interrupted") for r in STOP_REQUESTS):
         raise KeyboardInterrupt

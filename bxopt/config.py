@@ -13,6 +13,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from .checks import check_vec, short_repr
 from .errors import InputError
 from .params import (
     Bird,
@@ -27,8 +28,6 @@ from .params import (
     Scenario,
     Shackle,
     Solver,
-    check_vec,
-    short_repr,
 )
 from .presets import preset
 
@@ -394,7 +393,7 @@ def _scenario_from_dict(d: dict) -> Scenario:
         _check_keys(ln, _LINE_KEYS, "line")
         kw["line"] = Line(**{k: _num(v, f"line.{k}") for k, v in ln.items()})
     if "head" in d:
-        from .head import Neck
+        from .model.head import Neck
 
         h = _table(d["head"], "head")
         _check_keys(h, _HEAD_KEYS, "head")

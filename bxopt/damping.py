@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import check_series
 from .errors import InputError
-from .params import check_series
 
 #: Appendix A's data (A-1): first and third peak of Fig. A-2 (sensor units) and n.
 THESIS_X1 = 800.0

@@ -18,7 +18,7 @@ Design variables (/work/coord/NAMES.md): the scenario file's keys as paths, e.g.
 ``joints.rest_deg[0]``. ``apply_design(raw, values)`` sets them in a copy of the dict form
 and re-validates (``scenario_from_dict``); ``design_table(raw)`` maps each name to the p
 entries of every phase and mode that use it with d p / d value, generated from the p
-declaration (``bxopt.param_vector.PARAMS``: the value functions that pack p): each name is
+declaration (``bxopt.hybrid.param_vector.PARAMS``: the value functions that pack p): each name is
 perturbed in the dict form, the scenario rebuilt and p re-packed, with the start values
 of phases k > 0 held (they come from the previous phase's end: their dependence on a
 design runs through the simulation, ``DesignUse`` says so with ``carried``). Central
@@ -38,12 +38,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import scenario_from_dict
-from .dynamics import build_model
 from .errors import InputError
-from .lagrange import Model
-from .param_vector import declared
+from .hybrid.param_vector import declared
+from .hybrid.phases import model_spec, output_grid, pack_params, phase_duration, phase_modes
+from .model.lagrange import Model
+from .model.side import build_model
 from .params import Phase, Scenario
-from .simulate import PhaseStart, model_spec, output_grid, pack_params, phase_duration, phase_modes, simulate
+from .simulate import PhaseStart, simulate
 
 __all__ = ["PhaseSetup", "ParamInfo", "DesignUse", "phase_setup", "phase_setups", "design_names", "design_value",
            "apply_design", "design_table"]
@@ -125,7 +126,7 @@ class PhaseSetup:
         for n, v in zip(m.names, self.p(mode)):
             e = decl.get(n)
             out.append(ParamInfo(n, e.unit, e.source, float(v), e.doc) if e is not None else
-                       ParamInfo(n, "", "undeclared", float(v), "not declared in bxopt.param_vector.PARAMS"))
+                       ParamInfo(n, "", "undeclared", float(v), "not declared in bxopt.hybrid.param_vector.PARAMS"))
         return out
 
     def _mode(self, mode: str | None) -> str:

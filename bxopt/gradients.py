@@ -13,7 +13,7 @@ or the dwell's end), imp: the average toe forces of the touch-downs' impacts, N.
 Each mode segment is one call of the mode's IDAS integrator (the cached one of
 ``Model.integrator``: calc_ic, suppress_algebraic, ad_weight 0, so its derivatives are
 forward sensitivities) on MX symbols, from the segment's start to its event; the
-transition between segments is ``bxopt.transitions``' touch-down map (the flattening
+transition between segments is ``bxopt.hybrid.transitions``' touch-down map (the flattening
 projection, a Newton rootfinder on the nearest-point KKT system, then the plastic
 impact) or its release (the identity). A touch-down whose contact pulls at once (release
 dwell 0: simulate releases it at the same instant, a zero-length contact segment) is one
@@ -39,12 +39,13 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import transitions
 from .config import read_toml, scenario_from_dict
 from .design import apply_design, design_value, name_path
-from .dynamics import build_model
 from .errors import InputError
-from .simulate import model_spec, pack_params, phase_modes, simulate
+from .hybrid import transitions
+from .hybrid.phases import model_spec, pack_params, phase_modes
+from .model.side import build_model
+from .simulate import simulate
 
 __all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set_value", "DEFAULT_CHANNELS"]
 
@@ -116,7 +117,7 @@ class DifferentiableRun:
     """The sampled outputs of a run as CasADi Functions of design values (module doc).
 
     base: the scenario's dict form (``load_raw``) or a file path; names: design
-    variables; channels: the channels to sample (``bxopt.dynamics.CHANNELS``, those of
+    variables; channels: the channels to sample (``bxopt.model.side.CHANNELS``, those of
     the work integrals excluded); values: the design to build at (default: the base's).
 
     Attributes: ``names``, ``channels``, ``d0`` (design), ``tau0`` (event times at d0,
@@ -381,7 +382,7 @@ class DifferentiableRun:
         self._fwd = self.graph.forward(nd + ne)
 
     def _start(self, k: int, model, p, mode: str, prev, x_side, omg, yaw):
-        """A phase's start state, as ``simulate``'s start maps (``bxopt.transitions``): its
+        """A phase's start state, as ``simulate``'s start maps (``bxopt.hybrid.transitions``): its
         ``initial`` state; or the previous phase's end (XY -> XY: the change of the pallet's
         rate superposed as a rigid rotation; XY -> SF-2a: the chain projected on the
         horizontal; SF-2a -> XY: the last side-plane configuration at rest, carried by the
@@ -436,7 +437,7 @@ class DifferentiableRun:
 
     @staticmethod
     def _touchdown(new, x_ev, pn):
-        """The touch-down map onto ``new``'s constraints (``bxopt.transitions.touchdown``:
+        """The touch-down map onto ``new``'s constraints (``bxopt.hybrid.transitions.touchdown``:
         flattening by Newton on the nearest-point KKT system, then the plastic impact), at
         normalized time 0 of ``pn``: (state after, impulses)."""
         _, xp, lam, _ = transitions.touchdown(new)(x_ev, pn, 0.0)

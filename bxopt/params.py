@@ -12,85 +12,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
+from .checks import check_int, check_range, check_vec
 from .errors import InputError
 from .readings import BIRD_REST, rest_angles
 
 if TYPE_CHECKING:
-    from .head import Neck
+    from .model.head import Neck
 
 #: Standard gravity, m/s^2 (the thesis uses g without printing its value).
 G_STANDARD = 9.81
-
-
-def _finite(name: str, x: float) -> float:
-    try:
-        x = float(x)
-    except (TypeError, ValueError, OverflowError):
-        raise InputError(name, f"must be a number, got {short_repr(x)}") from None
-    if not math.isfinite(x):
-        raise InputError(name, f"must be finite, got {x!r}")
-    return x
-
-
-def short_repr(x, n: int = 60) -> str:
-    """repr(x) cut to n characters (an error message stays one short line)."""
-    r = repr(x)
-    return r if len(r) <= n else r[:n - 3] + "..."
-
-
-def check_range(name: str, x: float, lo: float | None = None, hi: float | None = None,
-                lo_open: bool = False, hi_open: bool = False) -> float:
-    """Return ``float(x)`` or raise InputError naming ``name`` and the allowed range."""
-    x = _finite(name, x)
-    bad = (lo is not None and (x <= lo if lo_open else x < lo)) or (
-        hi is not None and (x >= hi if hi_open else x > hi))
-    if bad:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        err = InputError(name, f"must be in {left}{lo_s}, {hi_s}{right}, got {x:g}")
-        err.bounds = (x, lo, hi, lo_open, hi_open)
-        raise err
-    return x
-
-
-def check_int(name: str, x: float, lo: int, hi: int) -> int:
-    """Return ``x`` as an int in [lo, hi], or raise InputError (a fraction is refused, not cut)."""
-    v = check_range(name, x, lo, hi)
-    if v != int(v):
-        raise InputError(name, f"must be a whole number in [{lo}, {hi}], got {v:g}")
-    return int(v)
-
-
-def check_vec(name: str, xs: Sequence[float], n: int, lo: float | None = None,
-              hi: float | None = None, lo_open: bool = False) -> tuple[float, ...]:
-    """Validate a length-``n`` vector elementwise."""
-    if isinstance(xs, (str, bytes, dict, set)) or not hasattr(xs, "__len__"):
-        raise InputError(name, f"must be a list of {n} numbers, got {short_repr(xs)}")
-    if len(xs) != n:
-        raise InputError(name, f"must have {n} entries, got {len(xs)}")
-    return tuple(check_range(f"{name}[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
-
-
-def check_series(t, y, y_name: str, min_n: int = 2):
-    """Validate a sampled signal: t 1-D, finite, strictly increasing, >= min_n samples;
-    y finite with t's shape. Returns both as float arrays."""
-    import numpy as np
-
-    tt = np.asarray(t, dtype=float)
-    yy = np.asarray(y, dtype=float)
-    if tt.ndim != 1 or tt.size < min_n:
-        raise InputError("t", f"must be a 1-D array of >= {min_n} sample times, got shape {tt.shape}")
-    if yy.shape != tt.shape:
-        raise InputError(y_name, f"must have the shape of t {tt.shape}, got {yy.shape}")
-    if not np.all(np.isfinite(tt)):
-        raise InputError("t", "must be finite")
-    if not np.all(np.isfinite(yy)):
-        raise InputError(y_name, "must be finite")
-    if not np.all(np.diff(tt) > 0):
-        raise InputError("t", "must be strictly increasing")
-    return tt, yy
 
 
 @dataclass(frozen=True)
@@ -153,7 +83,7 @@ DEFAULT_REST = BIRD_REST
 class Joints:
     """Joint springs and dampers at toe (1), hock (2), knee (3), hip (4).
 
-    law: a name in ``bxopt.laws.JOINT_LAWS`` ("linear", "thesis", "thesis-stiffness").
+    law: a name in ``bxopt.model.laws.JOINT_LAWS`` ("linear", "thesis", "thesis-stiffness").
     k: linear stiffness, N m/rad (the "thesis" laws use only k1 and k4).
     damping: viscous damping, N m s/rad (the thesis prints N-s/m, an erratum).
     rest: rest angles phi_i0, rad: the bird's (not the first phase's start); None means the
@@ -171,7 +101,7 @@ class Joints:
     rest_reading: str = "thesis-equilibria"
 
     def __post_init__(self) -> None:
-        from .laws import JOINT_LAWS
+        from .model.laws import JOINT_LAWS
 
         if self.law not in JOINT_LAWS:
             raise InputError("joints.law", f"must be one of {sorted(JOINT_LAWS)}, got {self.law!r}")
@@ -205,7 +135,7 @@ class Shackle:
 class Finger:
     """Finger load on the body centre (eq 4-1): |F|(t) along direction, moment from levers.
 
-    profile: a name in ``bxopt.laws.FINGER_PROFILES`` ("none", "half-sine", "raised-cosine",
+    profile: a name in ``bxopt.model.laws.FINGER_PROFILES`` ("none", "half-sine", "raised-cosine",
         "table"); the raised cosine (sin^2) is smooth at its edges, the half-sine is the
         thesis's reading.
     peak, start, duration: the pulse, N, s, s (start relative to the phase start).
@@ -226,7 +156,7 @@ class Finger:
     lever: tuple[float, float] = (0.011, 0.03)
 
     def __post_init__(self) -> None:
-        from .laws import FINGER_PROFILES
+        from .model.laws import FINGER_PROFILES
 
         if self.profile not in FINGER_PROFILES:
             raise InputError("finger.profile", f"must be one of {sorted(FINGER_PROFILES)}, got {self.profile!r}")
@@ -321,7 +251,7 @@ class Contact:
     max_contacts: int = 20
 
     def __post_init__(self) -> None:
-        from .contact import CONTACT_MODELS
+        from .model.contact import CONTACT_MODELS
 
         if self.model not in CONTACT_MODELS:
             raise InputError("phase.contact", f"must be one of {list(CONTACT_MODELS)}, got {self.model!r}")
@@ -345,7 +275,7 @@ class Contact:
 
 @dataclass(frozen=True)
 class Pallet:
-    """SF-2a settings of the pallet (plan view, ``bxopt.plan``).
+    """SF-2a settings of the pallet (plan view, ``bxopt.model.plan_view``).
 
     gravity: include m g sin(theta_p) along the incline towards the pivot (the thesis's
         Chapter 4 runs neglect it; §4.6.2 includes it).
@@ -378,7 +308,7 @@ class Pallet:
 @dataclass(frozen=True)
 class Motion:
     """The pallet's motion law of a turning phase (SF2a: the swing about the vertical
-    axis; SF2b: the tip towards vertical), ``bxopt.laws.MOTION_LAWS``.
+    axis; SF2b: the tip towards vertical), ``bxopt.model.laws.MOTION_LAWS``.
 
     law: "constant-rate" (a velocity step at each end), "cycloidal", "modified-trapezoid",
         "modified-sine", "3-4-5" or "servo".
@@ -396,7 +326,7 @@ class Motion:
     stage: str = "motion"
 
     def __post_init__(self) -> None:
-        from .laws import MOTION_LAWS
+        from .model.laws import MOTION_LAWS
 
         if self.law not in MOTION_LAWS:
             raise InputError("phase.motion.law", f"must be one of {list(MOTION_LAWS)}, got {self.law!r}")
@@ -433,11 +363,8 @@ class Line:
 
 #: Shortest plan-view leg |L_t| of SF-2a, m (L_t = 0 makes the plan model singular).
 MIN_PLAN_LEG = 1e-6
-PHASE_KINDS = ("F1", "SF2a", "SF2b")
 #: Shortest phase, s (a shorter one has no output interval to integrate over).
 MIN_DURATION = 1e-6
-#: Solver formulations (``Solver.formulation``).
-FORMULATIONS = ("dae", "joint-ode", "compiled")
 
 
 @dataclass(frozen=True)
@@ -450,7 +377,7 @@ class Phase:
     duration: s; an SF2b phase ends at vertical or after ``duration``, whichever first.
     omega: shackle rate for SF2b, rad/s (> 0).
     initial: the phase's initial joint state; None continues from the previous phase;
-        "rest" is the bird's resting posture on the pallet at the start (``bxopt.posture``).
+        "rest" is the bird's resting posture on the pallet at the start (``bxopt.hybrid.posture``).
     finger: the finger load (F1 only; SF2b has none, as in the thesis).
     contact: the body-shackle contact model and its parameters.
     motion: the pallet's motion law (SF2a, SF2b; ``Motion``); None: the constant rate
@@ -458,7 +385,7 @@ class Phase:
         motion the pallet starts at rest, runs the law, stops and holds for ``dwell`` s;
         duration is then motion.time + dwell (the scenario resolves it).
     dwell: the hold after the motion's stop, s (with ``motion`` only); None: the default
-        ``bxopt.cycle.DEFAULT_DWELL`` with a motion, 0 without.
+        ``bxopt.hybrid.cycle.DEFAULT_DWELL`` with a motion, 0 without.
     """
 
     kind: str
@@ -487,6 +414,8 @@ class Phase:
             raise InputError("phase.omega", "give motion.time or omega (time = travel / omega), not both")
         if self.motion is not None and self.kind == "SF2a" and self.motion.travel is None:
             raise InputError("phase.motion.travel_deg", "an SF2a motion needs its swing angle (> 0 deg)")
+        from .hybrid.phases import PHASE_KINDS  # the registry (phase kinds are entries there)
+
         if self.kind not in PHASE_KINDS:
             raise InputError("phase.kind", f"must be one of {list(PHASE_KINDS)}, got {self.kind!r}")
         object.__setattr__(self, "duration", check_range("phase.duration", self.duration, MIN_DURATION, 100.0))
@@ -522,10 +451,10 @@ class Solver:
     max_steps: IDAS step limit per output interval.
     jit: compile the main integrators with the C compiler (~1.3 s each, ~4x faster runs).
     formulation: "dae" (the constrained Lagrange DAE, IDAS; every phase) or "joint-ode"
-        (``bxopt.fast``: the free chain as an ODE in the four joint angles, CVODES; used
+        (``bxopt.model.joint_ode``: the free chain as an ODE in the four joint angles, CVODES; used
         for F1/SF2b phases with contact "none", every other phase keeps the DAE) or
-        "compiled" (``bxopt.engine``: every rigid-contact mode as an ODE in the joint angles,
-        ``bxopt.reduced``, integrated by our compiled Dormand-Prince 5(4) with error control
+        "compiled" (``bxopt.backends.compiled``: every rigid-contact mode as an ODE in the joint angles,
+        ``bxopt.model.joint_ode``, integrated by our compiled Dormand-Prince 5(4) with error control
         and event location; the compliant contact keeps the DAE; needs a C compiler).
         With "compiled", max_steps limits the steps of each segment between events.
     max_samples: most output samples of a run (checked up front; memory grows ~1 kB each).
@@ -547,8 +476,10 @@ class Solver:
     max_wall_s: float = 1800.0
 
     def __post_init__(self) -> None:
-        if self.formulation not in FORMULATIONS:
-            raise InputError("solver.formulation", f"must be one of {list(FORMULATIONS)}, got {self.formulation!r}")
+        from .backends import BACKENDS  # the registry (formulations are its entries)
+
+        if self.formulation not in BACKENDS:
+            raise InputError("solver.formulation", f"must be one of {list(BACKENDS)}, got {self.formulation!r}")
         if not isinstance(self.jit, bool):
             raise InputError("solver.jit", f"must be true or false, got {self.jit!r}")
         object.__setattr__(self, "reltol", check_range("solver.reltol", self.reltol, 1e-14, 1e-2))
@@ -565,7 +496,7 @@ class Solver:
 @dataclass(frozen=True)
 class Scenario:
     """A whole run: bird, joints, shackle, phases in order, solver, gravity (m/s^2), and
-    the neck of the head-swing model (``bxopt.head.Neck``; default: Table A-1's rubber
+    the neck of the head-swing model (``bxopt.model.head.Neck``; default: Table A-1's rubber
     finger as a 3-inch neck with an assumed 0.05 kg head)."""
 
     bird: Bird
@@ -580,7 +511,7 @@ class Scenario:
 
     def __post_init__(self) -> None:
         if self.head is None:
-            from .head import Neck
+            from .model.head import Neck
 
             object.__setattr__(self, "head", Neck())
         if not self.phases:
@@ -594,6 +525,6 @@ class Scenario:
             start = ini.phi if ini is not None and ini != "rest" else None
             rest = rest_angles(self.joints.rest_reading, start, DEFAULT_REST)
             object.__setattr__(self, "joints", replace(self.joints, rest=rest))
-        from .cycle import resolve_motions
+        from .hybrid.cycle import resolve_motions
 
         object.__setattr__(self, "phases", resolve_motions(self.phases, self.shackle.theta))

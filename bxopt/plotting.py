@@ -14,7 +14,7 @@ pallet turning about the vertical axis at X = -R, Z = 0). 2D plots draw one plan
 axes; the 3D plots (:func:`plot_3d`, :func:`animate`) use the global channels, with
 matplotlib's vertical axis carrying the global Y and the plot's Z axis reversed so that
 the drawn X, Y, Z frame is right-handed. Plan views (X to the right, Z up) follow the
-diagram in :mod:`bxopt.plan`.
+diagram in :mod:`bxopt.model.plan_view`.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Each reading is an entry of a registry with the sentence of the thesis it rests 
 default of each is the one the thesis's own quoted numbers support (the evidence is in
 ``docs/model.md``, "Readings", and ``studies/calibration.py``). Scenario files select
 them by name: ``[phase.finger] direction = "as-printed"``, ``[joints] rest = "initial"``;
-the (3-22) stiffness readings are joint laws (``bxopt.laws.JOINT_LAWS``).
+the (3-22) stiffness readings are joint laws (``bxopt.model.laws.JOINT_LAWS``).
 """
 
 from __future__ import annotations

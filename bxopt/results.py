@@ -190,8 +190,8 @@ class Trajectory:
         """Peaks, residuals, per-phase solver statistics, versions and the scenario."""
         import casadi
 
-        from . import __version__
-        from .cycle import cycle_summary
+        from .hybrid.cycle import cycle_summary
+        from .version import VERSION
 
         return {
             "status": self.status,
@@ -207,7 +207,7 @@ class Trajectory:
                        for p in self.phases],
             "cycle": cycle_summary(self) if len(self) else {},
             "events": self.events,
-            "versions": {"bxopt": __version__, "casadi": casadi.__version__,
+            "versions": {"bxopt": VERSION, "casadi": casadi.__version__,
                          "numpy": np.__version__, "python": platform.python_version()},
             "scenario": self.scenario,
         }

@@ -160,7 +160,8 @@ def param_jacobian(d: dict, base, names: list[str], v0, h: float = 1e-4):
     design values) for a run of one phase; central differences of the algebraic map
     (forward where the backward point is refused, e.g. finger.start = 0)."""
     from .config import scenario_from_dict
-    from .simulate import build_model, model_spec, pack_params, phase_duration
+    from .hybrid.phases import model_spec, pack_params, phase_duration
+    from .model.side import build_model
 
     def vec(vals):
         sc = scenario_from_dict(_apply(d, base, names, vals))
@@ -211,7 +212,7 @@ def exact_jacobian(d: dict, base, names: list[str], outputs=LOCAL_OUTPUTS, h: fl
     formulation; ``bxopt.simulate.integrate``'s integrator on MX symbols)."""
     import casadi as ca
 
-    from .simulate import output_grid
+    from .hybrid.phases import output_grid
 
     if len(base.phases) != 1 or base.phases[0].contact.model != "none" or base.phases[0].kind == "SF2a":
         raise InputError("sensitivity.method", "exact local sensitivities cover runs of one F1 or SF2b phase "
@@ -339,8 +340,8 @@ def gradient_jacobian(d: dict, names: list[str], outputs=LOCAL_OUTPUTS):
         ch = o.partition(".")[2]
         chans += ["F_toe_x", "F_toe_y"] if ch == "F_toe" else [ch]
     chans = tuple(dict.fromkeys(chans))
+    from .backends.idas import quiet_stderr
     from .config import scenario_from_dict
-    from .simulate import quiet_stderr
     from .sweep import set_value
 
     base = scenario_from_dict(d)
@@ -459,7 +460,7 @@ def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_O
         return LocalResult(names, v0, outputs, val, J, "gradients" if not rest else "gradients+fd", note,
                            {"per_name": dict(zip(names, how)), "refused": refused})
     if method == "idas":
-        from .simulate import quiet_stderr
+        from .backends.idas import quiet_stderr
 
         with quiet_stderr():
             val, J, idx, v0, t = exact_jacobian(d, base, names, outputs, h)

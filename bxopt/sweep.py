@@ -20,7 +20,7 @@ A sweep file (TOML)::
 
     [population]                             # method = "population": birds between Table 4-1's small and large
     size = { dist = "uniform", low = 0.0, high = 1.0 }   # or { dist = "normal", mean = 0.5, sd = 0.15 }
-    posture = "rest"                         # each bird starts at rest on the pallet (bxopt.posture),
+    posture = "rest"                         # each bird starts at rest on the pallet (bxopt.hybrid.posture),
     posture_phase = 0                        #   in this phase; or posture = "explicit" with
     # phi_deg_small = [...]                  # start angles of the small (s = 0) and large (s = 1)
     # phi_deg_large = [...]                  # birds, interpolated in s (see BIRD_SIZE)
@@ -503,7 +503,7 @@ def case_dict(spec: SweepSpec, values: tuple[float, ...], base_d: dict | None = 
 
 def _population_bird(pop: Population, d: dict, s: float, base) -> dict:
     """The settings that follow a population's bird: its start posture (at rest by
-    ``bxopt.posture``, or explicit angles) and SF-2a's given plan lengths L_t, L_b scaled
+    ``bxopt.hybrid.posture``, or explicit angles) and SF-2a's given plan lengths L_t, L_b scaled
     by the bird's (L1 + L2 + L3) and L4 against the base bird's."""
     k = pop.posture_phase
     if pop.posture == "rest":
@@ -618,9 +618,10 @@ def _context(ctx: dict) -> tuple:
 
 def evaluate(ctx: dict, task: tuple[int, tuple[float, ...]]) -> dict:
     """One case -> its row; never raises (any exception becomes the status and error)."""
+    from .backends.idas import quiet_stderr
     from .batch import SIMULATE_LOCK, error_record
     from .config import scenario_from_dict
-    from .simulate import quiet_stderr, simulate
+    from .simulate import simulate
 
     i, values = task
     row: dict[str, Any] = {"case": i}
@@ -843,8 +844,9 @@ def _warm_up(ctx: dict, todo: list) -> None:
     if not todo:
         return
     spec, d, base = _context(ctx)
+    from .backends.idas import quiet_stderr
     from .config import scenario_from_dict
-    from .simulate import quiet_stderr, simulate
+    from .simulate import simulate
 
     try:
         sc = scenario_from_dict(case_dict(spec, todo[0][1], d, base))

@@ -113,7 +113,7 @@ def main(out: str | Path = "results/appendix_a", quick: bool = False) -> Path:
             f"delta = {fmt(delta_17)} (x3 = {fmt(chk['x3_for_thesis_zeta'])} instead of 154). Other readings of "
             f"(A-1) give {', '.join(fmt(r['zeta']) for r in rd[1:])}; the nearest, '{nearest['reading']}', "
             f"gives {fmt(nearest['zeta'])}: none gives 0.17, so the printed value is unexplained (perhaps read "
-            "from other peaks of the lost Fig A-2). bxopt uses 0.130 (bxopt.head).", "App. A, (A-1)"),
+            "from other peaks of the lost Fig A-2). bxopt uses 0.130 (bxopt.model.head).", "App. A, (A-1)"),
         row("app_a_fit", "check: bxopt.damping.from_signal on the decay zeta = 0.130, T = 0.06 s", None,
             chk["fit_zeta"], "-", f"Recovers the damping ratio of the synthetic record (period "
             f"{fmt(chk['fit_period'])} s).", "bxopt.damping"),

@@ -11,7 +11,7 @@ and large (s = 1) birds, every mass, length and semi-axis interpolated piecewise
 through the three Table 4-1 birds (``bxopt.sweep.BIRD_SIZE``); s ~ normal(0.5, 0.18)
 truncated to [0, 1] (a stated assumption: the thesis gives no size distribution). Start
 posture: each bird at rest on the pallet at F-1's start (``initial = "rest"``,
-``bxopt.posture``: static equilibrium under its joint springs, gravity, the pinned toe and
+``bxopt.hybrid.posture``: static equilibrium under its joint springs, gravity, the pinned toe and
 the surface), the joints' rest angles those of the file (Table 4-2's F-1 angles). SF-2a's
 plan-view lengths (Table 4-2's L_t, L_b for the medium bird) are scaled with each bird's
 legs ((L1 + L2 + L3) and L4 against the medium bird's); without that the SF-2a peak would

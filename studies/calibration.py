@@ -9,7 +9,7 @@ Quoted numbers and the runs that answer them (each residual relative to the quot
 
 * F-1 (``f1_contact_table4-2.toml``, compiled engine): the body centre at touch-down
   Xc = 0.0478 m, its velocity after the impact (-0.17, -0.2) m/s, and the 50 N read like with
-  like as the body's friction mu N at the impact (impulse / 6.8 ms x mu; ``bxopt.forces``).
+  like as the body's friction mu N at the impact (impulse / 6.8 ms x mu; ``bxopt.model.forces``).
 * SF-2a with sidewalls (``sf2a_walls_table4-2.toml``): the first wall contact at 0.024 s and
   its force 30.1 N (impulse / 6.8 ms).
 * SF-2b, Table 3-5 (``sf2b_contact_table3-5_printed.toml``, the printed start): touch-down at

@@ -119,8 +119,8 @@ def rest_start_rates(s: Scenario) -> tuple[float, float, float, float]:
     """Joint rates (rad/s) that put the body at rest at t = 0 (V5 = 0, phi_e' = 0, as Table 3-5
     prints) while the toe moves with the pallet: the minimum-norm solution of the three
     conditions, linear in the four rates (from bxopt's own initial-state map)."""
-    from bxopt.dynamics import build_model
-    from bxopt.simulate import model_spec, pack_params
+    from bxopt.hybrid.phases import model_spec, pack_params
+    from bxopt.model.side import build_model
 
     ph = s.phases[0]
     m = build_model(model_spec(s, ph, "free"))
@@ -304,8 +304,8 @@ def impact_energy_split(r: Run, td: dict | None) -> dict | None:
     if td is None or td["event"] is None:
         return None
     try:
-        from bxopt.dynamics import build_model
-        from bxopt.simulate import model_spec, pack_params
+        from bxopt.hybrid.phases import model_spec, pack_params
+        from bxopt.model.side import build_model
 
         s, tr, ev = r.scenario, r.traj, td["event"]
         ph = s.phases[0]

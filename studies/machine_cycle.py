@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bxopt import Scenario, engine, load_scenario, simulate
+from bxopt import Scenario, load_scenario, simulate
+from bxopt.backends import compiled as engine
 
 HERE = Path(__file__).resolve().parent
 BIRDS = ("small", "medium", "large")

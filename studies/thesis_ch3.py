@@ -39,9 +39,9 @@ from pathlib import Path
 import numpy as np
 
 from bxopt import Scenario, load_scenario
+from bxopt.backends.idas import integrate
 from bxopt.plotting import plot_centre, plot_snapshots, write_figures
 from bxopt.readings import old_readings
-from bxopt.simulate import integrate
 from studies.bench.peers.reference import rk5_thesis
 
 from .thesis_common import (
@@ -74,7 +74,7 @@ REF_TOL = 1e-13
 REF_TOL_QUICK = 1e-11
 #: The thesis's threshold and step (§3.5): "< 1e-4 when h < 1 ms"; h = 0.4 ms chosen.
 THESIS_BOUND, THESIS_H_MAX_MS, THESIS_H_MS = 1e-4, 1.0, 0.4
-#: Index of beta_e in the plan model's q (bxopt.plan: [J1x, J1z, J5x, J5z, beta1, beta_e, beta4]).
+#: Index of beta_e in the plan model's q (bxopt.model.plan_view: [J1x, J1z, J5x, J5z, beta1, beta_e, beta4]).
 IDX_BE = 5
 #: Times at which §3.5 quotes the SF-2a body centre's Z (for its FEA error maxima), s; the values.
 ZC_TIMES = ((0.03, 0.004), (0.11, 0.063))

@@ -39,7 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bxopt import Scenario, forces, load_scenario, preset
+from bxopt import Scenario, load_scenario, preset
+from bxopt.model import forces
 from bxopt.plotting import write_figures
 from bxopt.readings import old_readings
 
@@ -306,7 +307,7 @@ def measures(tr) -> dict:
             out[f"{ph}_td_v_after"] = list(td["centre_velocity_after_m_per_s"])
             out[f"{ph}_td_ft_avg"], out[f"{ph}_td_fn_avg"] = impact_toe_force(tr, td)
             out[f"{ph}_td_body_n_avg"] = float(td["avg_force_normal_N"])
-    # the three readings of "shackle force" (bxopt.forces): F-1 whole phase, SF-2b in the
+    # the three readings of "shackle force" (bxopt.model.forces): F-1 whole phase, SF-2b in the
     # thesis's 0.08-0.12 s window
     for ph, win, tag in (("F1", None, "F1"), ("SF2b", SF2B_WINDOW, "SF2b_win")):
         if not len(tr.select(ph)):

@@ -135,7 +135,8 @@ def run_cases(scen: dict[str, Scenario], out: Path, subdir=None) -> tuple[dict, 
 def model_and_params(s: Scenario, phase_index: int = 0, mode: str = "free"):
     """(model, p) of a first-phase-like start of ``s.phases[phase_index]`` (its own initial
     state, the shackle at its initial slope, no pallet yaw), via bxopt's own builders."""
-    from bxopt.simulate import build_model, model_spec, pack_params
+    from bxopt.hybrid.phases import model_spec, pack_params
+    from bxopt.model.side import build_model
 
     ph = s.phases[phase_index]
     m = build_model(model_spec(s, ph, mode))

@@ -3,7 +3,7 @@ sidewalls with gravity in SF-2a (§4.6.2, Figs 4-25 to 4-27).
 
 Head swing: the head_* channels of the Table 4-2 three-function run
 (``three_functions_table4-2.toml``), i.e. (4-2) driven by the body's plan orientation, with
-bxopt's default neck (``bxopt.head.Neck``: Table A-1's rubber finger as a 3-inch beam,
+bxopt's default neck (``bxopt.model.head.Neck``: Table A-1's rubber finger as a 3-inch beam,
 k = E I / l, Appendix A's damping ratio 0.130, an assumed 0.05 kg head); and the step response
 of (4-3), closed form against the sampled integration.
 
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from bxopt import Scenario, load_scenario
-from bxopt.head import head_response, step_response_closed_form, transfer
+from bxopt.model.head import head_response, step_response_closed_form, transfer
 from bxopt.params import Contact
 from bxopt.plotting import plot_3d, plot_head
 
@@ -398,7 +398,7 @@ def comparison(head: dict, walls: dict) -> list[dict]:
                     "plus the b s zero of (4-3); 2 % settling "
                     f"{fmt(chk['settle_2pc'] * 1e3)} ms.", "§4.6.1, (4-3)"))
     rows.append(row("head_step_check", "head model: max |sampled integration - closed form| of the step response",
-                    None, chk["max_err"], "rad", "A check of bxopt.head: the exact first-order-hold integration "
+                    None, chk["max_err"], "rad", "A check of bxopt.model.head: the exact first-order-hold integration "
                     "against the closed form.", "(4-3)"))
     w, tw = walls["w"], walls["tr"]
     e = next((e for e in tw.events if e.get("kind") == "touchdown"), None)

@@ -9,8 +9,9 @@ from problems import ROOT, f1, f1_rigid, lift_and_land, slide_conservative, with
 
 import bxopt
 from bxopt import InputError
-from bxopt.dynamics import build_model
-from bxopt.simulate import impact, model_spec, pack_params
+from bxopt.hybrid.phases import model_spec, pack_params
+from bxopt.hybrid.transitions import apply_impact as impact
+from bxopt.model.side import build_model
 
 
 @pytest.fixture(scope="module")
@@ -225,7 +226,7 @@ def test_release_waits_for_the_dwell_inside_an_output_interval(formulation):
     """The normal force crosses zero 0.3 ms before the dwell ends, both inside one 1 ms
     output interval: the release is due at the dwell's end (it released at the crossing,
     before the dwell was over, when the DAE path refined the unmasked root)."""
-    from bxopt import engine
+    from bxopt.backends import compiled as engine
 
     if formulation == "compiled" and engine.compiler() is None:
         pytest.skip("no C compiler")

@@ -14,8 +14,8 @@ from problems import PHI_F1, f1
 import bxopt
 from bxopt.config import scenario_from_dict
 from bxopt.errors import InputError
-from bxopt.lagrange import Sym
-from bxopt.laws import MOTION_LAWS, motion_param_names, shackle_angle
+from bxopt.model.lagrange import Sym
+from bxopt.model.laws import MOTION_LAWS, motion_param_names, shackle_angle
 from bxopt.params import Initial, Motion, Phase
 
 TWO_PI = 2 * math.pi
@@ -51,7 +51,7 @@ def _trig_accel(law: str, x: np.ndarray) -> np.ndarray:
 
 def _law_functions(law: str, coeffs=()):
     """theta(t), its rate and acceleration by AD, for theta0 = 0.3 rad, travel 1.1 rad,
-    t_motion 0.12 s: the model's own expression (bxopt.laws.shackle_angle)."""
+    t_motion 0.12 s: the model's own expression (bxopt.model.laws.shackle_angle)."""
     names = ("theta0", "omega", "T") + motion_param_names(law, len(coeffs))
     P = Sym(names)
     t = ca.SX.sym("t")
@@ -148,7 +148,7 @@ def test_motion_resolves_travel_time_and_duration():
     r = replace(s, phases=(ph,)).phases[0]
     assert r.motion.travel == pytest.approx(math.pi / 3)
     assert r.motion.time == pytest.approx(math.pi / 3 / 8.73)
-    assert r.dwell == bxopt.cycle.DEFAULT_DWELL
+    assert r.dwell == bxopt.hybrid.cycle.DEFAULT_DWELL
     assert r.duration == pytest.approx(r.motion.time + r.dwell)
     assert r.omega == 0.0
 
@@ -159,7 +159,7 @@ def test_energy_balance_over_the_cycle_with_the_dwell(law, formulation):
     """E - E0 + W_diss - W_in + W_events = 0 over the motion, the stop and the dwell: the
     pallet's input power integrated as a quadrature; the stop's impact enters W_events
     (by exactly its kinetic energy removed). Tolerance 100 x reltol x the energy scale."""
-    from bxopt import engine
+    from bxopt.backends import compiled as engine
 
     if formulation == "compiled" and engine.compiler() is None:
         pytest.skip("no C compiler")
@@ -254,7 +254,7 @@ def test_a_stop_that_would_pull_the_lying_body_releases_it(formulation):
     constant rate in 50 ms: at the stop the plastic map onto the flattened body's
     constraints would pull it (N impulse < 0), so the map is onto the free chain and the
     body leaves the surface; the energy balance holds across it."""
-    from bxopt import engine
+    from bxopt.backends import compiled as engine
     from bxopt.params import Contact
 
     if formulation == "compiled" and engine.compiler() is None:
@@ -274,8 +274,8 @@ def test_a_stop_that_would_pull_the_lying_body_releases_it(formulation):
 def test_motion_coefficients_are_parameters_with_derivatives():
     """travel, t_motion and the servo's coefficients are entries of the model's p: the
     shackle angle channel's derivative by AD equals central differences (1e-7 relative)."""
-    from bxopt.dynamics import build_model
-    from bxopt.simulate import model_spec, pack_params
+    from bxopt.hybrid.phases import model_spec, pack_params
+    from bxopt.model.side import build_model
 
     s = f1()
     ph = Phase(kind="SF2b", duration=1.0, initial=Initial(phi=PHI_F1),
@@ -309,7 +309,7 @@ def test_energy_balance_over_the_shipped_cycle(law):
     plan view has no hock, knee or gravity): the phase_start records carry that map."""
     from problems import ROOT
 
-    from bxopt import engine
+    from bxopt.backends import compiled as engine
 
     s = bxopt.load_scenario(ROOT / "studies" / "scenarios" / f"cycle_table4-2_medium_{law}.toml")
     form = "compiled" if engine.compiler() is not None else "dae"
@@ -326,9 +326,9 @@ def test_energy_balance_over_the_shipped_cycle(law):
 @pytest.mark.parametrize("plane", ["XY", "XZ"])
 def test_motion_entries_of_p_are_declared(law, n, plane):
     """The motion laws' p entries (travel, t_motion, hold, mc..) are declared with units and
-    sources in bxopt.param_vector, like every other entry."""
-    from bxopt.dynamics import ModelSpec, build_model
-    from bxopt.param_vector import declared
+    sources in bxopt.hybrid.param_vector, like every other entry."""
+    from bxopt.hybrid.param_vector import declared
+    from bxopt.model.side import ModelSpec, build_model
 
     spec = ModelSpec(shackle_law=law, n_motion=n, plane=plane, joint_law="linear")
     m = build_model(spec)

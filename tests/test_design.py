@@ -1,4 +1,4 @@
-"""The p declaration (bxopt.param_vector), the design-variable table and the public phase
+"""The p declaration (bxopt.hybrid.param_vector), the design-variable table and the public phase
 API (bxopt.design)."""
 
 from __future__ import annotations
@@ -12,10 +12,12 @@ import pytest
 from problems import ROOT, chain_mapped, f1_then_sf2b
 
 import bxopt
-from bxopt import design, engine
-from bxopt.dynamics import ModelSpec, build_model
-from bxopt.param_vector import declared
-from bxopt.simulate import channels, integrate, model_spec, pack_params, phase_duration, phase_modes
+from bxopt import design
+from bxopt.backends import compiled as engine
+from bxopt.backends.idas import channels, integrate
+from bxopt.hybrid.param_vector import declared
+from bxopt.hybrid.phases import model_spec, pack_params, phase_duration, phase_modes
+from bxopt.model.side import ModelSpec, build_model
 
 THREE = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
 SPECS = [ModelSpec(), ModelSpec(mode="slide"), ModelSpec(mode="compliant"), ModelSpec(finger="table", n_table=3),
@@ -196,7 +198,7 @@ def test_phase_api_compiled_formulation_gives_the_same_starts():
 def test_register_adds_an_entry_family_once():
     """Another module declares its p entries with register (a toy family here): they are
     declared for their plane, and a second declaration of a name is refused."""
-    from bxopt import param_vector as pv
+    from bxopt.hybrid import param_vector as pv
 
     toy = pv.Entry("toy{n}", "1", "phase", ("XY",), lambda sc, ph, st, n: float(n), "a toy family",
                    count=lambda spec: 2)

@@ -1,6 +1,6 @@
 """The compiled engine (solver.formulation = "compiled"): reduced equations, driver, cache.
 
-The reduced ODE (bxopt.reduced) is the DAE's dynamics projected on its base constraint
+The reduced ODE (bxopt.model.joint_ode) is the DAE's dynamics projected on its base constraint
 manifold, so at any state it must give the DAE's own z = [qdd, lam] (the KKT solution)
 to round-off: checked at random states for every rigid mode of both planes. Along whole
 hybrid runs the two formulations then differ only by integration error (and the event
@@ -23,13 +23,14 @@ import pytest
 from problems import ROOT, f1, f1_rigid, lift_and_land, sf2a
 
 import bxopt
-from bxopt import SolverError, engine
+from bxopt import SolverError
+from bxopt.backends import compiled as engine
 from bxopt.config import load_scenario
-from bxopt.dynamics import ModelSpec
 from bxopt.errors import InputError
+from bxopt.hybrid.phases import model_spec, pack_params
+from bxopt.model.joint_ode import build_reduced
+from bxopt.model.side import ModelSpec
 from bxopt.readings import old_readings
-from bxopt.reduced import build_reduced
-from bxopt.simulate import model_spec, pack_params
 
 pytestmark = pytest.mark.skipif(engine.compiler() is None, reason="no C compiler")
 
@@ -239,7 +240,7 @@ def test_compliant_contact_keeps_the_dae():
 
 
 def test_source_digest_covers_the_driver():
-    assert "csrc/dopri5.c" in engine._SOURCES
+    assert "backends/csrc/dopri5.c" in engine._SOURCES
     assert (Path(engine.__file__).parent / "csrc" / "dopri5.c").exists()
 
 
@@ -251,7 +252,7 @@ def test_shipped_model_runs_where_nothing_is_cached(tmp_path):
     here = cm.run(xr0, p, 0.0, 1.0, grid, off, 1e-8, 1e-10, 10000, 1.0)["x"]
     code = ("import os, pickle, sys\n"
             f"os.environ['BXOPT_CACHE_DIR'] = {str(tmp_path)!r}\n"
-            "from bxopt import engine\n"
+            "from bxopt.backends import compiled as engine\n"
             "def no(*a, **k): raise AssertionError('compiled in the worker')\n"
             "engine._build_all = no\n"
             "cm, xr0, p, grid, off = pickle.loads(sys.stdin.buffer.read())\n"
@@ -317,7 +318,9 @@ def test_compiled_touchdown_map_equals_the_numpy_one():
     """csrc/transition.c (projection + plastic impact) against bxopt.simulate's numpy
     project/impact on the same compiled mech function, at a pre-touch-down state off the
     sliding constraints: equal to round-off (1e-12)."""
-    from bxopt.simulate import PROJECTION_MAXIT, PROJECTION_TOL, impact, project
+    from bxopt.hybrid.rules import PROJECTION_MAXIT, PROJECTION_TOL
+    from bxopt.hybrid.transitions import apply_flatten as project
+    from bxopt.hybrid.transitions import apply_impact as impact
 
     sc = f1_rigid()
     ph = sc.phases[0]

@@ -1,4 +1,4 @@
-"""The joint-angle ODE (bxopt.fast, solver.formulation = "joint-ode") against the DAE.
+"""The joint-angle ODE (bxopt.model.joint_ode, solver.formulation = "joint-ode") against the DAE.
 
 Both formulations integrate the same equations (the ODE is the DAE's dynamics projected
 on its constraint manifold), so along a free-chain trajectory they differ only by their
@@ -17,10 +17,12 @@ import pytest
 from problems import F1_TOML, f1, f1_rigid, f1_then_sf2b, sf2b
 
 import bxopt
-from bxopt import SolverError, fast
-from bxopt import kinematics as kin
+from bxopt import SolverError
 from bxopt.errors import InputError
-from bxopt.simulate import build_model, model_spec, pack_params, phase_duration
+from bxopt.hybrid.phases import model_spec, pack_params, phase_duration
+from bxopt.model import joint_ode as fast
+from bxopt.model import kinematics as kin
+from bxopt.model.side import build_model
 
 RTOL = 1e-10
 AMPLIFICATION = 1e3

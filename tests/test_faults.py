@@ -16,12 +16,13 @@ from pathlib import Path
 import pytest
 from problems import F1_TOML
 
-from bxopt import engine
+from bxopt.backends import compiled as engine
+from bxopt.backends import idas
 from bxopt.cli import EXIT_INTERRUPTED, main
 from bxopt.results import Trajectory
 
-sim = sys.modules["bxopt.simulate"]            # the module (bxopt.simulate is also the function)
 ROOT = Path(__file__).resolve().parents[1]
+sim = sys.modules["bxopt.simulate"]            # the module (bxopt.simulate is also the function)
 THREE = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
 
 
@@ -129,8 +130,8 @@ def _clear_engine_caches():
     engine._loaded.cache_clear()
     engine.util.cache_clear()
     engine._LOADED.clear()
-    sim._PREPARED.clear()
-    sim._phase_setup.cache_clear()
+    engine._PREPARED.clear()
+    engine.phase_setup.cache_clear()
 
 
 @pytest.fixture
@@ -166,7 +167,7 @@ def template(tmp_path_factory):
 
 
 def _spec(mode="free"):
-    from bxopt.dynamics import ModelSpec
+    from bxopt.model.side import ModelSpec
     return ModelSpec(joint_law="linear", mode=mode)
 
 
@@ -270,16 +271,16 @@ def _long_f1(tmp_path: Path, duration: float = 3.0) -> Path:
 
 
 def test_ctrl_c_in_process_writes_partial(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(sim, "CHUNK_SAMPLES", 200)
+    monkeypatch.setattr(idas, "CHUNK_SAMPLES", 200)
     calls = {"n": 0}
-    real = sim.integrate
+    real = idas.integrate
 
     def integrate(*a, **k):
         calls["n"] += 1
         if calls["n"] == 4:                      # in the long phase's third chunk
             raise KeyboardInterrupt
         return real(*a, **k)
-    monkeypatch.setattr(sim, "integrate", integrate)
+    monkeypatch.setattr(idas, "integrate", integrate)
     out = tmp_path / "o"
     assert _cli(_long_f1(tmp_path), "--out", out) == EXIT_INTERRUPTED
     line = _one_error(capsys.readouterr().err)

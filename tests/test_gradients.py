@@ -178,7 +178,7 @@ def test_nonlinear_design_variable_is_refused():
 
 def test_jacobian_through_a_phase_start():
     """F-1 then SF-2b continuing from F-1's end (the pallet's start as a rigid rotation and
-    a plastic impact, bxopt.transitions): every toe-force sample against central
+    a plastic impact, bxopt.hybrid.transitions): every toe-force sample against central
     differences of simulate w.r.t. D, omega_z and the finger's start (shortened phases,
     the pulse's edges between samples; tolerances as above)."""
     raw = _raw("f1_sf2b_table4-2", **TIGHT)

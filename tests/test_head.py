@@ -7,9 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from bxopt import head
 from bxopt.errors import InputError
-from bxopt.head import Neck, head_position, head_response, step_response_closed_form, transfer
+from bxopt.model import head
+from bxopt.model.head import Neck, head_position, head_response, step_response_closed_form, transfer
 
 NECK = Neck()
 
@@ -157,9 +157,9 @@ def test_head_position_geometry():
 
 
 def test_compiled_recurrence_equals_the_python_loop(monkeypatch):
-    """The head recurrence runs compiled when a C compiler is there (bxopt/csrc/util.c) and
+    """The head recurrence runs compiled when a C compiler is there (bxopt/backends/csrc/util.c) and
     as a Python loop otherwise: the same arithmetic, equal to round-off."""
-    from bxopt import engine
+    from bxopt.backends import compiled as engine
 
     if engine.util() is None:
         pytest.skip("no C compiler")

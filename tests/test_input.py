@@ -93,7 +93,7 @@ def test_sf2b_at_vertical_is_refused():
 def test_cli_formulation_override(tmp_path, capsys):
     """--formulation overrides the scenario's solver.formulation; a bad value is one line
     naming the field, exit 2."""
-    from bxopt import engine
+    from bxopt.backends import compiled as engine
     from bxopt.cli import main
 
     if engine.compiler() is not None:

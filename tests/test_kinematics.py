@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from problems import PHI_F1, f1, sf2b
 
-from bxopt import kinematics as kin
 from bxopt import preset
+from bxopt.model import kinematics as kin
 
 
 def test_table_4_2_f1_state_gives_printed_J1_J5():

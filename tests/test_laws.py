@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from bxopt.laws import THESIS_FITS, half_sine, linear_potential, table, thesis_potential
+from bxopt.model.laws import THESIS_FITS, half_sine, linear_potential, table, thesis_potential
 
 x = ca.SX.sym("x")
 

@@ -22,10 +22,13 @@ import math
 import numpy as np
 import pytest
 
-from bxopt import kinematics as kin
 from bxopt.config import load_scenario
+from bxopt.hybrid.phases import model_spec, pack_params
+from bxopt.hybrid.transitions import apply_flatten as project
+from bxopt.hybrid.transitions import apply_impact as impact
+from bxopt.model import kinematics as kin
+from bxopt.model.side import build_model
 from bxopt.readings import old_readings
-from bxopt.simulate import build_model, impact, model_spec, pack_params, project
 from studies.bench.peers.peer_hybrid import (
     HYBRID_TOML,
     RK5_EVENT_XTOL,

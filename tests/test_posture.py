@@ -1,4 +1,4 @@
-"""Resting start postures (initial = "rest", bxopt.posture): static equilibrium on the
+"""Resting start postures (initial = "rest", bxopt.hybrid.posture): static equilibrium on the
 pallet, checked by the DAE's own accelerations, by simulation, and by the toe force of a
 hanging bird."""
 
@@ -12,12 +12,12 @@ import pytest
 from problems import f1
 
 import bxopt
-from bxopt import engine
+from bxopt.backends import compiled as engine
 from bxopt.config import scenario_from_dict
-from bxopt.dynamics import build_model
 from bxopt.errors import InputError
+from bxopt.hybrid.phases import model_spec, pack_params
+from bxopt.model.side import build_model
 from bxopt.params import Bird, Contact, Phase
-from bxopt.simulate import model_spec, pack_params
 
 ANGLES = ("phi1", "phi2", "phi3", "phi4")
 

@@ -11,8 +11,8 @@ import pytest
 from problems import f1
 
 import bxopt
-from bxopt.dynamics import build_model
-from bxopt.simulate import model_spec, output_grid, pack_params
+from bxopt.hybrid.phases import model_spec, output_grid, pack_params
+from bxopt.model.side import build_model
 
 #: Pulse on the output grid's samples: start 10 ms, duration 60 ms, 1 ms samples, so both
 #: edges fall on samples.
@@ -69,7 +69,7 @@ def test_half_sine_timing_gradient_breaks_at_an_edge():
 
 def test_raised_cosine_profile():
     """Peak at mid-pulse, sin^2 shape, zero outside, through a simulation too."""
-    from bxopt.laws import raised_cosine
+    from bxopt.model.laws import raised_cosine
 
     x = ca.SX.sym("x")
     f = ca.Function("f", [x], [raised_cosine(x, 20.0, 0.01, 0.06)])

@@ -15,7 +15,7 @@ from problems import ROOT
 import bxopt
 from bxopt.config import scenario_from_dict
 from bxopt.errors import InputError
-from bxopt.laws import THESIS_STIFFNESS, thesis_stiffness_potential
+from bxopt.model.laws import THESIS_STIFFNESS, thesis_stiffness_potential
 from bxopt.readings import FINGER_DIRECTIONS
 
 F1 = ROOT / "studies" / "scenarios" / "f1_table4-2.toml"
@@ -97,7 +97,7 @@ def test_resting_bird_under_the_default_readings_carries_its_weight_and_fc1_is_t
     """The medium bird hanging at rest from the vertical shackle (``initial = "rest"``, the
     default rest angles): the toe carries the weight m g = 17.756 N (relative 1e-9: the
     KKT solution at a posture solved to 1e-12), and the thesis's Fc1 = F_toe - F_body is
-    the legs' weight (m1 + m2 + m3) g only (Table 3-4's constraint force, bxopt.forces)."""
+    the legs' weight (m1 + m2 + m3) g only (Table 3-4's constraint force, bxopt.model.forces)."""
     from bxopt.params import Phase
 
     s = bxopt.load_scenario(F1)

@@ -1,9 +1,8 @@
 """Safety: the compiled engine's fixed buffers guarded, caches keyed by value, the installed
-package free of scipy and test code, and its import graph."""
+package free of scipy and test code (its import graph: test_architecture.py)."""
 
 from __future__ import annotations
 
-import ast
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -11,9 +10,9 @@ from types import SimpleNamespace
 import pytest
 from problems import ROOT
 
-from bxopt import engine
-from bxopt.dynamics import ModelSpec
+from bxopt.backends import compiled as engine
 from bxopt.errors import InputError
+from bxopt.model.side import ModelSpec
 
 PKG = ROOT / "bxopt"
 
@@ -46,65 +45,14 @@ def test_package_imports_without_scipy_or_test_code():
     ships in the package."""
     code = ("import sys, pkgutil, importlib; sys.modules['scipy'] = None\n"
             "import bxopt\n"
-            "for m in pkgutil.iter_modules(bxopt.__path__):\n"
-            "    if m.name != '__main__':\n"
-            "        importlib.import_module('bxopt.' + m.name)\n"
+            "for m in pkgutil.walk_packages(bxopt.__path__, 'bxopt.'):\n"
+            "    if m.name != 'bxopt.__main__':\n"
+            "        importlib.import_module(m.name)\n"
             "print('ok')")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
     assert not (PKG / "reference.py").exists()
-    for p in PKG.glob("*.py"):
+    for p in PKG.rglob("*.py"):
         assert "import scipy" not in p.read_text() and "from scipy" not in p.read_text(), p
 
 
-def _import_graph() -> dict[str, set[str]]:
-    mods = {p.stem for p in PKG.glob("*.py")}
-    g = {}
-    for p in PKG.glob("*.py"):
-        deps = set()
-        for n in ast.walk(ast.parse(p.read_text())):
-            if isinstance(n, ast.ImportFrom) and n.level == 1:
-                deps |= {n.module.split(".")[0]} if n.module else {a.name for a in n.names}
-        g[p.stem] = deps & mods
-    return g
-
-
-def _cycles(g: dict[str, set[str]]) -> list[set[str]]:
-    """Strongly connected components with more than one module (Tarjan)."""
-    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
-
-    def visit(v):
-        index[v] = low[v] = counter[0]
-        counter[0] += 1
-        stack.append(v)
-        on.add(v)
-        for w in g[v]:
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = set()
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.add(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                out.append(comp)
-
-    for v in sorted(g):
-        if v not in index:
-            visit(v)
-    return out
-
-
-def test_import_cycles():
-    """Module-level and function-level imports inside bxopt: the one cycle left is
-    params -> head (Scenario's default neck) -> damping -> params (the input checks),
-    which moving the checks out of params would break; every other cycle is gone."""
-    assert _cycles(_import_graph()) == [{"params", "head", "damping"}]
-    g = _import_graph()
-    assert "dynamics" not in g["lagrange"] and "dynamics" not in g["plan"]

@@ -8,8 +8,9 @@ import sys
 import numpy as np
 from problems import f1
 
-from bxopt.dynamics import build_model
-from bxopt.simulate import integrate, model_spec, output_grid, pack_params
+from bxopt.backends.idas import integrate
+from bxopt.hybrid.phases import model_spec, output_grid, pack_params
+from bxopt.model.side import build_model
 
 
 def _setup(scenario):
@@ -28,7 +29,7 @@ def test_model_pickles_and_runs_in_another_process(tmp_path):
     blob.write_bytes(pickle.dumps((model, p, x0, grid)))
     code = (
         "import pickle, sys, numpy as np\n"
-        "from bxopt.simulate import integrate\n"
+        "from bxopt.backends.idas import integrate\n"
         f"model, p, x0, grid = pickle.loads(open({str(blob)!r}, 'rb').read())\n"
         "np.save(sys.argv[1], integrate(model, p, x0, grid, 1e-8, 1e-10)['x'])\n"
     )

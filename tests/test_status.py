@@ -10,7 +10,7 @@ import pytest
 from problems import f1_rigid
 
 import bxopt
-from bxopt import engine
+from bxopt.backends import compiled as engine
 from bxopt.errors import COMPILED_REASONS, SUNDIALS_REASONS, Status, compiled_reason, sundials_reason
 
 

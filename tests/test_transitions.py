@@ -1,4 +1,4 @@
-"""The transition maps as CasADi Functions (bxopt.transitions): derivatives, the C engine
+"""The transition maps as CasADi Functions (bxopt.hybrid.transitions): derivatives, the C engine
 against them, and the flattening far from flat (issue 12, defect 6).
 
 States: a pre-touch-down state off the sliding constraints (the F-1 start with its body
@@ -19,9 +19,10 @@ import pytest
 from problems import ROOT, f1_rigid, sf2a
 
 import bxopt
-from bxopt import engine, transitions
-from bxopt.dynamics import build_model
-from bxopt.simulate import model_spec, pack_params
+from bxopt.backends import compiled as engine
+from bxopt.hybrid import transitions
+from bxopt.hybrid.phases import model_spec, pack_params
+from bxopt.model.side import build_model
 
 F1_CONTACT = ROOT / "studies" / "scenarios" / "f1_contact_table4-2.toml"
 #: Central-difference step and tolerance: the maps are smooth (analytic mech, Newton to

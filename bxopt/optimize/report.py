@@ -95,13 +95,13 @@ def write_outputs(result: OptResult, problem: Problem, out: str | Path, map_n: i
 
 
 def _peak_map(result: OptResult, problem: Problem, out: Path, n: int, plt, progress) -> Path:
-    from .solve import _bases
+    from .solve import bird_runs
 
     try:
-        bases = _bases(problem, "compiled")
+        bases = bird_runs(problem, "compiled")
         evaluate_design(problem, bases, np.array([result.design[k] for k in problem.names]))
     except Exception:                                  # no C compiler: the DAE
-        bases = _bases(problem, "dae")
+        bases = bird_runs(problem, "dae")
     names = problem.names
     pair = problem.solver.map or tuple(names[:2])
     var = {v.name: v for v in problem.variables}

@@ -93,7 +93,7 @@ class _Counter:
         self.sims = {"global": 0, "build": 0, "verify": 0, "map": 0}
 
 
-def _bases(problem: Problem, formulation: str | None) -> list[tuple[str, dict]]:
+def bird_runs(problem: Problem, formulation: str | None) -> list[tuple[str, dict]]:
     out = []
     for label, raw in problem.bird_bases():
         raw = copy.deepcopy(raw)
@@ -337,9 +337,9 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
     t_all = time.perf_counter()
     counter = _Counter()
     obj = objective(problem.objective)
-    dae_bases = _bases(problem, "dae")
+    dae_bases = bird_runs(problem, "dae")
     try:
-        fast_bases = _bases(problem, "compiled")
+        fast_bases = bird_runs(problem, "compiled")
         evaluate_design(problem, fast_bases, _start(problem))
     except InputError:
         fast_bases = dae_bases

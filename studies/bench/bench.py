@@ -24,7 +24,7 @@ What is measured, in one process:
   ``integrate(...)`` (the IDAS call only; the model and the integrator are built and
   cached before timing) and the whole ``bxopt.simulate(scenario)`` on the DAE, at the
   loosest reltol (abstol = reltol * 1e-2) of a scan that meets <= 1e-6 rad; the same
-  ``integrate`` with ``jit=True`` at that reltol; the joint-angle ODE of ``bxopt.fast``
+  ``integrate`` with ``jit=True`` at that reltol; the joint-angle ODE of ``bxopt.model.joint_ode``
   (the CVODES call on [phi, dphi, W] only, built and cached) with its own scan, and the
   same compiled (jit) at its pick; CasADi's ``erk`` (rk45) on the same ODE, for
   comparison. A compiled integrator computes what the uncompiled one does (the table
@@ -85,12 +85,15 @@ import numpy as np
 import scipy
 
 import bxopt
-from bxopt import engine, fast
-from bxopt import kinematics as kin
+from bxopt.backends import compiled as engine
+from bxopt.backends.idas import integrate
 from bxopt.batch import run_batch
+from bxopt.hybrid.phases import model_spec, output_grid, pack_params
+from bxopt.model import joint_ode as fast
+from bxopt.model import kinematics as kin
+from bxopt.model.side import build_model
 from bxopt.params import Phase, Scenario
 from bxopt.readings import old_readings
-from bxopt.simulate import build_model, integrate, model_spec, output_grid, pack_params
 from studies.bench.peers.reference import ReferenceModel, rk5_thesis, solve_scipy
 
 from .peers import peer_hybrid
@@ -386,7 +389,7 @@ def run_bx_integrate_jit(c: Case, rtol: float) -> Out:
 
 
 def run_joint_ode(key: str, jit: bool, method: str = fast.DEFAULT_METHOD) -> Callable[[Case, float], Out]:
-    """The joint-angle ODE (``bxopt.fast``): the integrator call only (CVODES unless
+    """The joint-angle ODE (``bxopt.model.joint_ode``): the integrator call only (CVODES unless
     ``method`` says otherwise), on x = [phi, dphi, W] with the model and the integrator
     built and cached (the first build, a jit compile when ``jit``, is recorded in
     JIT_COMPILE_MS). The angles are states: no mapping."""
@@ -563,7 +566,9 @@ _COLD_CODE = r"""
 import json, sys, time
 t0 = time.perf_counter()
 import bxopt
-from bxopt.simulate import build_model, integrate, model_spec, output_grid, pack_params
+from bxopt.backends.idas import integrate
+from bxopt.hybrid.phases import model_spec, output_grid, pack_params
+from bxopt.model.side import build_model
 t1 = time.perf_counter()
 from dataclasses import replace
 import numpy as np
@@ -591,7 +596,7 @@ m2.integrator(tuple(grid), rt, at)
 t9 = time.perf_counter()
 m2.integrator(tuple(grid), rt * 0.5, at * 0.5)
 t10 = time.perf_counter()
-from bxopt import fast
+from bxopt.model import joint_ode as fast
 jo = fast.build_joint_ode(spec)
 t11 = time.perf_counter()
 F = jo.integrator(tuple(grid), rt, at)
@@ -639,8 +644,8 @@ import json, os, sys, time
 os.environ["BXOPT_CACHE_DIR"] = sys.argv[1]
 t0 = time.perf_counter()
 import bxopt
-from bxopt import engine
-from bxopt.simulate import compiled_specs
+from bxopt.backends import compiled as engine
+from bxopt.backends.compiled import compiled_specs
 from dataclasses import replace
 t1 = time.perf_counter()
 s = bxopt.load_scenario(sys.argv[2])
@@ -1100,7 +1105,7 @@ def main(out: str | Path | None = None, quick: bool = False, rounds: int | None 
           f"libraries cached; compiled engine run(): its integrator call alone (our Dormand-Prince 5(4) in C on "
           f"the joint-angle ODE, outputs on the grid); bxopt integrate(): the IDAS call with the model and integrator "
           f"built and cached; simulate(): the whole call, DAE; joint-ode integrate(): the CVODES call of "
-          f"bxopt.fast's joint-angle ODE on [phi, dphi, W], built and cached, Adams-Moulton with functional "
+          f"bxopt.model.joint_ode's joint-angle ODE on [phi, dphi, W], built and cached, Adams-Moulton with functional "
           f"iteration; jit rows: the same integrators with their functions compiled (gcc; -O2 IDAS, -O3 joint-ode), "
           f"at the setting picked by the uncompiled row's scan, compile time listed below). "
           f"x bxopt = time / bxopt compiled simulate() time of the same case (> 1: slower than bxopt's whole run). "

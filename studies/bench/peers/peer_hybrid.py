@@ -9,7 +9,7 @@ per scipy method (LSODA, DOP853, Radau) at rtol 1e-8, and the thesis's fixed-ste
 same peer (``run_peer_rk5``, h = 0.4 ms).
 
 The formulation is written by hand here (no CasADi, no automatic or finite differences)
-and is independent of ``bxopt.dynamics``: bxopt differentiates energies of a 9-coordinate
+and is independent of ``bxopt.model.side``: bxopt differentiates energies of a 9-coordinate
 DAE with 5 or 7 constraints, the peer works in the joint angles with only the contact
 constraints left. The right-hand sides use small numpy arrays and solve their 4 x 4
 (symmetric positive definite) and 6 x 6 (KKT) systems by LAPACK's dposv / dgesv through

@@ -92,7 +92,7 @@ def _pulse(spec) -> bool:
 
 
 def _motion(ph, st: StartValues) -> dict:
-    """The p entries of the phase's motion law in its stage (``bxopt.cycle.motion_params``)."""
+    """The p entries of the phase's motion law in its stage (``bxopt.hybrid.cycle.motion_params``)."""
     from .cycle import motion_params
 
     return motion_params(ph, st.theta0)

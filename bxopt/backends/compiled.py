@@ -1,11 +1,11 @@
-"""The compiled engine: each mode's reduced ODE (``bxopt.reduced``) as C code, with our
-Dormand-Prince 5(4) driver (``bxopt/csrc/dopri5.c``), compiled once and cached on disk.
+"""The compiled backend: each mode's reduced ODE (``bxopt.model.joint_ode``) as C code, with our
+Dormand-Prince 5(4) driver (``bxopt/backends/csrc/dopri5.c``), compiled once and cached on disk.
 
 ``compiled(spec)`` returns a ``CModel``: the mode's integrator with event location
 (``run``), its channels (``chan``), the map to the DAE's state (``full``), the touch-down
 map (``touchdown``, ``csrc/transition.c``) and the DAE model's ``mech`` and ``init``, all C
-functions called through ctypes. It quacks like ``bxopt.lagrange.Model`` where
-``bxopt.simulate`` needs it (names, spec, nq, events, mech, init). ``run_phase`` runs a
+functions called through ctypes. It quacks like ``bxopt.model.lagrange.Model`` where
+the phase loop needs it (names, spec, nq, events, mech, init). ``run_phase`` runs a
 whole phase over its modes in one C call (``csrc/hybrid.c``, in the small ``util()``
 library with the head recurrence of ``csrc/util.c``), calling the modes' functions by
 pointer.
@@ -35,14 +35,29 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .dynamics import ModelSpec
-from .errors import InputError, TransitionError, compiled_reason
-from .transitions import PROJECTION_MAXIT, PROJECTION_TOL
+from ..errors import COMPILED_EVENT_LIMIT, InputError, Status, TransitionError, compiled_reason
+from ..hybrid.phases import model_spec, output_grid, pack_params, phase_modes
+from ..hybrid.rules import (
+    EVENT_T_TOL,
+    PROJECTION_MAXIT,
+    PROJECTION_TOL,
+    REARM_GAP,
+    release_record,
+    touchdown_record,
+    zeno_record,
+)
+from ..model.side import ModelSpec
+from .base import PhaseFailure, Segment
+
+if TYPE_CHECKING:
+    from ..params import Phase, Scenario
 
 #: Compiler flags (stated, measured in this session): -O1 for both units; -O2 ran the
 #: F1 case's integration in the same 0.334 ms and compiled ~10 % longer, -O0 halves the
@@ -50,9 +65,11 @@ from .transitions import PROJECTION_MAXIT, PROJECTION_TOL
 HOT_FLAGS = ("-O1", "-fno-math-errno")
 COLD_FLAGS = ("-O1", "-fno-math-errno")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
-_SOURCES = ("dynamics.py", "plan.py", "lagrange.py", "contact.py", "kinematics.py", "laws.py", "reduced.py",
-            "transitions.py", "channels.py", "engine.py", "csrc/dopri5.c", "csrc/transition.c", "csrc/util.c",
-            "csrc/hybrid.c")
+#: Paths relative to the package (bxopt/).
+_SOURCES = ("model/side.py", "model/plan_view.py", "model/lagrange.py", "model/contact.py", "model/kinematics.py",
+            "model/laws.py", "model/joint_ode.py", "model/channels.py", "hybrid/transitions.py",
+            "backends/compiled.py", "backends/csrc/dopri5.c", "backends/csrc/transition.c", "backends/csrc/util.c",
+            "backends/csrc/hybrid.c")
 
 _D = _I = _L = ctypes.c_void_p      # arrays are passed as their data addresses
 
@@ -88,7 +105,7 @@ def _source_digest() -> str:
     import casadi
 
     h = hashlib.sha256()
-    here = Path(__file__).parent
+    here = Path(__file__).parents[1]
     for n in _SOURCES:
         h.update((here / n).read_bytes())
     h.update(casadi.__version__.encode())
@@ -119,8 +136,8 @@ def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     the DAE state, mech, init: called per output sample or per event); return the meta."""
     import casadi as ca
 
-    from .reduced import build_reduced
-    from .transitions import flatten_system
+    from ..hybrid.transitions import flatten_system
+    from ..model.joint_ode import build_reduced
 
     red = build_reduced(spec)
     m = red.model
@@ -379,7 +396,7 @@ class CModel:
 
     def touchdown(self, x, p, s: float, tol: float = PROJECTION_TOL, maxit: int = PROJECTION_MAXIT):
         """The flattening projection and plastic impact onto this mode's constraints at the
-        full state x (``bxopt.transitions.touchdown``, in C). Returns (x flattened, x after
+        full state x (``bxopt.hybrid.transitions.touchdown``, in C). Returns (x flattened, x after
         the impact, impulses Lam, (T, V) before, (T, V) after); TransitionError if the
         flattening does not converge or a KKT matrix is singular."""
         x, p = _arr(x), _arr(p)
@@ -392,7 +409,7 @@ class CModel:
         return xf, xp, lam, (tv[0], tv[1]), (tv[2], tv[3])
 
     def project(self, x, p, s: float, tol: float = PROJECTION_TOL, maxit: int = PROJECTION_MAXIT) -> np.ndarray:
-        """``bxopt.transitions.flatten`` in C: x with its configuration flattened."""
+        """``bxopt.hybrid.transitions.flatten`` in C: x with its configuration flattened."""
         x, p = _arr(x), _arr(p)
         xf = np.empty(self.nx)
         it = ctypes.c_int(0)
@@ -401,7 +418,7 @@ class CModel:
         return xf
 
     def impact(self, x, p, s: float) -> tuple[np.ndarray, np.ndarray]:
-        """``bxopt.transitions.impact`` in C: (x after the plastic impact, impulses)."""
+        """``bxopt.hybrid.transitions.impact`` in C: (x after the plastic impact, impulses)."""
         x, p = _arr(x), _arr(p)
         xp, lam = np.empty(self.nx), np.empty(self.nc)
         sv = np.array([float(s)])
@@ -736,3 +753,137 @@ def _event_record(new: CModel, d: np.ndarray) -> dict:
     return {"gap": float(d[0]), "x_ev": d[1:1 + nx].copy(), "x_flat": d[1 + mx:1 + mx + nx].copy(),
             "x_after": d[1 + 2 * mx:1 + 2 * mx + nx].copy(), "lam": d[1 + 3 * mx:1 + 3 * mx + new.nc].copy(),
             "pre": (float(tv[0]), float(tv[1])), "post": (float(tv[2]), float(tv[3]))}
+
+
+# --------------------------------------------------------------------------- the backend
+
+
+@lru_cache(maxsize=256)
+def phase_setup(scenario: Scenario, phase: Phase, theta0: float, T_end: float, yaw: float, slope, plan):
+    """The compiled models of a phase's modes, their parameter vectors and the output
+    grid (cached: a batch or an optimizer repeats them; the arrays are read-only)."""
+    cms = [compiled_model(model_spec(scenario, phase, m)) for m in phase_modes(phase)]
+    packed: dict = {}
+    for cm in cms:              # the modes of a plane share their parameter names
+        if cm.names not in packed:
+            pk = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
+            pk.flags.writeable = False
+            packed[cm.names] = pk
+    grid = output_grid(T_end, scenario.solver.output_dt)
+    grid.flags.writeable = False
+    return cms, [packed[cm.names] for cm in cms], grid
+
+
+def run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
+                        events: list, t_global0: float, yaw: float = 0.0, slope: float | None = None,
+                        plan: tuple[float, float] | None = None) -> tuple[list[Segment], str]:
+    """A phase on the compiled engine (``solver.formulation = "compiled"``).
+
+    One parameter vector per mode covers the whole phase (t_off = 0, T = the phase's
+    duration). The whole loop over segments runs in C (``bxopt/backends/csrc/hybrid.c``): each
+    segment is one call of the mode's compiled integrator from the segment's start to the
+    phase's end, which returns at the first event located on its dense output (the same
+    indicators, dwell and Zeno rules as the DAE path), then its channels and the event's
+    transition (flattening and plastic impact on the DAE model's mech, compiled). Python
+    only unpacks the samples and writes the event records."""
+    sol = scenario.solver
+    modes = phase_modes(phase)
+    cms, ps, grid = phase_setup(scenario, phase, theta0, T_end, yaw, slope, plan)
+    try:
+        r = run_phase(cms, ps, modes.index(mode), x0, T_end, grid, sol.reltol, sol.abstol,
+                      sol.max_steps, EVENT_T_TOL / T_end, phase.contact.max_contacts, phase.contact.min_dwell,
+                      REARM_GAP, PROJECTION_TOL, PROJECTION_MAXIT)
+    except EngineUnavailable as e:
+        raise InputError("solver.formulation", str(e)) from None
+    names = cms[0].channel_names
+    S, Y = r["S"], r["Y"]
+    segs: list[Segment] = []
+    ns = len(r["seg_mode"])
+    for k in range(ns):
+        a, b = int(r["seg_start"][k]), int(r["seg_start"][k + 1])
+        Yk = Y[:, a:b]                                          # channels x samples (rows contiguous)
+        stats = {"nsteps": int(r["seg_stats"][k, 0]), "netfails": int(r["seg_stats"][k, 1]),
+                 "nfevals": int(r["seg_stats"][k, 2]), "nind": int(r["seg_stats"][k, 3]), "formulation": "compiled"}
+        if k == ns - 1 and r["rc"] < 0:
+            stats["error"] = r["message"]
+        segs.append(Segment(modes[int(r["seg_mode"][k])], T_end * S[a:b], dict(zip(names, Yk)), r["x_end"], stats,
+                             float(r["seg_loss"][k]), Yk))
+    for kind, to, s_ev, rec in zip(r["ev_kind"], r["ev_to"], r["ev_s"], r["ev_records"]):
+        tg = t_global0 + T_end * float(s_ev)
+        if kind == 2:
+            events.append(zeno_record(phase, tg, phase.contact.max_contacts))
+        elif kind == 1:
+            events.append(release_record(phase, modes[int(to)], tg))
+        else:
+            events.append(touchdown_record(cms[int(to)], rec["x_ev"], rec["x_flat"], rec["x_after"], rec["lam"],
+                                            rec["pre"], rec["post"], phase, modes[int(to)], tg, rec["gap"]))
+    if r["rc"] < 0:
+        t_fail = t_global0 + T_end * r["s_fail"]
+        raise PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"],
+                            modes[int(r["seg_mode"][-1])],
+                            Status.EVENT_LIMIT if r["rc"] == COMPILED_EVENT_LIMIT else Status.SOLVER_FAILURE)
+    return segs, modes[r["mode_end"]]
+
+
+def compiled_specs(scenario: Scenario) -> list[ModelSpec]:
+    """The specs whose compiled engines a scenario uses (every mode of every phase with
+    rigid or no contact)."""
+    return list(dict.fromkeys(model_spec(scenario, ph, m) for ph in scenario.phases
+                              if ph.contact.model != "compliant" for m in phase_modes(ph)))
+
+
+def prepare_compiled(scenario: Scenario) -> None:
+    """Build the scenario's missing engine libraries up front, in parallel (once per
+    scenario structure and cache directory in a process)."""
+    specs = _specs_of(scenario)
+    key = (specs, str(cache_dir()))
+    if key in _PREPARED:
+        return
+    try:
+        prepare(specs)
+    except EngineUnavailable as e:
+        raise InputError("solver.formulation", str(e)) from None
+    _PREPARED.add(key)
+
+
+#: (specs, cache directory) already prepared in this process.
+_PREPARED: set = set()
+
+
+@lru_cache(maxsize=256)
+def _specs_of(scenario: Scenario) -> tuple[ModelSpec, ...]:
+    return tuple(compiled_specs(scenario))
+
+
+def compiled_model(spec: ModelSpec):
+    """The compiled engine of a spec; no compiler is an input error of the formulation."""
+    try:
+        return compiled(spec)
+    except EngineUnavailable as e:
+        raise InputError("solver.formulation", str(e)) from None
+
+
+@dataclass(frozen=True)
+class CompiledBackend:
+    """The compiled engine (rigid or no contact; a compliant phase runs on the DAE)."""
+
+    name: str = "compiled"
+
+    def supports(self, phase) -> bool:
+        return phase.contact.model != "compliant"
+
+    def prepare(self, scenario) -> None:
+        prepare_compiled(scenario)
+
+    def model_and_params(self, scenario, phase, mode: str, theta0: float, T: float, yaw: float, slope: float,
+                         plan) -> tuple:
+        """The phase's compiled model in a mode and its p (from the phase's cached set-up,
+        which the phase's run uses too)."""
+        cms, ps, _ = phase_setup(scenario, phase, theta0, T, yaw, slope, plan)
+        k = phase_modes(phase).index(mode)
+        return cms[k], ps[k].copy()
+
+    def run_phase(self, scenario, phase, theta0: float, T_end: float, x0: np.ndarray, mode: str, events: list,
+                  t_global0: float, yaw: float = 0.0, slope: float | None = None,
+                  plan: tuple[float, float] | None = None) -> tuple[list[Segment], str]:
+        return run_phase_compiled(scenario, phase, theta0, T_end, x0, mode, events, t_global0, yaw, slope, plan)

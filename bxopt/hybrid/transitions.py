@@ -1,6 +1,6 @@
 """The transition maps of the hybrid runs as CasADi Functions of (x, p, s): one source.
 
-Every map is built from a mode's ``mech`` Function (``bxopt.lagrange.Model``: M, G, C, Ct,
+Every map is built from a mode's ``mech`` Function (``bxopt.model.lagrange.Model``: M, G, C, Ct,
 T, V, gap at a state), so the side-plane modes (free, slide) and the plan-view modes of
 SF-2a (free, wall_left, wall_right) share them: a touch-down onto the shackle surface and
 a contact with a sidewall are the same maps on their constraint sets.
@@ -34,7 +34,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .errors import TransitionError
+from ..errors import TransitionError
+from ..model.lagrange import Model
 
 #: Newton tolerance of the flattening (max |residual| of the KKT system, or max |step|,
 #: m / rad), and its iteration limit. Far below the integrator's tolerances; reachable
@@ -126,6 +127,47 @@ def impact_state(model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndar
     if not (np.all(np.isfinite(xp)) and np.all(np.isfinite(lam))):
         raise TransitionError("the impact's KKT matrix is singular")
     return xp, lam
+
+
+def apply_impact(model, x: np.ndarray, p: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Perfectly plastic impact onto the constraints of ``model``'s mode at state x
+    (``impact``; a compiled model runs the same solve in C). Returns (x with v+, Lam: the
+    impulses of every constraint, N s)."""
+    if isinstance(model, Model):
+        return impact_state(model, x, p, s)
+    return model.impact(x, p, s)
+
+
+def apply_flatten(model, x: np.ndarray, p: np.ndarray, s: float) -> np.ndarray:
+    """The configuration nearest to x's on ``model``'s constraint set in the kinetic-energy
+    metric M(q-) (``flatten``: Newton on the KKT system; a compiled model runs the same
+    iteration in C); the velocity is left as is. TransitionError if Newton does not
+    converge."""
+    if isinstance(model, Model):
+        return flatten_state(model, x, p, s)
+    return model.project(x, p, s)
+
+
+def flatten_and_impact(model, x: np.ndarray, p: np.ndarray, s: float):
+    """``apply_flatten`` then ``apply_impact`` at state x (``touchdown``): (x projected, x
+    after the impact, impulses, (T, V) before, (T, V) after)."""
+    if not isinstance(model, Model):
+        return model.touchdown(x, p, s)
+    xf = apply_flatten(model, x, p, s)
+    xp, Lam = apply_impact(model, xf, p, s)
+    pre, post = model.mech(x, p, s), model.mech(xp, p, s)
+    return xf, xp, Lam, (float(pre[4]), float(pre[5])), (float(post[4]), float(post[5]))
+
+
+def corotate(x: np.ndarray, dw: float) -> np.ndarray:
+    """``corotation`` evaluated: a rigid rotation of rate dw (rad/s) about O added to x."""
+    return np.asarray(corotation(x.size // 2)(x, dw)).ravel()
+
+
+def plan_start_state(model, x_side: np.ndarray, p: np.ndarray, yaw: float) -> np.ndarray:
+    """``plan_start`` (XY -> SF-2a) evaluated for the SF-2a model."""
+    xi = np.asarray(model.init((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), p)).ravel()
+    return np.asarray(plan_start(model.nq, x_side.size // 2)(xi, x_side, yaw)).ravel()
 
 
 # --------------------------------------------------------------------------- builders

@@ -46,15 +46,15 @@ NQ = 9
 class ModelSpec:
     """Build-time (structural) choices; everything numeric is a parameter p.
 
-    joint_law: name in ``bxopt.laws.JOINT_LAWS``.
+    joint_law: name in ``bxopt.model.laws.JOINT_LAWS``.
     finger: "half-sine", "raised-cosine" or "table" ("none" is a half-sine of zero peak).
     n_table: number of table points when finger == "table".
     mode: a key of ``MODES``: "free" (no body contact), "slide" (rigid contact, the body
         flattened and sliding) or "compliant" (the soft-tissue contact force).
-    shackle_law: name in ``bxopt.laws.SHACKLE_LAWS``: "constant-rate" (theta0 + omega t) or a
-        finite-acceleration motion law of ``bxopt.laws.MOTION_LAWS``.
+    shackle_law: name in ``bxopt.model.laws.SHACKLE_LAWS``: "constant-rate" (theta0 + omega t) or a
+        finite-acceleration motion law of ``bxopt.model.laws.MOTION_LAWS``.
     n_motion: number of the motion law's shape coefficients (the servo's).
-    plane: "XY" (F-1, SF-2b: this module) or "XZ" (SF-2a, the plan view: ``bxopt.plan``).
+    plane: "XY" (F-1, SF-2b: this module) or "XZ" (SF-2a, the plan view: ``bxopt.model.plan_view``).
     """
 
     joint_law: str = "linear"
@@ -69,7 +69,7 @@ class ModelSpec:
 def param_names(spec: ModelSpec) -> tuple[str, ...]:
     """Names of the entries of the parameter vector p, in order."""
     if spec.plane == "XZ":
-        from .plan import plan_param_names
+        from .plan_view import plan_param_names
 
         return plan_param_names(spec)
     names = ["T", "t_off", "D", "theta0", "omega", "g", "alpha", "R", "yaw"]
@@ -121,7 +121,7 @@ def to_global(x, y, yaw, R):
 def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     """Derive the DAE of ``spec`` by AD and wrap it in Functions (cached per spec)."""
     if spec.plane == "XZ":
-        from .plan import build_plan_model
+        from .plan_view import build_plan_model
 
         return build_plan_model(spec)
     names = param_names(spec)

@@ -76,7 +76,7 @@ class Model:
     indicator: (x, p, s) -> event indicators of this mode (a touch-down's gap in m, a
         release's normal force in N); an event fires when one turns negative.
     indicator_xz: (x, z, p, s) -> the same indicators given z (SX; for formulations that
-        compute z their own way, ``bxopt.reduced``).
+        compute z their own way, ``bxopt.model.joint_ode``).
     events: per indicator, (kind, target mode): "touchdown" or "release".
     normal_index, moment_index: positions in lam of this mode's contact normal force
         and patch moment (None when absent).

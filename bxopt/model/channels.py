@@ -1,5 +1,5 @@
 """The output channels every model computes: name -> unit (one list for both planes;
-``bxopt.lagrange.assemble`` builds each model's ``out`` Function in this order)."""
+``bxopt.model.lagrange.assemble`` builds each model's ``out`` Function in this order)."""
 
 from __future__ import annotations
 

@@ -53,9 +53,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from .damping import THESIS_N, THESIS_X1, THESIS_XN, damping_ratio, log_decrement
-from .errors import InputError
-from .params import check_range, check_series
+from ..checks import check_range, check_series
+from ..damping import THESIS_N, THESIS_X1, THESIS_XN, damping_ratio, log_decrement
+from ..errors import InputError
 
 #: Table A-1, finger properties (SI).
 FINGER_E = 6.1e6               # Young's modulus, Pa
@@ -179,7 +179,7 @@ def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float |
     dgamma0 = the input's slope on the first interval. Exact for the interpolated input.
     """
     if not isinstance(neck, Neck):
-        raise InputError("neck", f"must be a bxopt.head.Neck, got {type(neck).__name__}")
+        raise InputError("neck", f"must be a bxopt.model.head.Neck, got {type(neck).__name__}")
     tt, bb = _check_series(t, beta_e)
     h = np.diff(tt)
     slope = np.diff(bb) / h
@@ -189,9 +189,11 @@ def head_response(t: np.ndarray, beta_e: np.ndarray, neck: Neck, gamma0: float |
 
 
 def response_recurrence(h: np.ndarray, bb: np.ndarray, slope: np.ndarray, kJ: float, bJ: float, g0: float,
-              v0: float) -> tuple[np.ndarray, np.ndarray]:
+                        v0: float, linrec=None) -> tuple[np.ndarray, np.ndarray]:
     """The exact recurrence of ``head_response`` for validated steps h, samples bb and
-    their slopes (no checks: also called by ``bxopt.simulate`` on its own grid)."""
+    their slopes (no checks: also called by ``bxopt.simulate`` on its own grid).
+    ``linrec``: a compiled kernel of the 2-state recurrence (``bxopt.backends.compiled``'s
+    ``util().linrec2``, which ``simulate`` passes), else the same loop in Python."""
     # one transition matrix per distinct step (steps equal to 1e-12 relative share one:
     # a uniform grid's steps differ in their last bits; the error is ~1e-12 of Phi - I);
     # the matrices of a step set are cached (a batch reuses its output grid)
@@ -202,11 +204,8 @@ def response_recurrence(h: np.ndarray, bb: np.ndarray, slope: np.ndarray, kJ: fl
     b0 = bb[:-1]
     u0 = P[inv, 0, 2] * b0 + P[inv, 0, 3] * slope
     u1 = P[inv, 1, 2] * b0 + P[inv, 1, 3] * slope
-    from .engine import util
-
-    lib = util()
-    if lib is not None:           # the same recurrence, compiled (bxopt/csrc/util.c)
-        return lib.linrec2(a11, a12, a21, a22, u0, u1, g0, v0)
+    if linrec is not None:        # the same recurrence, compiled (bxopt/backends/csrc/util.c)
+        return linrec(a11, a12, a21, a22, u0, u1, g0, v0)
     a11, a12, a21, a22, u0, u1 = (x.tolist() for x in (a11, a12, a21, a22, u0, u1))
     gam = [g0]
     dgam = [v0]
@@ -228,7 +227,7 @@ def step_response_closed_form(t: np.ndarray, neck: Neck) -> tuple[np.ndarray, np
     gamma' jump to b / J at t = 0+. t in s; returns rad (per rad of step) and rad/s.
     """
     if not isinstance(neck, Neck):
-        raise InputError("neck", f"must be a bxopt.head.Neck, got {type(neck).__name__}")
+        raise InputError("neck", f"must be a bxopt.model.head.Neck, got {type(neck).__name__}")
     tt = np.asarray(t, dtype=float)
     if not np.all(np.isfinite(tt)):
         raise InputError("t", "must be finite")

@@ -1,7 +1,7 @@
 """The machine cycle: a turning phase's motion law, its stop and dwell, the line's rate.
 
 A phase with a ``Motion`` (``bxopt.params``) starts with the pallet at rest, turns it by
-``travel`` in ``time`` s along a law of ``bxopt.laws.MOTION_LAWS``, stops and holds it for
+``travel`` in ``time`` s along a law of ``bxopt.model.laws.MOTION_LAWS``, stops and holds it for
 ``dwell`` s. The simulator runs it in two stages with the same model and parameter vector
 (only the stage's entries differ): the motion on [0, time] and the dwell on [time,
 time + dwell]. Between them the stop's velocity step (the constant rate's; zero for the
@@ -17,7 +17,7 @@ import math
 from dataclasses import replace
 from typing import Any
 
-from .errors import InputError
+from ..errors import InputError
 
 #: A ``bxopt.params.Phase`` (not imported: params resolves its motions through this module).
 Phase = Any

@@ -7,7 +7,7 @@ rigid contact. Two steps, both on the model's own Functions:
 
 1. the stable equilibrium nearest the joints' rest angles: a local minimum of the
    potential V(phi) (gravity and springs, ``Model.mech`` on the reduced coordinates'
-   configuration q(phi), ``bxopt.reduced``) from the rest angles, by IPOPT; with rigid
+   configuration q(phi), ``bxopt.model.joint_ode``) from the rest angles, by IPOPT; with rigid
    contact subject to gap >= 0, and, where that binds, on the flattened body's
    constraints ("slide": the body lies on the surface; its normal force must press,
    N >= 0);
@@ -30,8 +30,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .dynamics import ModelSpec
-from .errors import InputError
+from ..errors import InputError
+from ..model.side import ModelSpec
 
 #: Newton tolerance on the joint accelerations, rad/s^2 (the issue's residual: < 1e-10).
 REST_ABSTOL = 1e-12
@@ -61,7 +61,7 @@ class Posture:
 @lru_cache(maxsize=32)
 def _solvers(spec: ModelSpec):
     """(IPOPT minimizer of V, rootfinder of phidd = 0, phidd Function, n) of a mode."""
-    from .reduced import build_reduced
+    from ..model.joint_ode import build_reduced
 
     red = build_reduced(spec)
     m = red.model
@@ -84,7 +84,7 @@ def _solvers(spec: ModelSpec):
 
 def _state(spec: ModelSpec, p: np.ndarray, phi: np.ndarray) -> tuple[float, float, float]:
     """(max |phidd|, gap, N) at the posture phi with zero rates."""
-    from .reduced import build_reduced
+    from ..model.joint_ode import build_reduced
 
     _, _, g, n = _solvers(spec)
     red = build_reduced(spec)
