@@ -586,6 +586,20 @@ def compiled(spec: ModelSpec) -> CModel:
     return cm
 
 
+class _PhaseJob(ctypes.Structure):
+    """``bx_phase_job`` of csrc/hybrid.c, field for field: a phase's inputs, its output
+    buffers with their sizes, and its results (counts, mode_end, s_fail)."""
+
+    _fields_ = ([(n, _D) for n in ("modes", "x0", "s_grid")]
+                + [(n, ctypes.c_double) for n in ("s_tol", "rtol", "atol", "T", "min_dwell", "rearm_gap", "proj_tol")]
+                + [("max_steps", ctypes.c_long)]
+                + [(n, ctypes.c_int) for n in ("mode0", "n_grid", "max_contacts", "proj_maxit", "max_rows", "max_seg",
+                                               "max_ev", "ystride")]
+                + [(n, _D) for n in ("work", "S", "Y", "seg_start", "seg_mode", "seg_loss", "seg_stats", "ev_kind",
+                                     "ev_from", "ev_to", "ev_s", "ev_data", "x_end")]
+                + [("counts", ctypes.c_int * 3), ("mode_end", ctypes.c_int), ("s_fail", ctypes.c_double)])
+
+
 class _Util:
     """The compiled utilities of ``csrc/util.c`` (loaded through ctypes)."""
 
@@ -594,10 +608,7 @@ class _Util:
         lib.bx_linrec2.restype = None
         lib.bx_linrec2.argtypes = [ctypes.c_int] + [_D] * 6 + [ctypes.c_double, ctypes.c_double, _D, _D]
         lib.bx_phase.restype = ctypes.c_int
-        lib.bx_phase.argtypes = ([_D, ctypes.c_int, _D, ctypes.c_double, ctypes.c_int, _D, ctypes.c_double,
-                                  ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_int, ctypes.c_double,
-                                  ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_int, ctypes.c_int,
-                                  ctypes.c_int, ctypes.c_int] + [_D] * 16)
+        lib.bx_phase.argtypes = [ctypes.POINTER(_PhaseJob)]
 
     def linrec2(self, a11, a12, a21, a22, u0, u1, g0: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
         """x_{i+1} = A_i x_i + u_i for the 2-state x = (g, v); returns g, v at i = 0..n."""
@@ -723,18 +734,18 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     seg_stats = np.empty(4 * max_seg, dtype=np.int_)
     ev_kind, ev_from, ev_to = (np.empty(max_ev, dtype=np.intc) for _ in range(3))
     ev_s, ev_data = np.empty(max_ev), np.empty((max_ev, _EVD))
-    counts = np.zeros(3, dtype=np.intc)
     x_end = np.empty(_MAXX)
-    mode_end = ctypes.c_int(0)
-    s_fail = ctypes.c_double(0.0)
     x0 = _arr(x0)
-    rc = lib._lib.bx_phase(ctypes.addressof(arr), mode0, _p(x0), s_tol, s_grid.size, _p(s_grid), rtol, atol,
-                           int(max_steps), T, int(max_contacts), min_dwell, rearm_gap, proj_tol, int(proj_maxit),
-                           max_rows, max_seg, max_ev, nch, _p(work), _p(S), _p(Y), _p(seg_start), _p(seg_mode),
-                           _p(seg_loss), _p(seg_stats), _p(ev_kind), _p(ev_from), _p(ev_to), _p(ev_s), _p(ev_data),
-                           _p(counts), _p(x_end), ctypes.addressof(mode_end), ctypes.addressof(s_fail))
-    nr, ns, ne = (int(c) for c in counts)
-    m_end = models[mode_end.value]
+    job = _PhaseJob(modes=ctypes.addressof(arr), x0=_p(x0), s_grid=_p(s_grid), s_tol=s_tol, rtol=rtol, atol=atol, T=T,
+                    min_dwell=min_dwell, rearm_gap=rearm_gap, proj_tol=proj_tol, max_steps=int(max_steps), mode0=mode0,
+                    n_grid=s_grid.size, max_contacts=int(max_contacts), proj_maxit=int(proj_maxit), max_rows=max_rows,
+                    max_seg=max_seg, max_ev=max_ev, ystride=nch, work=_p(work), S=_p(S), Y=_p(Y),
+                    seg_start=_p(seg_start), seg_mode=_p(seg_mode), seg_loss=_p(seg_loss), seg_stats=_p(seg_stats),
+                    ev_kind=_p(ev_kind), ev_from=_p(ev_from), ev_to=_p(ev_to), ev_s=_p(ev_s), ev_data=_p(ev_data),
+                    x_end=_p(x_end))
+    rc = lib._lib.bx_phase(ctypes.byref(job))
+    nr, ns, ne = (int(c) for c in job.counts)
+    m_end = models[job.mode_end]
     return {"rc": rc, "message": compiled_reason(rc), "S": S[:nr],
             "Y": np.ascontiguousarray(Y[:nr].T),
             "seg_start": seg_start[:ns + 1].copy(), "seg_mode": seg_mode[:ns].copy(), "seg_loss": seg_loss[:ns].copy(),
@@ -742,7 +753,7 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
             "ev_from": ev_from[:ne].copy(), "ev_to": ev_to[:ne].copy(), "ev_s": ev_s[:ne].copy(),
             "ev_records": [_event_record(models[int(to)], d) if k == 0 else None
                            for k, to, d in zip(ev_kind[:ne], ev_to[:ne], ev_data[:ne])],
-            "x_end": x_end[:m_end.nx].copy(), "mode_end": mode_end.value, "s_fail": s_fail.value}
+            "x_end": x_end[:m_end.nx].copy(), "mode_end": job.mode_end, "s_fail": job.s_fail}
 
 
 def _event_record(new: CModel, d: np.ndarray) -> dict:

@@ -66,14 +66,29 @@ static double bx_release_now(const bx_mode* nm, const double* x, double s, int* 
     return e[*irel];
 }
 
-/* Returns 0 (the phase's end reached), or the failing segment's code (< 0). Outputs:
+/* One phase's job: the inputs, the output buffers with their sizes, and the results
+ * (bx_phase fills counts, mode_end and s_fail). Field for field the ctypes Structure
+ * ``_PhaseJob`` of bxopt/backends/compiled.py.
  *   S (max_rows), Y (max_rows x nch of the rows' modes, row-major, stride ystride): samples;
  *   seg_start (max_seg + 1), seg_mode, seg_loss (energy removed by the event that starts
  *   the segment), seg_stats (4 per segment): segments; ev_kind (0 touch-down, 1 release,
  *   2 Zeno guard), ev_from, ev_to, ev_s, ev_data (BX_EVD each): events;
- *   counts[3] = rows, segments, events; x_end (full state at the phase's end), *mode_end;
- *   *s_fail: where a failure happened. */
-int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, int n_grid, const double* s_grid,
+ *   counts[3] = rows, segments, events; x_end (full state at the phase's end), mode_end;
+ *   s_fail: where a failure happened. */
+typedef struct {
+    const bx_mode* modes; const double* x0; const double* s_grid;
+    double s_tol, rtol, atol, T, min_dwell, rearm_gap, proj_tol;
+    long max_steps;
+    int mode0, n_grid, max_contacts, proj_maxit, max_rows, max_seg, max_ev, ystride;
+    double* work; double* S; double* Y; int* seg_start; int* seg_mode; double* seg_loss; long* seg_stats;
+    int* ev_kind; int* ev_from; int* ev_to; double* ev_s; double* ev_data; double* x_end;
+    int counts[3];
+    int mode_end;
+    double s_fail;
+} bx_phase_job;
+
+/* Returns 0 (the phase's end reached), or the failing segment's code (< 0). */
+static int phase_loop(const bx_mode* modes, int mode0, const double* x0, double s_tol, int n_grid, const double* s_grid,
              double rtol, double atol, long max_steps, double T, int max_contacts, double min_dwell,
              double rearm_gap, double proj_tol, int proj_maxit, int max_rows, int max_seg, int max_ev, int ystride,
              double* work, double* S, double* Y, int* seg_start, int* seg_mode, double* seg_loss, long* seg_stats,
@@ -193,4 +208,13 @@ int bx_phase(const bx_mode* modes, int mode0, const double* x0, double s_tol, in
     memcpy(x_end, x, sizeof(double) * 2 * modes[m].nq);
     *mode_end = m;
     return rc < 0 ? rc : 0;
+}
+
+
+int bx_phase(bx_phase_job* j) {
+    return phase_loop(j->modes, j->mode0, j->x0, j->s_tol, j->n_grid, j->s_grid, j->rtol, j->atol, j->max_steps, j->T,
+                      j->max_contacts, j->min_dwell, j->rearm_gap, j->proj_tol, j->proj_maxit, j->max_rows,
+                      j->max_seg, j->max_ev, j->ystride, j->work, j->S, j->Y, j->seg_start, j->seg_mode, j->seg_loss,
+                      j->seg_stats, j->ev_kind, j->ev_from, j->ev_to, j->ev_s, j->ev_data, j->counts, j->x_end,
+                      &j->mode_end, &j->s_fail);
 }
