@@ -26,7 +26,7 @@ from .hybrid.phases import kind_of, phase_duration
 from .hybrid.start import Carry, end_rate, motion_stop, start_state
 from .model import forces
 from .model.channels import CHANNELS
-from .model.head import response_recurrence
+from .model.head import head_point, response_recurrence
 from .params import Phase, Scenario
 from .results import PhaseInfo, Trajectory, concat
 
@@ -292,10 +292,8 @@ def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     # the hip lies along +u(beta) from the centre (J5 = J4 - L_b u(beta_e)), so the front
     # of the body, where the neck sits, is along u(beta + pi), and so is the neck at rest;
     # in plan (X, Z) the head is centre + a u(beta + pi) + l u(gamma + pi), at the centre's Y
-    # (bxopt.model.head.head_position, here without its input checks)
-    be, ga = beta + np.pi, gamma + np.pi
-    a_b, l_n = scenario.bird.a, neck.l
-    return (dict(head_beta=beta, head_gamma=gamma,
-                 head_X=traj["J5X"] + a_b * np.cos(be) + l_n * np.cos(ga), head_Y=traj["J5Y"].copy(),
-                 head_Z=traj["J5Z"] + a_b * np.sin(be) + l_n * np.sin(ga)),
+    H = head_point(np.column_stack([traj["J5X"], traj["J5Y"], traj["J5Z"]]), beta + np.pi, gamma + np.pi,
+                   scenario.bird.a, neck.l)
+    hx, hy, hz = H.T.copy()
+    return (dict(head_beta=beta, head_gamma=gamma, head_X=hx, head_Y=hy, head_Z=hz),
             dict(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m"))

@@ -279,6 +279,12 @@ def head_position(centre: np.ndarray, beta_e: float | np.ndarray, gamma: float |
     ga = np.asarray(gamma, dtype=float)
     if not (np.all(np.isfinite(c)) and np.all(np.isfinite(be)) and np.all(np.isfinite(ga))):
         raise InputError("head_position", "centre, beta_e and gamma must be finite")
+    return head_point(c, be, ga, a, l_neck)
+
+
+def head_point(c: np.ndarray, be: np.ndarray, ga: np.ndarray, a: float, l_neck: float) -> np.ndarray:
+    """``head_position`` without its input checks (validated arrays; ``simulate`` calls it
+    on its own channels): the one formula of the head point."""
     ix, iz = (0, 1) if c.shape[-1] == 2 else (0, 2)
     px = c[..., ix] + a * np.cos(be) + l_neck * np.cos(ga)
     pz = c[..., iz] + a * np.sin(be) + l_neck * np.sin(ga)

@@ -60,8 +60,8 @@ from ..errors import sundials_reason
 from . import kinematics as kin
 from .lagrange import Model, Sym, in_jit_directory
 from .laws import shackle_angle
-from .plan_view import IDX_B1, IDX_B4, IDX_BE
-from .side import ModelSpec, build_model
+from .plan_view import IDX_B1, IDX_B4, plan_q_of_angles
+from .side import ModelSpec, build_model, q_of_angles
 
 #: Number of base constraints (toe 2, hip cut 2, orientation 1) in both planes.
 N_BASE = 5
@@ -106,28 +106,12 @@ def coordinates(spec: ModelSpec) -> tuple[int, ...]:
     return tuple(kin.PHI_IDX)
 
 
-def _q_of(spec: ModelSpec, P: Sym, phi, s, nq: int):
-    """q(phi, s) solving the base constraints explicitly (as the DAE states them)."""
-    t = P.t_off + P.T * s
-    q = ca.SX.zeros(nq)
+def _q_of(spec: ModelSpec, P: Sym, phi, s):
+    """q(phi, s) solving the base constraints explicitly (the models' own maps)."""
+    th = shackle_angle(spec.shackle_law, spec.n_motion, P.t_off + P.T * s, P)
     if spec.plane == "XZ":
-        thy = shackle_angle(spec.shackle_law, spec.n_motion, t, P)
-        b1, b4 = phi[0], phi[1]
-        J1 = ca.vertcat(-P.R, 0) + (P.R + P.D * ca.cos(P.theta_p)) * kin.u(thy)
-        be = thy + b1 - b4
-        J5 = J1 - P.L_t * kin.u(thy + b1) - P.L_b * kin.u(be)
-        q[0:2], q[2:4] = J1, J5
-        q[IDX_B1], q[IDX_BE], q[IDX_B4] = b1, be, b4
-        return q
-    th = shackle_angle(spec.shackle_law, spec.n_motion, t, P)
-    ang = [phi[i] for i in range(4)]
-    J1 = kin.toe_position(P.D, th)
-    q[0:2] = J1
-    q[2:4] = kin.joints(J1, th, ang, [P.L1, P.L2, P.L3, P.L4])[4]
-    for j, i in enumerate(kin.PHI_IDX):
-        q[i] = phi[j]
-    q[kin.PHIE_IDX] = kin.body_orientation(th, ang, P.phi5)
-    return q
+        return plan_q_of_angles(P, th, phi[0], phi[1])
+    return q_of_angles(P, th, phi)
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,7 +152,7 @@ def build_reduced(spec: ModelSpec) -> Reduced:
     phi, dphi = ca.SX.sym("phi", n), ca.SX.sym("dphi", n)
     W = ca.SX.sym("W", 2)
     s = ca.SX.sym("s")
-    q = _q_of(spec, P, phi, s, nq)
+    q = _q_of(spec, P, phi, s)
     J = ca.jacobian(q, phi)
     v = ca.mtimes(J, dphi) + ca.jacobian(q, s) / P.T
     c = ca.jtimes(v, phi, dphi) + ca.jacobian(v, s) / P.T

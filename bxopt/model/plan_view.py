@@ -69,6 +69,20 @@ def _perp(a):
     return ca.vertcat(-ca.sin(a), ca.cos(a))
 
 
+def plan_q_of_angles(P: Sym, thy, b1, b4):
+    """q on the plan view's free constraint set from the hip and toe angles beta1, beta4 at
+    the pallet's turn ``thy`` (rad): the one map from its joint angles to coordinates (the
+    initial state's, and the joint-angle ODE's)."""
+    q = ca.SX.zeros(NQ)
+    J1 = ca.vertcat(-P.R, 0) + (P.R + P.D * ca.cos(P.theta_p)) * _u(thy)
+    be = thy + b1 - b4
+    J4 = J1 - P.L_t * _u(thy + b1)
+    q[0:2] = J1
+    q[2:4] = J4 - P.L_b * _u(be)
+    q[IDX_B1], q[IDX_BE], q[IDX_B4] = b1, be, b4
+    return q
+
+
 def build_plan_model(spec) -> Model:
     """The SF-2a DAE of ``spec.mode`` by AD (see the module docstring)."""
 
@@ -174,15 +188,7 @@ def build_plan_model(spec) -> Model:
     thy0 = ca.substitute(thy, s, 0)
 
     def q0_of(ang):
-        q0 = ca.SX.zeros(NQ)
-        J10 = A + (P.R + Dp) * _u(thy0)
-        bb1, bb4 = ang[0], ang[3]
-        bbe = thy0 + bb1 - bb4
-        J40 = J10 - P.L_t * _u(thy0 + bb1)
-        q0[0:2] = J10
-        q0[2:4] = J40 - P.L_b * _u(bbe)
-        q0[IDX_B1], q0[IDX_BE], q0[IDX_B4] = bb1, bbe, bb4
-        return q0
+        return plan_q_of_angles(P, thy0, ang[0], ang[3])
 
     init = init_from_angles(q, v, s, P, q0_of, ddt(C_free), [IDX_B1, 5, 5, IDX_B4], [0, 1, 2, 3, IDX_BE], 4)
 

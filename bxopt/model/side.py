@@ -117,6 +117,21 @@ def to_global(x, y, yaw, R):
     return (-R + (R + x) * ca.cos(yaw), y, (R + x) * ca.sin(yaw))
 
 
+def q_of_angles(P: Sym, th, ang):
+    """q on the free chain's constraint set (toe pinned, hip cut, orientation 2-16b) from
+    the four joint angles ``ang`` at shackle slope ``th`` (rad): the one map from joint
+    angles to coordinates (the initial state's, and the joint-angle ODE's)."""
+    ang = [ang[i] for i in range(4)]
+    q = ca.SX.zeros(NQ)
+    J1 = kin.toe_position(P.D, th)
+    q[0:2] = J1
+    q[2:4] = kin.joints(J1, th, ang, [P.L1, P.L2, P.L3, P.L4])[4]
+    for j, i in enumerate(kin.PHI_IDX):
+        q[i] = ang[j]
+    q[kin.PHIE_IDX] = kin.body_orientation(th, ang, P.phi5)
+    return q
+
+
 @lru_cache(maxsize=32)
 def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     """Derive the DAE of ``spec`` by AD and wrap it in Functions (cached per spec)."""
@@ -227,14 +242,7 @@ def build_model(spec: ModelSpec = ModelSpec()) -> Model:
     th0 = ca.substitute(th, s, 0)
 
     def q0_of(ang):
-        q0 = ca.SX.zeros(NQ)
-        J10 = kin.toe_position(P.D, th0)
-        q0[0:2] = J10
-        q0[2:4] = kin.joints(J10, th0, [ang[i] for i in range(4)], L)[4]
-        for j, i in enumerate(kin.PHI_IDX):
-            q0[i] = ang[j]
-        q0[kin.PHIE_IDX] = kin.body_orientation(th0, [ang[i] for i in range(4)], P.phi5)
-        return q0
+        return q_of_angles(P, th0, ang)
 
     init = init_from_angles(q, v, s, P, q0_of, ddt(_constraints_free(q, th, P)), list(kin.PHI_IDX),
                             [0, 1, 2, 3, kin.PHIE_IDX], 4)
