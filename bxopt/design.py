@@ -212,6 +212,16 @@ def _resolved(scenario: Scenario, parts: list) -> float | None:
             return ph.contact.mu
         if len(rest) == 2 and rest[0] == "finger" and rest[1] in ("start", "duration", "peak"):
             return getattr(ph.finger, rest[1])
+        if ph.motion is not None:                   # the motion law (resolved: bxopt.hybrid.cycle)
+            if rest == ["dwell"]:
+                return ph.dwell
+            if rest == ["motion", "time"]:
+                return ph.motion.time
+            if rest == ["motion", "travel_deg"]:
+                return math.degrees(ph.motion.travel)
+            if len(rest) == 3 and rest[:2] == ["motion", "coeffs"] and isinstance(rest[2], int) \
+                    and rest[2] < len(ph.motion.coeffs):
+                return ph.motion.coeffs[rest[2]]
     if parts[0] == "head" and len(parts) == 2 and s.head is not None:
         return getattr(s.head, parts[1], None)
     if parts == ["g"]:
@@ -267,6 +277,8 @@ def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
         if isinstance(last, int) and last >= len(node):
             raise InputError(name, f"index out of range (the list has {len(node)} entries)")
         node[last] = float(v)
+        if parts[0] == "phase" and parts[2:] == ["motion", "time"]:
+            d["phase"][parts[1]].pop("omega", None)     # the time replaces the omega shorthand
     return scenario_from_dict(d)
 
 
@@ -281,6 +293,9 @@ def design_names(raw: dict) -> list[str]:
         names += ([] if ph.kind == "F1" else [f"phase[{k}].omega"]) + [f"phase[{k}].duration", f"phase[{k}].mu"]
         if ph.kind == "F1":
             names += [f"phase[{k}].finger.{n}" for n in ("start", "duration", "peak")]
+        if ph.motion is not None:
+            names += [f"phase[{k}].motion.time", f"phase[{k}].motion.travel_deg", f"phase[{k}].dwell"]
+            names += [f"phase[{k}].motion.coeffs[{i}]" for i in range(len(ph.motion.coeffs))]
     if sc.head is not None:
         names += [f"head.{n}" for n in ("m_head", "l", "k", "b")]
     return names

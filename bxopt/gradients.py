@@ -43,7 +43,10 @@ from .config import read_toml, scenario_from_dict
 from .design import apply_design, design_value, name_path
 from .errors import InputError
 from .hybrid import transitions
+from .hybrid.cycle import stages
 from .hybrid.phases import model_spec, pack_params, phase_modes
+from .hybrid.posture import rest_coordinates, rest_rootfinder
+from .hybrid.rules import REARM_GAP
 from .model.side import build_model
 from .simulate import simulate
 
@@ -53,6 +56,9 @@ __all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set
 DEFAULT_CHANNELS = ("F_toe_x", "F_toe_y", "F_toe_t", "F_toe_n", "gap", "N", "theta")
 #: Channels that need the integrated work (not offered: the graph does not carry W).
 _W_CHANNELS = {"W_diss", "W_in", "E_res", "W_events"}
+#: Added under the impulse's norm, (N s)^2: a derivative where a grazing touch-down's
+#: impulse vanishes (0, not NaN); it moves an average impact force by < 1e-10 N.
+IMPULSE_FLOOR = 1e-24
 #: Shortest mode segment the run differentiates through, s: shorter ones are chatter (a
 #: release followed at once by a touch-down), whose sensitivities IDAS cannot start.
 MIN_SEGMENT = 1e-6
@@ -111,6 +117,8 @@ class _Seg:
     t_start: float        # phase-local, at the base design
     t_end: float
     s_grid: np.ndarray    # normalized sample points in [0, 1]
+    stage: int = 0        # the motion law's stage (0 the motion, 1 the dwell; 0 without a law)
+    after_stop: bool = False   # the segment starts at the motion's stop
 
 
 class DifferentiableRun:
@@ -166,9 +174,8 @@ class DifferentiableRun:
         sequence: list[tuple[int, str]] = []
         self.contact_mode: list[str] = []
         self.released_at_once: list[bool] = []
+        self.residual_shift: list[float] = []
         for k, ph in enumerate(sc.phases):
-            if getattr(ph, "motion", None) is not None:
-                raise InputError(f"phase[{k}].motion", "motion-law stages are not in the differentiable run yet")
             sel = np.flatnonzero(tr.phase == ph.name)
             tg = tr.t[sel]
             t_loc = tg - tg[0]
@@ -191,25 +198,41 @@ class DifferentiableRun:
                 else:
                     located.append((e, None))
                     i += 1
+            # the motion law's stop (bxopt.hybrid.cycle: motion, stop, dwell) is a boundary
+            # too, at the motion time (a design value, not an event time)
+            stops = [e for e in tr.events if e["phase"] == ph.name and e["kind"] == "motion_stop"]
+            marks = sorted([(e["t"], 0, e, rel) for e, rel in located] + [(e["t"], 1, e, None) for e in stops],
+                           key=lambda m: (m[0], m[1]))
             cuts = np.flatnonzero(np.diff(tg) == 0.0) + 1       # a located event duplicates its time
-            if len(cuts) != len(located):
-                raise InputError("scenario", f"phase {ph.name}: {len(located)} located events but {len(cuts)} "
-                                             "segment boundaries in the trajectory")
+            if len(cuts) != len(marks):
+                raise InputError("scenario", f"phase {ph.name}: {len(marks)} located events and stops but "
+                                             f"{len(cuts)} segment boundaries in the trajectory")
             mode = self._starts[k].mode
+            stage, after_stop = 0, False
             bounds = np.r_[0, cuts, len(tg)]
             for j in range(len(bounds) - 1):
                 tt = t_loc[bounds[j]:bounds[j + 1]]
                 ta, tb = float(tt[0]), float(tt[-1])
-                segs.append(_Seg(k, mode, ta, tb, (tt - ta) / (tb - ta)))
-                if j < len(located):
-                    e, rel = located[j]
-                    events.append((k, e["kind"], e["t"] - float(tg[0])))
-                    self.contact_mode.append(e["mode"])
-                    self.released_at_once.append(rel is not None)
-                    sequence.append((k, e["kind"]))
-                    if rel is not None:
-                        sequence.append((k, "release"))
-                    mode = e["mode"] if rel is None else rel["mode"]
+                segs.append(_Seg(k, mode, ta, tb, (tt - ta) / (tb - ta), stage, after_stop))
+                after_stop = False
+                if j >= len(marks):
+                    continue
+                _, is_stop, e, rel = marks[j]
+                if is_stop:
+                    stage, after_stop = stage + 1, True
+                    mode = phase_modes(ph)[0] if e.get("released") else mode
+                    continue
+                events.append((k, e["kind"], e["t"] - float(tg[0])))
+                # a touch-down back into the mode a release just left, before the re-arm gap
+                # was reached, fires on a penetration of REARM_GAP (bxopt.hybrid.rules)
+                self.residual_shift.append(REARM_GAP if e["kind"] == "touchdown"
+                                           and e.get("gap_at_event_m", 0.0) < -0.5 * REARM_GAP else 0.0)
+                self.contact_mode.append(e["mode"])
+                self.released_at_once.append(rel is not None)
+                sequence.append((k, e["kind"]))
+                if rel is not None:
+                    sequence.append((k, "release"))
+                mode = e["mode"] if rel is None else rel["mode"]
         short = [sg for sg in segs if sg.t_end - sg.t_start < MIN_SEGMENT]
         if short:
             sg = short[0]
@@ -222,7 +245,8 @@ class DifferentiableRun:
         self.tau0 = np.array([e[2] for e in events], dtype=float)
 
     def _affine(self, k: int):
-        """p of phase k's models, its duration and omega as affine maps of d (checked)."""
+        """p of phase k's models (per stage of a motion law), its duration, omega and stage
+        durations as affine maps of d (checked)."""
         sc = self.scenario
         ph0 = sc.phases[k]
         models = {m: build_model(model_spec(sc, ph0, m)) for m in phase_modes(ph0)}
@@ -234,9 +258,15 @@ class DifferentiableRun:
             s = apply_design(self.raw, dict(zip(self.names, d)))
             ph = s.phases[k]
             plan = (ph.pallet.L_t, ph.pallet.L_b) if ph.kind == "SF2a" else None
-            out = [np.array([ph.duration, ph.omega, ph.contact.impact_duration, ph.contact.min_dwell])]
-            for m in models.values():
-                out.append(pack_params(m, s, ph, 0.0, 1.0, slope=s.shackle.theta, plan=plan))
+            sts = stages(ph) if ph.motion is not None else [(ph, ph.duration)]
+            out = [np.array([ph.duration, ph.omega, ph.contact.impact_duration, ph.contact.min_dwell]),
+                   np.array([T for _, T in sts])]
+            for i, (st, _) in enumerate(sts):   # theta0 = 0: the entry then holds the stage's offset
+                for m in models.values():
+                    pk = pack_params(m, s, st, 0.0, 1.0, slope=s.shackle.theta, plan=plan)
+                    if i == 0 and ph.motion is not None and ph.motion.law == "constant-rate":
+                        pk[m.index("omega")] = 0.0      # travel / time: set in the graph (not affine)
+                    out.append(pk)
             return np.concatenate(out)
 
         v0 = vec(self.d0)
@@ -285,31 +315,60 @@ class DifferentiableRun:
             models, v0, J = self._affine(k)
             vk = ca.DM(v0) + ca.mtimes(ca.DM(J), dd)
             dur, omg, imp_dur, dwell = vk[0], vk[1], vk[2], vk[3]
+            n_st = len(stages(ph)) if ph.motion is not None else 1
+            T_st = [vk[4 + i] for i in range(n_st)]
             xz = ph.kind == "SF2a"
             theta0 = yaw if xz else slope
-            if ph.kind == "SF2b":        # simulate.phase_duration: at vertical if that comes first
+            if ph.kind == "SF2b" and ph.motion is None:   # phase_duration: at vertical if that comes first
                 T = ca.fmin(dur, (math.pi / 2 - theta0) / omg)
+                T_st = [T]
             else:
                 T = dur
             self.phase_T.append(T)
-            off = 4
-            pvec: dict[str, ca.MX] = {}
-            for m, model in models.items():
-                n = len(model.names)
-                pvec[m] = vk[off:off + n]
-                off += n
+            off = 4 + n_st
+            pvec: list[dict[str, ca.MX]] = []          # per stage: mode -> p (theta0 = 0)
+            for _ in range(n_st):
+                pv: dict[str, ca.MX] = {}
+                for m, model in models.items():
+                    n = len(model.names)
+                    pv[m] = vk[off:off + n]
+                    off += n
+                pvec.append(pv)
+            st_off = [ca.MX(0.0)]                       # the stages' phase-local starts
+            for i in range(1, n_st):
+                st_off.append(st_off[-1] + T_st[i - 1])
+
+            rate = None                                 # the constant-rate law's omega = travel / time
+            if ph.motion is not None and ph.motion.law == "constant-rate":
+                rate = self._travel(k, dd) / T_st[0]
+
+            def pstage(i, m, t_a, t_b, models=models, pvec=pvec, theta0=theta0, yaw=yaw, slope=slope, rate=rate):
+                """p of stage i in mode m over its stage-local [t_a, t_b]."""
+                model = models[m]
+                pv = pvec[i][m]
+                th0 = theta0 + pv[model.index("theta0")]
+                over = {"omega": rate} if (i == 0 and rate is not None) else {}
+                return self._with(model, pv, T=t_b - t_a, t_off=t_a, theta0=th0, yaw=yaw, theta_p=slope, **over)
+
             segs = [sg for sg in self.segs if sg.phase == k]
-            t_a = ca.MX(0.0)
+            t_a = ca.MX(0.0)                            # stage-local
             x = None
             t_touch = None
             theta_end = None
             for j, sg in enumerate(segs):
                 model = models[sg.mode]
-                t_b = T if j == len(segs) - 1 else tau[ie]
-                p = self._with(model, pvec[sg.mode], T=t_b - t_a, t_off=t_a, theta0=theta0, yaw=yaw,
-                               theta_p=slope)
+                i_st = sg.stage
+                last_in_stage = j == len(segs) - 1 or segs[j + 1].stage != i_st
+                t_b = T_st[i_st] if last_in_stage else tau[ie] - st_off[i_st]
+                if sg.after_stop:
+                    t_a = ca.MX(0.0)
+                p = pstage(i_st, sg.mode, t_a, t_b)
                 if x is None:
-                    x = self._start(k, model, p, sg.mode, prev, x_side, omg, yaw)
+                    x = self._start(k, model, p, sg.mode, prev, x_side, omg, yaw, pvec[0]["free"], theta0, slope)
+                elif sg.after_stop:
+                    # the motion's stop: the plastic map onto the dwell's constraints (simulate's
+                    # motion_stop; a stop that would pull the lying body released it: free mode)
+                    x = transitions.impact(model)(x, p, 0.0)[0]
                 z0 = model.z_init(x, p, 0.0)
                 Fi = self._integrator(model, sg, sol, ca.Function("start", [d, tau], [x, z0, p]))
                 r = Fi(x0=x, z0=z0, p=p)
@@ -320,30 +379,33 @@ class DifferentiableRun:
                 Y = model.out.map(n)(X, Z, ca.repmat(p, 1, n), S, ca.DM.zeros(2, n))
                 for c, name in enumerate(self.channels):
                     ys[c].append(Y[model.channel_names.index(name), :].T)
-                tglob.append(t_glob0 + t_a + (t_b - t_a) * ca.DM(sg.s_grid))
+                tglob.append(t_glob0 + st_off[i_st] + t_a + (t_b - t_a) * ca.DM(sg.s_grid))
                 self.mode_of_sample += [sg.mode] * n
                 self.phase_of_sample += [k] * n
                 if "theta" in model.channel_names:
                     # the shackle's (pallet's) angle at the phase's end: a function of p and
                     # time only (its motion law), evaluated without the state and with the
-                    # whole phase as the interval, so that the phase durations below depend
-                    # on neither the integrations nor the switching times
-                    pw = self._with(model, pvec[sg.mode], T=T, t_off=0.0, theta0=theta0, yaw=yaw, theta_p=slope)
+                    # whole (last) stage as the interval, so that the phase durations below
+                    # depend on neither the integrations nor the switching times
+                    pw = pstage(n_st - 1, sg.mode, ca.MX(0.0), T_st[n_st - 1])
                     theta_end = model.out(ca.DM.zeros(model.nx), ca.DM.zeros(model.nz), pw, 1.0,
                                           ca.DM.zeros(2))[model.channel_names.index("theta")]
                 x_end = X[:, n - 1]
                 if j == len(segs) - 1:
                     break
+                if last_in_stage:                   # the next segment starts at the stop
+                    x = x_end
+                    continue
                 kind = self.events[ie][1]
                 target = self.contact_mode[ie]           # the touch-down's mode (the next segment's,
                 if kind == "touchdown":                   # unless the contact is released at once)
                     i_ind = [e[0] for e in model.events].index("touchdown")
-                    resid.append(model.indicator(x_end, p, 1.0)[i_ind])
+                    resid.append(model.indicator(x_end, p, 1.0)[i_ind] + self.residual_shift[ie])
                     self.residual_kinds.append("gap")
                     new = models[target]
-                    pn = self._with(new, pvec[target], T=T - t_b, t_off=t_b, theta0=theta0, yaw=yaw, theta_p=slope)
+                    pn = pstage(i_st, target, t_b, T_st[i_st])
                     x, lam = self._touchdown(new, x_end, pn)
-                    imps.append(ca.norm_2(lam[0:2]) / imp_dur)
+                    imps.append(ca.sqrt(ca.sumsqr(lam[0:2]) + IMPULSE_FLOOR) / imp_dur)
                     self.impacts.append(k)
                     t_touch = t_b
                 else:
@@ -364,7 +426,7 @@ class DifferentiableRun:
                     yaw = theta_end
                 else:
                     slope = theta_end
-            prev = (x_end, xz, omg)
+            prev = (x_end, xz, self._end_rate(ph, omg, rate))
             if not xz:
                 x_side = x_end
             t_glob0 = t_glob0 + T
@@ -381,29 +443,79 @@ class DifferentiableRun:
         self.phase_of_sample = np.array(self.phase_of_sample)
         self._fwd = self.graph.forward(nd + ne)
 
-    def _start(self, k: int, model, p, mode: str, prev, x_side, omg, yaw):
-        """A phase's start state, as ``simulate``'s start maps (``bxopt.hybrid.transitions``): its
-        ``initial`` state; or the previous phase's end (XY -> XY: the change of the pallet's
-        rate superposed as a rigid rotation; XY -> SF-2a: the chain projected on the
-        horizontal; SF-2a -> XY: the last side-plane configuration at rest, carried by the
-        pallet), flattened onto a contact mode's constraints and mapped by the plastic impact."""
+    def _start(self, k: int, model, p, mode: str, prev, x_side, omg, yaw, p_free, theta0, slope):
+        """A phase's start state, as ``simulate``'s start maps (``bxopt.hybrid.start``,
+        ``bxopt.hybrid.transitions``): its ``initial`` state or its resting posture (the
+        root of the reduced equations at rest, a Newton rootfinder of p: differentiable by
+        the implicit-function theorem); or the previous phase's end (XY -> XY: the change of
+        the pallet's rate superposed as a rigid rotation; XY -> SF-2a: the chain projected
+        on the horizontal; SF-2a -> XY: the last side-plane configuration at rest, carried
+        by the pallet), flattened onto a contact mode's constraints and mapped by the
+        plastic impact. A phase with a motion law starts with the pallet at rest."""
         ph = self.scenario.phases[k]
-        if ph.initial is not None:
-            return model.init(ca.DM(ph.initial.phi), ca.DM(ph.initial.dphi), p)
-        x_prev, prev_xz, omg_prev = prev
+        moving = ph.motion is not None
         nq = model.nq
-        if ph.kind == "SF2a" and not prev_xz:
-            xi = model.init(ca.DM.zeros(4), ca.DM.zeros(4), p)
-            x0 = transitions.plan_start(nq, x_prev.shape[0] // 2)(xi, x_prev, yaw)
-        elif ph.kind != "SF2a" and prev_xz:
-            x0 = transitions.corotation(nq)(ca.vertcat(x_side[:nq], ca.MX.zeros(nq)), omg)
-        elif ph.kind != "SF2a":
-            x0 = transitions.corotation(nq)(x_prev, omg - omg_prev)
+        if ph.initial == "rest":
+            x0 = self._rest_start(k, model, p, mode, p_free, theta0, slope)
+            if not moving:
+                return x0
+        elif ph.initial is not None:
+            x0 = model.init(ca.DM(ph.initial.phi), ca.DM(ph.initial.dphi), self._at_rest(model, p, ph))
+            if not moving:
+                return x0
         else:
-            x0 = x_prev
+            x_prev, prev_xz, omg_prev = prev
+            if ph.kind == "SF2a" and not prev_xz:
+                xi = model.init(ca.DM.zeros(4), ca.DM.zeros(4), self._at_rest(model, p, ph))
+                x0 = transitions.plan_start(nq, x_prev.shape[0] // 2)(xi, x_prev, yaw)
+            elif ph.kind != "SF2a" and prev_xz:
+                x0 = transitions.corotation(nq)(ca.vertcat(x_side[:nq], ca.MX.zeros(nq)), 0.0 if moving else omg)
+            elif ph.kind != "SF2a" and not moving:
+                x0 = transitions.corotation(nq)(x_prev, omg - omg_prev)
+            else:
+                x0 = x_prev
         if mode in ("slide", "wall_left", "wall_right"):
             x0 = transitions.flatten(model)(x0, p, 0.0)
         return transitions.impact(model)(x0, p, 0.0)[0]
+
+    def _rest_start(self, k: int, model, p, mode: str, p_free, theta0, slope):
+        """The resting posture's start state: the posture's reduced coordinates as the root
+        of the mode's equations at rest (``bxopt.hybrid.posture``'s Newton rootfinder, p with
+        the pallet held still), from simulate's posture at the base design."""
+        st = self._starts[k]
+        ph = self.scenario.phases[k]
+        spec = model_spec(self.scenario, ph, mode)
+        rf = rest_rootfinder(spec)
+        idx = list(rest_coordinates(spec))
+        phi0 = ca.DM(np.asarray(st.x0, dtype=float)[idx])
+        free = build_model(model_spec(self.scenario, ph, "free"))
+        pr = self._with(free, p_free, T=self.phase_T[k], t_off=0.0,
+                        theta0=theta0 + p_free[free.index("theta0")], yaw=0.0, theta_p=slope)
+        pr = self._with(free, pr, omega=0.0)            # the pallet held still
+        phi = rf(phi0, pr)
+        ang = ca.vertcat(phi[0], 0.0, 0.0, phi[1]) if len(idx) == 2 else phi
+        return model.init(ang, ca.DM.zeros(4), self._at_rest(model, p, ph))
+
+    @staticmethod
+    def _at_rest(model, p, ph):
+        """p with the pallet at rest at the phase's start (``bxopt.hybrid.start.at_rest``:
+        the constant-rate law's omega = 0; the other laws start at rest by themselves)."""
+        if ph.motion is None or ph.motion.law != "constant-rate":
+            return p
+        return DifferentiableRun._with(model, p, omega=0.0)
+
+    @staticmethod
+    def _end_rate(ph, omg, rate):
+        """The pallet's rate at the phase's end (``bxopt.hybrid.start.end_rate``), rad/s."""
+        m = ph.motion
+        if m is None:
+            return omg
+        return rate if (m.law == "constant-rate" and not ph.dwell) else 0.0
+
+    def _travel(self, k: int, dd):
+        """Phase k's motion travel, rad, as a function of the design's change dd."""
+        name = f"phase[{k}].motion.travel_deg"
+        return ca.MX(self.scenario.phases[k].motion.travel) + self._shift(dd, name, math.pi / 180)
 
     def _integrator(self, model, sg: _Seg, sol, start: ca.Function):
         """The segment's IDAS integrator: with IDACalcIC, or without it where IDACalcIC

@@ -199,3 +199,76 @@ def test_jacobian_through_a_phase_start():
         tm, _ = _sim_events(raw, names, run.d0 - e)
         fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
         assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]
+
+
+def _motion_raw(law: str = "modified-sine"):
+    """F-1 (shortened, no contact) then SF-2b by a motion law from rest to vertical and a
+    dwell: no contact events, so simulate's samples are fixed in each stage's normalized
+    time as the graph's are, and every sample can be compared."""
+    raw = _raw("f1_sf2b_table4-2", **TIGHT)
+    raw["phase"][0]["duration"] = 0.08
+    raw["phase"][0]["finger"].update(start=0.0105, duration=0.0553)
+    ph = raw["phase"][1]
+    ph.pop("omega")
+    ph.pop("duration")
+    ph["motion"] = {"law": law, "time": 0.0905}
+    ph["dwell"] = 0.0405
+    return raw
+
+
+@pytest.mark.parametrize("law", ["modified-sine", "constant-rate"])
+def test_jacobian_through_a_motion_law_and_its_stop(law):
+    """A phase with a motion law (bxopt.hybrid.cycle: the motion, the stop's plastic map,
+    the dwell) in the differentiable run: the samples equal simulate's, and every
+    toe-force sample's derivative w.r.t. D, the motion time, the dwell and the finger's
+    start agrees with central differences of simulate (tolerances as above). The
+    constant rate starts with a velocity step and stops with another: both are plastic
+    maps of the design (travel / time)."""
+    raw = _motion_raw(law)
+    names = ["shackle.D", "phase[1].motion.time", "phase[1].dwell", "phase[0].finger.start"]
+    run = DifferentiableRun(raw, names, channels=("F_toe_x", "F_toe_y"))
+    assert [sg.stage for sg in run.segs] == [0, 0, 1] and run.segs[2].after_stop
+    assert [e["kind"] for e in run.trajectory.events] == ["phase_start", "motion_stop"]
+    y, _, _, t, T = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))
+    np.testing.assert_allclose(t, run.trajectory.t, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.split(y)["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(T, [0.08, 0.0905 + 0.0405], rtol=0, atol=1e-15)
+    J = run.jacobian()
+    for j in range(len(names)):
+        h = 1e-4 * abs(run.d0[j])
+        e = np.zeros(len(names))
+        e[j] = h
+        tp, _ = _sim_events(raw, names, run.d0 + e)
+        tm, _ = _sim_events(raw, names, run.d0 - e)
+        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
+        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]
+
+
+def test_jacobian_from_a_resting_posture():
+    """A phase that starts at the bird's resting posture (initial = "rest",
+    bxopt.hybrid.posture) in the differentiable run: the posture is the root of the
+    equations at rest, a Newton rootfinder of p, so the start moves with D and the
+    motion (implicit-function theorem). SF-2b by a motion law from rest, no contact;
+    every toe-force sample against central differences of simulate (which finds each
+    neighbour's posture anew). (At this strongly folded posture, knee 155 deg, IDAS's
+    forward sensitivities w.r.t. the body mass or a joint stiffness fail to converge,
+    from the posture as from the same angles given: a limit of the sensitivity
+    integration there; the posture's own derivative w.r.t. them matched central
+    differences of simulate's postures when checked by hand.)"""
+    raw = _motion_raw()
+    raw["phase"] = [raw["phase"][1]]
+    raw["phase"][0]["initial"] = "rest"
+    names = ["shackle.D", "phase[0].motion.time", "phase[0].dwell"]
+    run = DifferentiableRun(raw, names, channels=("F_toe_x", "F_toe_y"))
+    assert run._starts[0].mode == "free"
+    y = run.split(np.asarray(run.graph(run.d0, run.tau0)[0]).ravel())
+    np.testing.assert_allclose(y["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
+    J = run.jacobian()
+    for j in range(len(names)):
+        h = 1e-4 * abs(run.d0[j])
+        e = np.zeros(len(names))
+        e[j] = h
+        tp, _ = _sim_events(raw, names, run.d0 + e)
+        tm, _ = _sim_events(raw, names, run.d0 - e)
+        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
+        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]

@@ -82,6 +82,20 @@ def _solvers(spec: ModelSpec):
     return nlp, rf, g, n
 
 
+def rest_rootfinder(spec: ModelSpec) -> ca.Function:
+    """The mode's Newton rootfinder of the equations at rest, (guess, p) -> phi (the
+    posture's reduced coordinates, rad; differentiable in p by the implicit-function
+    theorem: ``bxopt.gradients`` starts a run from it)."""
+    return _solvers(spec)[1]
+
+
+def rest_coordinates(spec: ModelSpec) -> tuple[int, ...]:
+    """Positions in q of the posture's reduced coordinates (phi1..phi4, or beta1, beta4)."""
+    from ..model.joint_ode import coordinates
+
+    return coordinates(spec)
+
+
 def _state(spec: ModelSpec, p: np.ndarray, phi: np.ndarray) -> tuple[float, float, float]:
     """(max |phidd|, gap, N) at the posture phi with zero rates."""
     from ..model.joint_ode import build_reduced
