@@ -153,3 +153,23 @@ def test_lse_variant_and_birds_side_by_side():
     tl = transcribe(problem, runs, d0)
     f = float(ca.Function("f", [tl.nlp["x"]], [tl.nlp["f"]])(tl.x0))
     assert np.max(terms) <= f <= np.max(terms) + math.log(terms.size) / 5.0
+
+
+def test_a_polish_that_stops_short_keeps_its_start():
+    """IPOPT cut to one iteration from the base design: it stops with the touch-down's
+    switching condition not yet met, so the round keeps its start, verified by its own
+    re-simulation (never a design worse than where the polish began)."""
+    from bxopt.optimize.solve import bird_runs, evaluate_design
+
+    problem = _old_readings(load_problem(PROBLEM))
+    problem.solver.global_stage = "none"
+    problem.solver.max_iter = 1
+    problem.solver.outer_rounds = 1
+    r = optimize(problem)
+    start = np.clip([r.base_design[n] for n in problem.names], [v.lower for v in problem.variables],
+                    [v.upper for v in problem.variables])
+    assert r.ipopt["kept_start"] and r.ipopt["iterations"] == 1
+    np.testing.assert_allclose([r.design[n] for n in problem.names], start, rtol=0, atol=1e-15)
+    ev = evaluate_design(problem, bird_runs(problem, "dae"), start)
+    assert r.peak_sim == pytest.approx(ev["peak"], rel=1e-12)
+    assert r.rounds[0]["kept"] == "start"

@@ -26,9 +26,15 @@ class Objective:
     doc: str
 
 
+#: Added under a resultant's square root, N^2: its derivative is 0, not NaN, where the
+#: force vanishes (the plan view's toe force is exactly 0 when a motion law starts from
+#: rest); it moves a value by at most 1e-12 N.
+RESULTANT_FLOOR = 1e-24
+
+
 def _resultant(x: str, y: str):
     def f(ch, lib):
-        return [lib.sqrt(ch[x] ** 2 + ch[y] ** 2)]
+        return [lib.sqrt(ch[x] ** 2 + ch[y] ** 2 + RESULTANT_FLOOR)]
     return f
 
 

@@ -39,6 +39,8 @@ Problem file (paths relative to the file)::
     peak_rtol = 1e-3                            # accepted NLP / re-simulation peak disagreement
     map = ["shackle.D", "phase[0].omega"]       # optional: the peak map's two variables
     map_n = 9
+    trust = 1.0                                 # each round's box: this fraction of every
+                                                #   variable's range around its start (1: all)
 """
 
 from __future__ import annotations
@@ -59,7 +61,8 @@ _TOP = {"base", "set", "birds", "variable", "objective", "constraints", "solver"
 _VAR = {"name", "lower", "upper", "reason"}
 _OBJ = {"kind", "phases", "smooth", "beta"}
 _CON = {"birds_per_minute", "other_time", "max_joint_torque", "end_theta_min_deg", "guards"}
-_SOL = {"max_iter", "tol", "outer_rounds", "global", "global_evals", "starts", "seed", "peak_rtol", "map", "map_n"}
+_SOL = {"max_iter", "tol", "outer_rounds", "global", "global_evals", "starts", "seed", "peak_rtol", "map", "map_n",
+        "trust"}
 GLOBAL_STAGES = ("cma", "scan", "none")
 
 
@@ -83,6 +86,7 @@ class SolverOptions:
     peak_rtol: float = 1e-3
     map: tuple[str, str] | None = None
     map_n: int = 9
+    trust: float = 1.0
 
 
 @dataclass
@@ -131,6 +135,8 @@ class Problem:
         for k in ("max_iter", "outer_rounds", "starts"):
             if getattr(self.solver, k) < 1:
                 raise InputError(f"solver.{k}", "must be >= 1")
+        if not 0.0 < self.solver.trust <= 1.0:
+            raise InputError("solver.trust", f"must be in (0, 1], got {self.solver.trust}")
         if self.solver.map is not None:
             if len(self.solver.map) != 2 or any(m not in names for m in self.solver.map):
                 raise InputError("solver.map", "must name two of the variables")

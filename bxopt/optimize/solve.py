@@ -274,8 +274,13 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                 "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
                 "ipopt.sb": "yes", "print_time": False}
         solver = ca.nlpsol("opt", "ipopt", tr.nlp, opts)
+        lbx, ubx = tr.lbx.copy(), tr.ubx.copy()
+        if so.trust < 1.0:          # this round's box around its start (a fraction of each range)
+            u0 = tr.x0[:tr.n_design]
+            lbx[:tr.n_design] = np.maximum(0.0, u0 - so.trust)
+            ubx[:tr.n_design] = np.minimum(1.0, u0 + so.trust)
         try:
-            sol = solver(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+            sol = solver(x0=tr.x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
         except RuntimeError as e:
             raise OptimizeError(f"IPOPT stopped: an evaluation failed ({str(e).splitlines()[-1][:160]}); try a "
                                 "start closer to a feasible design, narrower bounds or looser solver tolerances "
@@ -296,10 +301,41 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         terms = np.asarray(tr.terms(x)).ravel()
         peak_nlp = float(np.max(terms))
         worst = max(cons.items(), key=lambda kv: kv[1]["max_violation"])
-        if worst[1]["max_violation"] > 1e3 * FEAS_TOL or st["return_status"] in ("Infeasible_Problem_Detected",):
+        violated = worst[1]["max_violation"] > 1e3 * FEAS_TOL
+        if st["return_status"] == "Infeasible_Problem_Detected" or (violated and worst[0] == "cycle_time"):
             raise InfeasibleError(f"constraints.{worst[0]}", _infeasible_message(problem, *worst))
+        if rnd == 0:
+            ev_start = evaluate_design(problem, dae_bases, start)
+            counter.sims["verify"] += len(dae_bases)
+        else:
+            ev_start = best["eval"]                     # this round starts at the last result
         ev = evaluate_design(problem, dae_bases, d_new)
         counter.sims["verify"] += len(dae_bases)
+        if violated or not ev["feasible"] or (ev_start["feasible"] and ev["peak"] > ev_start["peak"]):
+            # IPOPT stopped away from a feasible improvement (its iteration limit with a
+            # switching condition or guard still violated, or a re-simulated peak above the
+            # start's): the start stands, verified by its own re-simulation
+            why = (f"constraint {worst[0]} still violated by {worst[1]['max_violation']:.2g}" if violated else
+                   f"re-simulated peak {ev['peak']:.5g} above the start's {ev_start['peak']:.5g}"
+                   if ev_start["feasible"] else "the result violates a constraint")
+            log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations: {why}; "
+                + ("the previous round's result stands" if best is not None else "the start stands"))
+            rounds.append({"round": rnd, "start": dict(zip(problem.names, map(float, d))),
+                           "status": st["return_status"], "success": False, "iterations": int(st["iter_count"]),
+                           "kept": "start", "reason": why,
+                           "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}})
+            if best is None:
+                x0 = tr.x0
+                t0_terms = np.asarray(tr.terms(x0)).ravel()
+                g0 = np.asarray(ca.Function("g", [tr.nlp["x"]], [tr.nlp["g"]])(x0)).ravel()
+                pk0 = float(np.max(t0_terms))
+                same0 = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind in r.sequence]
+                            for b, r in zip(ev_start["birds"], runs))
+                best = {"d": start.copy(), "x": x0, "f": pk0, "tr": tr, "cons": _group_report(tr, g0, 0 * g0),
+                        "stats": st, "peak_nlp": pk0, "eval": ev_start, "same": same0,
+                        "agree": abs(ev_start["peak"] - pk0) / max(abs(ev_start["peak"]), 1e-12), "terms": t0_terms,
+                        "kink": None, "runs": runs, "kept_start": True}
+            break
         same = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind in r.sequence]
                    for b, r in zip(ev["birds"], runs))
         agree = abs(ev["peak"] - peak_nlp) / max(abs(ev["peak"]), 1e-12)
@@ -325,7 +361,10 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                 "peak_nlp": peak_nlp, "eval": ev, "same": same, "agree": agree, "terms": terms,
                 "kink": kink, "runs": runs}
         d = d_new
-        if same and agree <= so.peak_rtol:
+        u_new = x[:tr.n_design]
+        boxed = so.trust < 1.0 and bool(np.any((np.abs(u_new - lbx[:tr.n_design]) < 1e-6) & (lbx[:tr.n_design] > 0))
+                                        | np.any((np.abs(u_new - ubx[:tr.n_design]) < 1e-6) & (ubx[:tr.n_design] < 1)))
+        if same and agree <= so.peak_rtol and not boxed:
             break
     best["rounds"] = rounds
     return best
@@ -393,7 +432,8 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
         base_design=dict(zip(problem.names, map(float, d_base))), objective=problem.objective, unit=obj.unit,
         peak_nlp=best["peak_nlp"], peak_sim=best["eval"]["peak"], peak_base=base_eval["peak"], birds=birds,
         constraints=best["cons"],
-        ipopt={"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"])},
+        ipopt={"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"]),
+               "kept_start": bool(best.get("kept_start", False))},
         rounds=best["rounds"], history=hist, global_stage={k: v for k, v in ginfo.items() if k != "wall_s"},
         counts=counts, agreement_rel=best["agree"], sequence_agrees=best["same"], smooth_gap=smooth_gap,
         kink=best["kink"],
