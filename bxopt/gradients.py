@@ -185,7 +185,7 @@ class DifferentiableRun:
                                              "that pulls (released at its start); such a start is not in the "
                                              "differentiable run yet")
             # located events: a touch-down whose contact pulls at once is released at the same
-            # instant (release dwell 0, simulate's _Book.transition): one event, the touch-down's
+            # instant (release dwell 0, bxopt.hybrid.rules.Book.transition): one event, the touch-down's
             # map onto the contact mode, then the mode the release leads to; no segment between
             located: list[tuple[dict, dict | None]] = []
             i = 0
@@ -519,7 +519,7 @@ class DifferentiableRun:
 
     def _integrator(self, model, sg: _Seg, sol, start: ca.Function):
         """The segment's IDAS integrator: with IDACalcIC, or without it where IDACalcIC
-        fails at the base design (simulate's ``integrate`` retries the same way)."""
+        fails at the base design (``bxopt.backends.idas.integrate`` retries the same way)."""
         x0, z0, p0 = start(self.d0, self.tau0)
         for calc_ic in (True, False):
             F = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit, calc_ic=calc_ic)

@@ -230,7 +230,7 @@ class Contact:
     impact_duration: duration used to turn the rigid impact's impulse into the thesis's
         average force (eq 3-18a), s; default the thesis's F-1 value 6.8 ms (§4.4).
     min_dwell: after a touch-down, release is not checked for this long, s. Default 0:
-        with the release re-arm rule (``bxopt.simulate.REARM_GAP``) a touch-down whose
+        with the release re-arm rule (``bxopt.hybrid.rules.REARM_GAP``) a touch-down whose
         normal force pulls at once releases at once and the body separates; a dwell
         would hold it with a pulling force (issue 12).
     max_contacts: after this many touch-downs in a phase the body is held in contact

@@ -209,7 +209,7 @@ def _sampled(y_all: np.ndarray, channel_names, out: str):
 def exact_jacobian(d: dict, base, names: list[str], outputs=LOCAL_OUTPUTS, h: float = 1e-4):
     """(output values, their Jacobian w.r.t. the design values, the sample index of each)
     by IDAS forward sensitivities, for a scenario of one phase with contact "none" (DAE
-    formulation; ``bxopt.simulate.integrate``'s integrator on MX symbols)."""
+    formulation; ``bxopt.backends.idas.integrate``'s integrator on MX symbols)."""
     import casadi as ca
 
     from .hybrid.phases import output_grid

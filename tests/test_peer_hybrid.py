@@ -6,8 +6,8 @@ What is compared, and the measured agreement (stated next to each tolerance):
 * right-hand sides, state by state: the free chain against ``ReferenceModel.rhs``; the
   sliding mode (accelerations, N, M_c, states off the sliding manifold so the Baumgarte
   terms count) and the plan view against bxopt's exact KKT solve ``z_init``;
-* the touch-down map (projection and plastic impact) against ``bxopt.simulate.project``
-  and ``impact`` at the same state, and its own properties;
+* the touch-down map (projection and plastic impact) against ``bxopt.hybrid.transitions.apply_flatten``
+  and ``apply_impact`` at the same state, and its own properties;
 * the whole hybrid run F1 -> SF2a -> SF2b at tight tolerances (peer DOP853 rtol 1e-10,
   bxopt IDAS reltol 1e-10): event times and joint angles along the trajectory;
 * the fixed-step RK5 peer (``run_peer_rk5``, thesis eq 3-21) against the scipy peer at tight

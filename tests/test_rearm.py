@@ -1,5 +1,5 @@
 """The release re-arm rule (issue 12, defect 5): after a release the touch-down back is
-armed only once the gap has opened (``bxopt.simulate.REARM_GAP``), on both backends.
+armed only once the gap has opened (``bxopt.hybrid.rules.REARM_GAP``), on both backends.
 
 Checked: the issue's reproduction case (a body released on the surface at 0.049 s used to
 touch down again at once, 20 times, then be held by the Zeno guard with a pulling normal

@@ -1,7 +1,7 @@
 """The parameter vector p declared once: every entry's name, unit, where its value comes
 from and how it is computed from a scenario, a phase and the phase's start.
 
-``PARAMS`` is the declaration; ``param_values`` evaluates it (``bxopt.simulate.pack_params``
+``PARAMS`` is the declaration; ``param_values`` evaluates it (``bxopt.hybrid.phases.pack_params``
 packs its result in a model's order, ``Model.names``: the order itself is the model
 builders' (``dynamics.param_names``, ``plan.plan_param_names``), and tests/test_design.py
 checks that every name of every model is declared here). ``bxopt.design`` builds the

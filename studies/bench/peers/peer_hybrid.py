@@ -83,7 +83,7 @@ sign change is located by bisection with RK5 steps from the step's start, to 1e-
 
 Times: phase-local; a phase's samples are bxopt's output grid (``output_grid``:
 T k / n, n = ceil(T / dt)), each event time twice (pre- and post-event state), and the phase
-durations follow ``bxopt.simulate.phase_duration`` (SF2b stops at theta = 90 deg). Global
+durations follow ``bxopt.hybrid.phases.phase_duration`` (SF2b stops at theta = 90 deg). Global
 time = phase-local + the sum of the previous phases' durations.
 """
 
