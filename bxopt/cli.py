@@ -31,8 +31,8 @@ def _err(msg: str, code: int) -> int:
     return code
 
 
-def _write(traj, scenario, out: Path, plots: bool, animation: bool = False, extra: dict | None = None,
-           solver_log: str = "", manifest: bool = False) -> list[Path]:
+def write_run(traj, scenario, out: Path, plots: bool, animation: bool = False, extra: dict | None = None,
+              solver_log: str = "", manifest: bool = False) -> list[Path]:
     """The run's files into ``out`` (created if needed), each written atomically,
     summary.json last (its status marks the set complete); with ``manifest`` the list of
     what was written first (for the next run's removal of stale files)."""
@@ -176,14 +176,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         code = EXIT_INTERRUPTED if isinstance(failure, RunInterrupted) else 3
         if traj is not None and len(traj):
             try:
-                _write(traj, scenario, out, plots=not args.no_plots, extra=extra, solver_log=solver_log,
+                write_run(traj, scenario, out, plots=not args.no_plots, extra=extra, solver_log=solver_log,
                        manifest=True)
                 print(f"bxopt: partial trajectory (to t = {traj.t[-1]:.6g} s, status {traj.status}) written to "
                       f"{out}", file=sys.stderr)
             except Exception as w:          # noqa: BLE001 - the solver's message must still show
                 print(f"bxopt: the partial trajectory could not be written to {out}: {w}", file=sys.stderr)
         return _err(str(failure), code)
-    files = _write(traj, scenario, out, plots=not args.no_plots, animation=args.animate, extra=extra,
+    files = write_run(traj, scenario, out, plots=not args.no_plots, animation=args.animate, extra=extra,
                    solver_log=solver_log, manifest=True)
     pk = traj.peaks()
     res = traj.residuals()

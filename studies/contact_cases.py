@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from bxopt import Scenario, load_scenario, simulate
-from bxopt.cli import _write
+from bxopt.cli import write_run
 from bxopt.readings import old_readings
 
 HERE = Path(__file__).resolve().parent
@@ -704,7 +704,7 @@ def main(out: str | Path = "results/contact_cases", output_dt: float | None = No
         runs[name] = r
         print(f"{name}: {r.status}{' (' + r.note + ')' if r.note else ''}, {r.wall:.2f} s")
         if r.traj is not None and len(r.traj) > 1:
-            _write(r.traj, r.scenario, out / name, plots=plots)
+            write_run(r.traj, r.scenario, out / name, plots=plots)
     variants = prepare_variants(output_dt)
     vruns = {}
     for name, (s, _) in variants.items():
@@ -712,7 +712,7 @@ def main(out: str | Path = "results/contact_cases", output_dt: float | None = No
         vruns[name] = r
         print(f"{name}: {r.status}{' (' + r.note + ')' if r.note else ''}, {r.wall:.2f} s")
         if r.traj is not None and len(r.traj) > 1:
-            _write(r.traj, r.scenario, out / "variants" / name, plots=False)
+            write_run(r.traj, r.scenario, out / "variants" / name, plots=False)
 
     res: dict = {case: {m: _metrics(runs[f"{case}_{m}"]) for m in MODELS} for case in CASES}
     res["variants"] = {n: _metrics(r) for n, r in vruns.items()}

@@ -13,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from bxopt import Scenario, load_scenario, simulate
-from bxopt.cli import _write
+from bxopt.cli import write_run
 
 HERE = Path(__file__).resolve().parent
 CASES = {
@@ -47,7 +47,7 @@ def main(out: str | Path = "results/core_cases", output_dt: float | None = None,
             print(f"{name}: failed: {e}")
             continue
         wall = time.perf_counter() - t0
-        _write(tr, s, out / name, plots=plots)
+        write_run(tr, s, out / name, plots=plots)
         pk, res = tr.peaks(), tr.residuals()
         rows.append(f"| {name} | {pk['F_toe']['value']:.2f} N at {pk['F_toe']['t']:.3f} s | "
                     f"{pk['F_toe_t']['value']:.2f} / {pk['F_toe_n']['value']:.2f} N | {res['C_max_m']:.1e} m | "

@@ -115,3 +115,20 @@ def test_the_lagrange_assembly_is_generic():
     g = _graph()
     assert "bxopt.model.side" not in g["bxopt.model.lagrange"]
     assert "bxopt.model.side" not in g["bxopt.model.plan_view"]
+
+
+def test_studies_import_only_public_names_and_import():
+    """studies/ (the main job, the benchmarks) imports no private bxopt name, and every
+    studies module imports (a renamed name breaks a benchmark that no test runs)."""
+    import importlib
+
+    root = PKG.parent / "studies"
+    bad = []
+    for f in root.rglob("*.py"):
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.ImportFrom) and (n.module or "").startswith("bxopt"):
+                bad += [f"{f.name}: {a.name}" for a in n.names if a.name.startswith("_")]
+        parts = f.relative_to(PKG.parent).with_suffix("").parts
+        if parts[-1] != "__main__":
+            importlib.import_module(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    assert not bad, bad

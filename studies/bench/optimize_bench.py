@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from bxopt.optimize import Problem, SolverOptions, evaluate_design, load_problem, optimize
-from bxopt.optimize.solve import _bases
+from bxopt.optimize.solve import bird_runs
 
 PROBLEM = "studies/problems/table4-2_three_birds.toml"
 
@@ -44,7 +44,7 @@ def problem(birds, global_evals: int, seed: int, starts: int = 2, max_iter: int 
 def cma_alone(pr: Problem, evals: int, seed: int) -> dict:
     import cma
 
-    bases = _bases(pr, "compiled")
+    bases = bird_runs(pr, "compiled")
     lo = np.array([v.lower for v in pr.variables])
     hi = np.array([v.upper for v in pr.variables])
     n = [0]
@@ -66,7 +66,7 @@ def cma_alone(pr: Problem, evals: int, seed: int) -> dict:
         es.tell(X, [f(x) for x in X])
     wall = time.perf_counter() - t0
     d = lo + (hi - lo) * np.clip(np.asarray(es.result.xbest), 0, 1)
-    peak = evaluate_design(pr, _bases(pr, "dae"), d)["peak"]
+    peak = evaluate_design(pr, bird_runs(pr, "dae"), d)["peak"]
     return {"peak": peak, "simulations": n[0], "wall_s": wall, "design": d, "stop": dict(es.stop())}
 
 
