@@ -607,6 +607,16 @@ class DifferentiableRun:
         self._cache = (key, res)
         return res
 
+    def graph_jacobian(self, d: np.ndarray, tau: np.ndarray) -> list[np.ndarray]:
+        """The graph's outputs' Jacobians w.r.t. [d, tau] at (d, tau), tau held explicit (one
+        forward pass with nd + ne seeds): per output (y, r, imp, t, T), rows x (nd + ne)."""
+        d, tau = np.asarray(d, dtype=float).ravel(), np.asarray(tau, dtype=float).ravel()
+        nd, ne = d.size, tau.size
+        out = self.graph(d, tau)
+        seeds = self._fwd(d, tau, *out, ca.horzcat(ca.DM.eye(nd), ca.DM.zeros(nd, ne)),
+                          ca.horzcat(ca.DM.zeros(ne, nd), ca.DM.eye(ne)))
+        return [np.asarray(sd).reshape(-1, nd + ne) for sd in seeds]
+
     def jacobian(self, values: np.ndarray | None = None) -> np.ndarray:
         """d y / d values (samples x design), at ``values`` (default d0)."""
         return self.evaluate(values, jacobian=True)["dy"]

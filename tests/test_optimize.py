@@ -173,3 +173,47 @@ def test_a_polish_that_stops_short_keeps_its_start():
     ev = evaluate_design(problem, bird_runs(problem, "dae"), start)
     assert r.peak_sim == pytest.approx(ev["peak"], rel=1e-12)
     assert r.rounds[0]["kept"] == "start"
+
+
+def test_birds_side_by_side_on_two_cores_give_the_runs_own_numbers():
+    """``bxopt.optimize.parallel.JointGraph`` (the birds' graphs in a fork pool): its value
+    and its Jacobian are each run's own, evaluated in this process (the value bit for bit;
+    the Jacobian from the same forward pass, so to round-off), and the NLP built on it has the
+    constraint values and Jacobian of the NLP built on the graphs directly (IDAS's forward
+    sensitivities then run with other seed groupings, so their steps differ: measured 9e-9
+    of the largest entry; the bound 1e-6 is the integration tolerance's level)."""
+    import casadi as ca
+
+    from bxopt.gradients import DifferentiableRun
+    from bxopt.optimize.parallel import JointGraph
+    from bxopt.optimize.transcription import run_channels, transcribe
+
+    problem = _old_readings(load_problem(PROBLEM))
+    problem.birds = ("small", "large")
+    d0 = np.array([0.02])
+    runs = [DifferentiableRun(raw, problem.names, channels=run_channels(problem), values={problem.names[0]: 0.02})
+            for _, raw in problem.bird_bases()]
+    joint = JointGraph(runs, workers=2)
+    try:
+        x = np.concatenate([d0] + [r.tau0 for r in runs])
+        ref = np.concatenate([np.asarray(v).ravel() for r in runs for v in r.graph(r.d0, r.tau0)])
+        np.testing.assert_array_equal(np.asarray(joint(x)).ravel(), ref)
+        J = joint.jacobian_at(x)
+        col = 1
+        row = 0
+        for r in runs:
+            for Jo in r.graph_jacobian(r.d0, r.tau0):
+                m = Jo.shape[0]
+                np.testing.assert_allclose(J[row:row + m, 0], Jo[:, 0], rtol=0, atol=1e-12 * max(1, np.abs(Jo).max()))
+                np.testing.assert_allclose(J[row:row + m, col:col + r.tau0.size], Jo[:, 1:], rtol=0,
+                                           atol=1e-12 * max(1, np.abs(Jo).max()))
+                row += m
+            col += r.tau0.size
+        ta, tb = transcribe(problem, runs, d0, joint), transcribe(problem, runs, d0)
+        for t in (ta, tb):
+            t.fg = ca.Function("fg", [t.nlp["x"]], [t.nlp["g"], ca.jacobian(t.nlp["g"], t.nlp["x"])])
+        (ga, Ja), (gb, Jb) = ([np.asarray(v) for v in t.fg(t.x0)] for t in (ta, tb))
+        np.testing.assert_array_equal(ga, gb)
+        assert np.max(np.abs(Ja - Jb)) <= 1e-6 * np.max(np.abs(Jb))
+    finally:
+        joint.close()

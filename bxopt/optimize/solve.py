@@ -32,6 +32,7 @@ from ..errors import InputError, SolverError
 from ..gradients import DifferentiableRun, apply_design, design_value
 from ..simulate import simulate
 from .objectives import objective, trajectory_peak
+from .parallel import JointGraph, workers_for
 from .problem import Problem
 from .transcription import run_channels, transcribe
 
@@ -269,7 +270,9 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         counter.sims["build"] += len(runs)
         if rnd == 0:
             _check_cycle_time(problem, runs[0])
-        tr = transcribe(problem, runs, d)
+        # several birds: their graphs evaluated side by side on the cores (bxopt.optimize.parallel)
+        joint = JointGraph(runs, workers_for(len(runs))) if workers_for(len(runs)) > 1 else None
+        tr = transcribe(problem, runs, d, joint)
         opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": so.max_iter,
                 "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
                 "ipopt.sb": "yes", "print_time": False}
@@ -285,6 +288,9 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             raise OptimizeError(f"IPOPT stopped: an evaluation failed ({str(e).splitlines()[-1][:160]}); try a "
                                 "start closer to a feasible design, narrower bounds or looser solver tolerances "
                                 "in the base scenario") from None
+        finally:
+            if joint is not None:       # later evaluations of tr run in this process
+                joint.close()
         st = solver.stats()
         if not st["success"] and st["iter_count"] == 0:
             raise OptimizeError(f"IPOPT stopped at the start ({st['return_status']}): the derivatives could not be "

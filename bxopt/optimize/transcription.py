@@ -82,8 +82,11 @@ def _segment_rows(run: DifferentiableRun) -> np.ndarray:
     return np.array(inner, dtype=bool)
 
 
-def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndarray) -> Transcription:
-    """The NLP at the runs' design (``d_start``, which they were built at)."""
+def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndarray,
+               joint=None) -> Transcription:
+    """The NLP at the runs' design (``d_start``, which they were built at). ``joint``: the
+    runs as one ``bxopt.optimize.parallel.JointGraph`` (evaluated on several cores), else
+    each run's graph in this process."""
     obj = objective(problem.objective)
     lower = np.array([v.lower for v in problem.variables])
     upper = np.array([v.upper for v in problem.variables])
@@ -101,8 +104,17 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
         "end_theta": (0.0, math.inf)}
     all_terms = []
     labels: list = []
+    if joint is not None:
+        flat = joint(ca.vertcat(d, *taus))
+        outs, o = [], 0
+        for sizes in joint.sizes:
+            parts = []
+            for m in sizes:
+                parts.append(flat[o:o + m])
+                o += m
+            outs.append(parts)
     for b, run in enumerate(runs):
-        y, r, imp, _t, T = run.graph(d, taus[b])
+        y, r, imp, _t, T = outs[b] if joint is not None else run.graph(d, taus[b])
         n = run.n_samples
         ch = {c: y[i * n:(i + 1) * n] for i, c in enumerate(run.channels)}
         phases = run.scenario.phases

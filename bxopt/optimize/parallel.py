@@ -1,0 +1,139 @@
+"""Several birds' run graphs evaluated side by side on the machine's cores.
+
+One design for several birds puts each bird's ``DifferentiableRun.graph`` in the NLP; in one
+process IPOPT evaluates them (and their forward sensitivities, the expensive part: IDAS
+with nd + ne seeds) one after the other. ``JointGraph`` is the birds' graphs as one CasADi
+Function of x = [d, tau_0, tau_1, ...] whose value and Jacobian are computed by a fork pool
+of workers, each holding the runs it inherited when the pool was created (so nothing but
+numbers crosses the process boundary). Bird b's outputs depend on d and tau_b only; the
+Jacobian's other blocks are zero. Values and Jacobians are those of the runs themselves (the
+same Functions, evaluated elsewhere): ``tests/test_optimize.py`` compares them.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+
+import casadi as ca
+import numpy as np
+
+#: The runs a worker evaluates (set in the parent before the pool forks).
+_RUNS: list = []
+
+
+def _value(args: tuple) -> list[np.ndarray]:
+    b, d, tau = args
+    return [np.asarray(v).ravel() for v in _RUNS[b].graph(d, tau)]
+
+
+def _jacobian(args: tuple) -> list[np.ndarray]:
+    """Bird b's outputs' Jacobians w.r.t. [d, tau_b]."""
+    b, d, tau = args
+    return _RUNS[b].graph_jacobian(d, tau)
+
+
+def workers_for(n_birds: int) -> int:
+    """Worker processes for n birds: one per bird, at most the cores (1: no pool)."""
+    return max(1, min(n_birds, os.cpu_count() or 1))
+
+
+class JointGraph(ca.Callback):
+    """x = [d, tau_0, ..., tau_{B-1}] -> the birds' graph outputs (y, r, imp, t, T of bird 0,
+    then bird 1, ...), all in one column; evaluated by a pool of ``workers`` processes."""
+
+    def __init__(self, runs: list, workers: int, name: str = "joint_graph") -> None:
+        ca.Callback.__init__(self)
+        self.runs = runs
+        self.nd = runs[0].d0.size
+        self.ne = [r.tau0.size for r in runs]
+        out = [[np.asarray(v).ravel() for v in r.graph(r.d0, r.tau0)] for r in runs]
+        self.sizes = [[v.size for v in o] for o in out]
+        self.n_out = sum(sum(s) for s in self.sizes)
+        self.n_in = self.nd + sum(self.ne)
+        global _RUNS
+        _RUNS = runs
+        self.pool = mp.get_context("fork").Pool(workers) if workers > 1 else None
+        self._jac = None
+        self._last: tuple | None = None
+        self.construct(name, {})
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool = None
+
+    def split(self, x: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        x = np.asarray(x, dtype=float).ravel()
+        d, o, tasks = x[:self.nd], self.nd, []
+        for b, ne in enumerate(self.ne):
+            tasks.append((b, d, x[o:o + ne]))
+            o += ne
+        return tasks
+
+    def _map(self, fn, tasks):
+        return self.pool.map(fn, tasks) if self.pool is not None else [fn(t) for t in tasks]
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n_in, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.n_out, 1)
+
+    def eval(self, arg):
+        parts = self._map(_value, self.split(np.asarray(arg[0])))
+        return [ca.DM(np.concatenate([v for p in parts for v in p]))]
+
+    def jacobian_at(self, x: np.ndarray) -> np.ndarray:
+        """The joint Jacobian (n_out x n_in) at x, computed once per x (cached)."""
+        x = np.asarray(x, dtype=float).ravel()
+        if self._last is not None and np.array_equal(self._last[0], x):
+            return self._last[1]
+        blocks = self._map(_jacobian, self.split(x))
+        J = np.zeros((self.n_out, self.n_in))
+        row, col = 0, self.nd
+        for b, jb in enumerate(blocks):
+            ne = self.ne[b]
+            for Jo in jb:
+                m = Jo.shape[0]
+                J[row:row + m, :self.nd] = Jo[:, :self.nd]
+                J[row:row + m, col:col + ne] = Jo[:, self.nd:]
+                row += m
+            col += ne
+        self._last = (x.copy(), J)
+        return J
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _JointJacobian(self, name, opts)
+        return self._jac
+
+
+class _JointJacobian(ca.Callback):
+    def __init__(self, joint: JointGraph, name: str, opts: dict) -> None:
+        ca.Callback.__init__(self)
+        self.joint = joint
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.joint.n_in, 1) if i == 0 else ca.Sparsity.dense(self.joint.n_out, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.joint.n_out, self.joint.n_in)
+
+    def eval(self, arg):
+        return [ca.DM(self.joint.jacobian_at(np.asarray(arg[0])))]
