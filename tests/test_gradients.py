@@ -46,6 +46,21 @@ def _sim_events(raw, names, d):
     return tr, ev
 
 
+def _assert_toe_samples_match_central_differences(raw, names, run):
+    """Every toe-force sample's derivative (``run.jacobian``, channels F_toe_x, F_toe_y)
+    against central differences of simulate with the step 1e-4 relative, to 1e-5 of the
+    largest difference quotient of each design variable."""
+    J = run.jacobian()
+    for j in range(len(names)):
+        h = 1e-4 * abs(run.d0[j])
+        e = np.zeros(len(names))
+        e[j] = h
+        tp, _ = _sim_events(raw, names, run.d0 + e)
+        tm, _ = _sim_events(raw, names, run.d0 - e)
+        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
+        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]
+
+
 def test_values_equal_simulate():
     """At the base design the samples are simulate's samples (same times, same values).
     The graph integrates each segment to its event, simulate the first segment over the
@@ -190,15 +205,7 @@ def test_jacobian_through_a_phase_start():
     assert run.trajectory.events[0]["kind"] == "phase_start"
     y = run.split(np.asarray(run.graph(run.d0, run.tau0)[0]).ravel())
     np.testing.assert_allclose(y["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
-    J = run.jacobian()
-    for j in range(len(names)):
-        h = 1e-4 * abs(run.d0[j])
-        e = np.zeros(len(names))
-        e[j] = h
-        tp, _ = _sim_events(raw, names, run.d0 + e)
-        tm, _ = _sim_events(raw, names, run.d0 - e)
-        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
-        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]
+    _assert_toe_samples_match_central_differences(raw, names, run)
 
 
 def _motion_raw(law: str = "modified-sine"):
@@ -233,15 +240,7 @@ def test_jacobian_through_a_motion_law_and_its_stop(law):
     np.testing.assert_allclose(t, run.trajectory.t, rtol=0, atol=1e-12)
     np.testing.assert_allclose(run.split(y)["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(T, [0.08, 0.0905 + 0.0405], rtol=0, atol=1e-15)
-    J = run.jacobian()
-    for j in range(len(names)):
-        h = 1e-4 * abs(run.d0[j])
-        e = np.zeros(len(names))
-        e[j] = h
-        tp, _ = _sim_events(raw, names, run.d0 + e)
-        tm, _ = _sim_events(raw, names, run.d0 - e)
-        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
-        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]
+    _assert_toe_samples_match_central_differences(raw, names, run)
 
 
 def test_jacobian_from_a_resting_posture():
@@ -263,12 +262,4 @@ def test_jacobian_from_a_resting_posture():
     assert run._starts[0].mode == "free"
     y = run.split(np.asarray(run.graph(run.d0, run.tau0)[0]).ravel())
     np.testing.assert_allclose(y["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
-    J = run.jacobian()
-    for j in range(len(names)):
-        h = 1e-4 * abs(run.d0[j])
-        e = np.zeros(len(names))
-        e[j] = h
-        tp, _ = _sim_events(raw, names, run.d0 + e)
-        tm, _ = _sim_events(raw, names, run.d0 - e)
-        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
-        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]
+    _assert_toe_samples_match_central_differences(raw, names, run)
