@@ -4,12 +4,14 @@
 event-driven DAE simulator, ``bxopt.simulate``), takes the sequence of mode segments it
 went through and builds, along that sequence, one CasADi graph
 
-    graph: (d, tau) -> (y, r, imp)
+    graph: (d, tau) -> (y, r, imp, t, T, pull)
 
 d: the design values (``names``, /work/coord/NAMES.md; SI or ``_deg`` as in the TOML),
 tau: the event times (phase-local, s), y: the requested channels at every sample,
 r: the event residuals (the gap at a touch-down, m; the normal force at a release, N;
-or the dwell's end), imp: the average toe forces of the touch-downs' impacts, N.
+or the dwell's end), imp: the average toe forces of the touch-downs' impacts, N, t: the
+sample times, T: the phase durations, pull: per touch-down released at once, the contact's
+normal force right after its impact (N; < 0 is why simulate releases it).
 Each mode segment is one call of the mode's IDAS integrator (the cached one of
 ``Model.integrator``: calc_ic, suppress_algebraic, ad_weight 0, so its derivatives are
 forward sensitivities) on MX symbols, from the segment's start to its event; the
@@ -300,6 +302,7 @@ class DifferentiableRun:
         tglob: list = []
         resid: list = []
         imps: list = []
+        pulls: list = []                   # the contact's normal force after an at-once release's impact
         self.mode_of_sample: list[str] = []
         self.phase_of_sample: list[int] = []
         self.impacts: list[int] = []
@@ -408,6 +411,11 @@ class DifferentiableRun:
                     imps.append(ca.sqrt(ca.sumsqr(lam[0:2]) + IMPULSE_FLOOR) / imp_dur)
                     self.impacts.append(k)
                     t_touch = t_b
+                    if self.released_at_once[ie]:
+                        # simulate releases the contact at once because its normal force pulls
+                        # right after the impact (bxopt.hybrid.rules.Book): that force, N
+                        i_rel = [e[0] for e in new.events].index("release")
+                        pulls.append(new.indicator(x, pn, 0.0)[i_rel])
                 else:
                     i_ind = [e[0] for e in model.events].index("release")
                     t_rel = self.events[ie][2]
@@ -435,8 +443,9 @@ class DifferentiableRun:
         self.t0 = np.asarray(self.trajectory.t, dtype=float).copy()
         self.graph = ca.Function("run_graph", [d, tau], [y, ca.vertcat(*resid) if resid else ca.MX(0, 1),
                                                           ca.vertcat(*imps) if imps else ca.MX(0, 1),
-                                                          ca.vertcat(*tglob), ca.vertcat(*self.phase_T)],
-                                 ["d", "tau"], ["y", "r", "imp", "t", "T"])
+                                                          ca.vertcat(*tglob), ca.vertcat(*self.phase_T),
+                                                          ca.vertcat(*pulls) if pulls else ca.MX(0, 1)],
+                                 ["d", "tau"], ["y", "r", "imp", "t", "T", "pull"])
         #: d -> the phases' durations, s (no integration: the cycle-time check uses it)
         self.durations = ca.Function("durations", [d], [ca.vertcat(*self.phase_T)], ["d"], ["T"])
         self.mode_of_sample = np.array(self.mode_of_sample)
@@ -592,7 +601,7 @@ class DifferentiableRun:
             return self._cache[1]
         tau = self._solve_tau(d)
         out = self.graph(d, tau)
-        res = {n: np.asarray(v).ravel() for n, v in zip(("y", "r", "imp", "t", "T"), out)}
+        res = {n: np.asarray(v).ravel() for n, v in zip(("y", "r", "imp", "t", "T", "pull"), out)}
         res["tau"] = tau
         if jacobian:
             nd, ne = d.size, tau.size
@@ -602,7 +611,7 @@ class DifferentiableRun:
             Rd, Rt = Jf[1][:, :nd], Jf[1][:, nd:]
             dtau = -np.linalg.solve(Rt, Rd) if ne else np.zeros((0, nd))
             res["dtau"] = dtau
-            for n, Jo in zip(("y", "imp", "t", "T"), (Jf[0], Jf[2], Jf[3], Jf[4])):
+            for n, Jo in zip(("y", "imp", "t", "T", "pull"), (Jf[0], Jf[2], Jf[3], Jf[4], Jf[5])):
                 res["d" + n] = Jo[:, :nd] + Jo[:, nd:] @ dtau
         self._cache = (key, res)
         return res

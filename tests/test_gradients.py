@@ -73,7 +73,7 @@ def test_values_equal_simulate():
     run = DifferentiableRun(raw, ["shackle.D"])
     tr = run.trajectory
     assert [k for _, k, _ in run.events] == ["touchdown", "release"]
-    y, res, imp, t, _ = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))   # at simulate's events
+    y, res, imp, t, _, _ = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))   # at simulate's events
     np.testing.assert_allclose(t, tr.t, rtol=0, atol=1e-12)
     for c, v in run.split(y).items():
         np.testing.assert_allclose(v, tr[c], rtol=0, atol=1e-5 if c not in ("gap", "theta") else 1e-8)
@@ -131,7 +131,7 @@ def test_touchdown_released_at_once():
     assert [k for _, k, _ in run.events] == ["touchdown"] and run.released_at_once == [True]
     assert [k for _, k in run.sequence] == ["touchdown", "release"]
     assert [sg.mode for sg in run.segs] == ["free", "free"]
-    y, res, imp, t, _ = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))
+    y, res, imp, t, _, _ = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))
     np.testing.assert_allclose(t, tr.t, rtol=0, atol=1e-12)
     for c, v in run.split(y).items():
         np.testing.assert_allclose(v, tr[c], rtol=0, atol=1e-5 if c not in ("gap", "theta") else 1e-8)
@@ -236,7 +236,7 @@ def test_jacobian_through_a_motion_law_and_its_stop(law):
     run = DifferentiableRun(raw, names, channels=("F_toe_x", "F_toe_y"))
     assert [sg.stage for sg in run.segs] == [0, 0, 1] and run.segs[2].after_stop
     assert [e["kind"] for e in run.trajectory.events] == ["phase_start", "motion_stop"]
-    y, _, _, t, T = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))
+    y, _, _, t, T, _ = (np.asarray(v).ravel() for v in run.graph(run.d0, run.tau0))
     np.testing.assert_allclose(t, run.trajectory.t, rtol=0, atol=1e-12)
     np.testing.assert_allclose(run.split(y)["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(T, [0.08, 0.0905 + 0.0405], rtol=0, atol=1e-15)
@@ -263,3 +263,29 @@ def test_jacobian_from_a_resting_posture():
     y = run.split(np.asarray(run.graph(run.d0, run.tau0)[0]).ravel())
     np.testing.assert_allclose(y["F_toe_x"], run.trajectory["F_toe_x"], rtol=0, atol=1e-9)
     _assert_toe_samples_match_central_differences(raw, names, run)
+
+
+def test_release_at_once_pull_is_an_output():
+    """A touch-down released at once (the shipped SF-2b contact case at its D): the graph's
+    ``pull`` output is the contact's normal force right after the impact, negative (why
+    simulate releases it), and its derivative w.r.t. D agrees with central differences of
+    the graph itself (the event time moving with D through the implicit function); the NLP
+    bounds it by 0 (``guard_pull``), so a design where the contact would hold is infeasible
+    for that sequence."""
+    raw = _raw("sf2b_contact_table4-2")
+    run = DifferentiableRun(raw, ["shackle.D"])
+    assert run.released_at_once == [True]
+    r = run.evaluate(jacobian=True)
+    assert r["pull"].shape == (1,) and r["pull"][0] < 0
+    h = 1e-6
+    fp, fm = (run.evaluate(run.d0 + s * h)["pull"][0] for s in (1, -1))
+    assert r["dpull"][0, 0] == pytest.approx((fp - fm) / (2 * h), rel=1e-4)
+
+    from bxopt.optimize import Problem, Variable
+    from bxopt.optimize.transcription import run_channels, transcribe
+
+    pb = Problem(base=raw, variables=[Variable("shackle.D", 0.17, 0.19, "test")])
+    run = DifferentiableRun(raw, pb.names, channels=run_channels(pb))
+    tr = transcribe(pb, [run], run.d0)
+    groups = dict(tr.groups)
+    assert "guard_pull" in groups and tr.ubg[groups["guard_pull"]].tolist() == [0.0]

@@ -204,6 +204,8 @@ def test_birds_side_by_side_on_two_cores_give_the_runs_own_numbers():
         for r in runs:
             for Jo in r.graph_jacobian(r.d0, r.tau0):
                 m = Jo.shape[0]
+                if m == 0:                  # an output this run does not have (no at-once release)
+                    continue
                 np.testing.assert_allclose(J[row:row + m, 0], Jo[:, 0], rtol=0, atol=1e-12 * max(1, np.abs(Jo).max()))
                 np.testing.assert_allclose(J[row:row + m, col:col + r.tau0.size], Jo[:, 1:], rtol=0,
                                            atol=1e-12 * max(1, np.abs(Jo).max()))

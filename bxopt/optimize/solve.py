@@ -221,6 +221,7 @@ def _infeasible_message(problem: Problem, name: str, rec: dict) -> str:
             "end_theta": "the bird ends inverted (constraints.end_theta_min_deg)",
             "guard_gap": "the body stays clear of the shackle in free modes (the mode sequence)",
             "guard_N": "the contact stays compressive in contact modes (the mode sequence)",
+            "guard_pull": "a contact released at once keeps pulling after its impact (the mode sequence)",
             "events": "the switching conditions", "order": "the order of the events"}.get(name, name)
     return (f"constraint {name} cannot hold ({what}): violated by {rec['max_violation']:.3g} at the closest design "
             "found; loosen it or widen the variables' bounds")

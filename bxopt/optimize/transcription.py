@@ -13,6 +13,8 @@ Functions from one segment to the next). Constraints, by group (reported by name
 - ``peak``: every sample's objective term <= s, and every counted impact's average force;
 - ``guard_gap``, ``guard_N``: gap >= 0 in free-mode samples, N >= 0 in contact-mode
   samples (interior samples of each segment: the ends are the events themselves);
+- ``guard_pull``: at a touch-down released at once, the contact's normal force right after
+  the impact <= 0 (it pulls, so the release at once stays the sequence);
 - ``cycle_time``: the simulated phases last at most 60 / birds_per_minute - other_time;
 - ``joint_torque``: |tau_i| <= max_joint_torque (optional welfare limit);
 - ``end_theta``: the last side-plane sample's shackle angle >= end_theta_min_deg.
@@ -96,12 +98,12 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
     taus = [ca.MX.sym(f"tau{b}", r.tau0.size) for b, r in enumerate(runs)]
     use_s = problem.smooth == "none"
     s = ca.MX.sym("s") if use_s else None
-    gs: dict[str, list] = {k: [] for k in ("events", "order", "peak", "guard_gap", "guard_N", "cycle_time",
-                                           "joint_torque", "end_theta")}
+    gs: dict[str, list] = {k: [] for k in ("events", "order", "peak", "guard_gap", "guard_N", "guard_pull",
+                                           "cycle_time", "joint_torque", "end_theta")}
     bounds: dict[str, tuple[float, float]] = {
         "events": (0.0, 0.0), "order": (0.0, math.inf), "peak": (-math.inf, 0.0), "guard_gap": (0.0, math.inf),
-        "guard_N": (0.0, math.inf), "cycle_time": (-math.inf, 0.0), "joint_torque": (-math.inf, 0.0),
-        "end_theta": (0.0, math.inf)}
+        "guard_N": (0.0, math.inf), "guard_pull": (-math.inf, 0.0), "cycle_time": (-math.inf, 0.0),
+        "joint_torque": (-math.inf, 0.0), "end_theta": (0.0, math.inf)}
     all_terms = []
     labels: list = []
     if joint is not None:
@@ -114,7 +116,7 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
                 o += m
             outs.append(parts)
     for b, run in enumerate(runs):
-        y, r, imp, _t, T = outs[b] if joint is not None else run.graph(d, taus[b])
+        y, r, imp, _t, T, pull = outs[b] if joint is not None else run.graph(d, taus[b])
         n = run.n_samples
         ch = {c: y[i * n:(i + 1) * n] for i, c in enumerate(run.channels)}
         phases = run.scenario.phases
@@ -154,6 +156,8 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
                 gs["guard_gap"].append(GAP_SCALE * ch["gap"][free])
             if slide:
                 gs["guard_N"].append(ch["N"][slide])
+            if pull.shape[0]:                   # an at-once release stays one: its contact pulls
+                gs["guard_pull"].append(pull)
         if problem.max_joint_torque is not None:
             for c in ("tau1", "tau2", "tau3", "tau4"):
                 gs["joint_torque"] += [ch[c] - problem.max_joint_torque, -ch[c] - problem.max_joint_torque]
