@@ -637,16 +637,20 @@ class DifferentiableRun:
         return seq == [(self.scenario.phases[k].name, kind) for k, kind in self.sequence]
 
 
-class _ImplicitFunction(ca.Callback):
-    """d -> y with the event times solved implicitly; Jacobian by ``evaluate``."""
+class DenseCallback(ca.Callback):
+    """A CasADi Function of one dense column x (``n_in``) to one dense column (``n_out``)
+    computed in Python: ``value(x)`` and its Jacobian ``jacobian_at(x)`` (n_out x n_in),
+    which CasADi's derivatives (IPOPT's, ``ca.jacobian``) use. Subclasses set the sizes
+    before ``construct``."""
 
-    def __init__(self, run: DifferentiableRun, name: str = "run") -> None:
-        ca.Callback.__init__(self)
-        self.run = run
-        self.nd = run.d0.size
-        self.ny = run.n_samples * len(run.channels)
-        self._jac = None
-        self.construct(name, {})
+    n_in: int
+    n_out: int
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def jacobian_at(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
 
     def get_n_in(self):
         return 1
@@ -655,26 +659,28 @@ class _ImplicitFunction(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.nd, 1)
+        return ca.Sparsity.dense(self.n_in, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.ny, 1)
+        return ca.Sparsity.dense(self.n_out, 1)
 
     def eval(self, arg):
-        return [ca.DM(self.run.evaluate(np.asarray(arg[0]).ravel())["y"])]
+        return [ca.DM(self.value(np.asarray(arg[0], dtype=float).ravel()))]
 
     def has_jacobian(self):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac = _JacobianFunction(self.run, name, self.nd, self.ny, opts)
+        self._jac = _DenseJacobian(self, name, opts)
         return self._jac
 
 
-class _JacobianFunction(ca.Callback):
-    def __init__(self, run, name, nd, ny, opts):
+class _DenseJacobian(ca.Callback):
+    """(x, out) -> the owner's ``jacobian_at(x)``."""
+
+    def __init__(self, owner: DenseCallback, name: str, opts: dict) -> None:
         ca.Callback.__init__(self)
-        self.run, self.nd, self.ny = run, nd, ny
+        self.owner = owner
         self.construct(name, opts)
 
     def get_n_in(self):
@@ -684,10 +690,28 @@ class _JacobianFunction(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.nd, 1) if i == 0 else ca.Sparsity.dense(self.ny, 1)
+        return ca.Sparsity.dense(self.owner.n_in, 1) if i == 0 else ca.Sparsity.dense(self.owner.n_out, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.ny, self.nd)
+        return ca.Sparsity.dense(self.owner.n_out, self.owner.n_in)
 
     def eval(self, arg):
-        return [ca.DM(self.run.jacobian(np.asarray(arg[0]).ravel()))]
+        return [ca.DM(self.owner.jacobian_at(np.asarray(arg[0], dtype=float).ravel()))]
+
+
+class _ImplicitFunction(DenseCallback):
+    """d -> y with the event times solved implicitly; Jacobian by ``evaluate``."""
+
+    def __init__(self, run: DifferentiableRun, name: str = "run") -> None:
+        DenseCallback.__init__(self)
+        self.run = run
+        self.n_in = run.d0.size
+        self.n_out = run.n_samples * len(run.channels)
+        self._jac = None
+        self.construct(name, {})
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        return self.run.evaluate(x)["y"]
+
+    def jacobian_at(self, x: np.ndarray) -> np.ndarray:
+        return self.run.jacobian(x)

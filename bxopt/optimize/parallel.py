@@ -15,8 +15,9 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 
-import casadi as ca
 import numpy as np
+
+from ..gradients import DenseCallback
 
 #: The runs a worker evaluates (set in the parent before the pool forks).
 _RUNS: list = []
@@ -38,12 +39,12 @@ def workers_for(n_birds: int) -> int:
     return max(1, min(n_birds, os.cpu_count() or 1))
 
 
-class JointGraph(ca.Callback):
+class JointGraph(DenseCallback):
     """x = [d, tau_0, ..., tau_{B-1}] -> the birds' graph outputs (y, r, imp, t, T of bird 0,
     then bird 1, ...), all in one column; evaluated by a pool of ``workers`` processes."""
 
     def __init__(self, runs: list, workers: int, name: str = "joint_graph") -> None:
-        ca.Callback.__init__(self)
+        DenseCallback.__init__(self)
         self.runs = runs
         self.nd = runs[0].d0.size
         self.ne = [r.tau0.size for r in runs]
@@ -74,21 +75,9 @@ class JointGraph(ca.Callback):
     def _map(self, fn, tasks):
         return self.pool.map(fn, tasks) if self.pool is not None else [fn(t) for t in tasks]
 
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.n_in, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.n_out, 1)
-
-    def eval(self, arg):
-        parts = self._map(_value, self.split(np.asarray(arg[0])))
-        return [ca.DM(np.concatenate([v for p in parts for v in p]))]
+    def value(self, x: np.ndarray) -> np.ndarray:
+        parts = self._map(_value, self.split(x))
+        return np.concatenate([v for p in parts for v in p])
 
     def jacobian_at(self, x: np.ndarray) -> np.ndarray:
         """The joint Jacobian (n_out x n_in) at x, computed once per x (cached)."""
@@ -108,32 +97,3 @@ class JointGraph(ca.Callback):
             col += ne
         self._last = (x.copy(), J)
         return J
-
-    def has_jacobian(self):
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        self._jac = _JointJacobian(self, name, opts)
-        return self._jac
-
-
-class _JointJacobian(ca.Callback):
-    def __init__(self, joint: JointGraph, name: str, opts: dict) -> None:
-        ca.Callback.__init__(self)
-        self.joint = joint
-        self.construct(name, opts)
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.joint.n_in, 1) if i == 0 else ca.Sparsity.dense(self.joint.n_out, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.joint.n_out, self.joint.n_in)
-
-    def eval(self, arg):
-        return [ca.DM(self.joint.jacobian_at(np.asarray(arg[0])))]
