@@ -49,7 +49,7 @@ def _sim_events(raw, names, d):
 def _assert_toe_samples_match_central_differences(raw, names, run):
     """Every toe-force sample's derivative (``run.jacobian``, channels F_toe_x, F_toe_y)
     against central differences of simulate with the step 1e-4 relative, to 1e-5 of the
-    largest difference quotient of each design variable."""
+    largest difference quotient of each design variable. Returns the Jacobian."""
     J = run.jacobian()
     for j in range(len(names)):
         h = 1e-4 * abs(run.d0[j])
@@ -59,6 +59,7 @@ def _assert_toe_samples_match_central_differences(raw, names, run):
         tm, _ = _sim_events(raw, names, run.d0 - e)
         fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
         assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), names[j]
+    return J
 
 
 def test_values_equal_simulate():
@@ -170,16 +171,7 @@ def test_jacobian_smooth_samples_and_callback():
     raw["phase"][0]["finger"].update(start=0.0105, duration=0.0553)
     names = ["phase[0].finger.start", "phase[0].finger.duration", "phase[0].finger.peak"]
     run = DifferentiableRun(raw, names, channels=("F_toe_x", "F_toe_y"))
-    J = run.jacobian()
-    for j in range(len(names)):
-        h = 1e-4 * abs(run.d0[j])
-        e = np.zeros(len(names))
-        e[j] = h
-        tp, _ = _sim_events(raw, names, run.d0 + e)
-        tm, _ = _sim_events(raw, names, run.d0 - e)
-        fd = np.r_[tp["F_toe_x"] - tm["F_toe_x"], tp["F_toe_y"] - tm["F_toe_y"]] / (2 * h)
-        scale = np.max(np.abs(fd))
-        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * scale
+    J = _assert_toe_samples_match_central_differences(raw, names, run)
     d = ca.MX.sym("d", len(names))
     Jf = ca.Function("J", [d], [ca.jacobian(run.function(d), d)])
     np.testing.assert_allclose(np.asarray(Jf(run.d0)), J, rtol=0, atol=1e-12)

@@ -48,8 +48,7 @@ class JointGraph(DenseCallback):
         self.runs = runs
         self.nd = runs[0].d0.size
         self.ne = [r.tau0.size for r in runs]
-        out = [[np.asarray(v).ravel() for v in r.graph(r.d0, r.tau0)] for r in runs]
-        self.sizes = [[v.size for v in o] for o in out]
+        self.sizes = [[r.graph.numel_out(i) for i in range(r.graph.n_out())] for r in runs]
         self.n_out = sum(sum(s) for s in self.sizes)
         self.n_in = self.nd + sum(self.ne)
         global _RUNS

@@ -272,7 +272,8 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         if rnd == 0:
             _check_cycle_time(problem, runs[0])
         # several birds: their graphs evaluated side by side on the cores (bxopt.optimize.parallel)
-        joint = JointGraph(runs, workers_for(len(runs))) if workers_for(len(runs)) > 1 else None
+        workers = workers_for(len(runs))
+        joint = JointGraph(runs, workers) if workers > 1 else None
         tr = transcribe(problem, runs, d, joint)
         opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": so.max_iter,
                 "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
