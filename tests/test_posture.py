@@ -111,3 +111,34 @@ def test_rest_input_errors():
     with pytest.raises(InputError) as e:
         bxopt.simulate(scenario_from_dict(d))
     assert e.value.field == "phase[0].initial" and "compliant" in str(e.value)
+
+
+#: Population sizes (``bxopt.sweep.bird_of_size``) of studies/bird_population.py's birds for
+#: which the posture search failed (0.868, 0.860, 1.000: Newton on the free equations at a
+#: minimum on the surface) or ended 190-2800 deg from the rest angles (0.691, 0.446, 0.512,
+#: 0.685, 0.724) before the settling steps; 0.5 and 0.0 as ordinary birds.
+HARD_SIZES = (0.8680602371493602, 0.8602901143335271, 0.999877452830549, 0.6907630750475499, 0.4464806299534342,
+              0.5115309147824133, 0.6852755797677119, 0.7236094373825062, 0.5, 0.0)
+
+
+@pytest.mark.parametrize("size", HARD_SIZES, ids=[f"s{s:.3f}" for s in HARD_SIZES])
+def test_population_birds_find_a_posture_near_their_rest_angles(size):
+    """Each bird of the population (lying on the 30 deg pallet, rigid contact, the joints'
+    rest angles the thesis's equilibria) has a resting posture: on the surface, pressing,
+    with zero accelerations of the DAE (< 1e-10), and every joint within 120 deg of its
+    rest angle (the 200 birds of the study lie within 50-110 deg of theirs)."""
+    from bxopt.sweep import bird_of_size
+
+    b = bird_of_size(size)
+    bird = Bird(m=tuple(b["m"]), L=tuple(b["L"]), a=b["a"], b=b["b"], c=b["c"], phi5=math.radians(b["phi5_deg"]))
+    sc = _resting(bird, 30.0, "rigid", duration=0.002)
+    sc = replace(sc, joints=replace(sc.joints, rest=tuple(math.radians(a) for a in (15.0, 80.0, 120.0, 4.89))))
+    tr = bxopt.simulate(sc)
+    phi = np.array([tr[n][0] for n in ANGLES])
+    assert np.max(np.abs(np.degrees(phi - np.asarray(sc.joints.rest)))) < 120.0
+    ph = sc.phases[0]
+    m = build_model(model_spec(sc, ph, "slide"))
+    p = pack_params(m, sc, ph, sc.shackle.theta, ph.duration)
+    x0 = np.asarray(m.init(phi, [0.0] * 4, p)).ravel()
+    assert np.max(np.abs(np.asarray(m.z_init(x0, p, 0.0)).ravel()[:m.nq])) < 1e-10
+    assert tr["N"][0] > 0 and abs(tr["gap"][0]) < 1e-12

@@ -5,14 +5,22 @@ the pallet held at its start angle, is in static equilibrium under the joint spr
 gravity, the shackle (the pinned toe) and, where the body lies on the surface, the
 rigid contact. Two steps, both on the model's own Functions:
 
-1. the stable equilibrium nearest the joints' rest angles: a local minimum of the
-   potential V(phi) (gravity and springs, ``Model.mech`` on the reduced coordinates'
-   configuration q(phi), ``bxopt.model.joint_ode``) from the rest angles, by IPOPT; with rigid
-   contact subject to gap >= 0, and, where that binds, on the flattened body's
-   constraints ("slide": the body lies on the surface; its normal force must press,
-   N >= 0);
+1. the stable equilibrium the potential's descent from the joints' rest angles reaches: a
+   local minimum of V(phi) (gravity and springs, ``Model.mech`` on the reduced coordinates'
+   configuration q(phi), ``bxopt.model.joint_ode``) by IPOPT; with rigid contact subject to
+   gap >= 0 and reached first in proximal steps of bounded length (``_settle``: implicit
+   Euler on the gradient flow) so that IPOPT's long first steps cannot jump to a far
+   minimum (measured on the 200 birds of ``studies/bird_population.py``, lying on the 30
+   deg pallet: before, 14 found no posture, the free equations polished by Newton on the
+   surface, and once that was mended IPOPT alone took 6 birds to minima 190 to 2800 deg
+   from the rest angles, postures no bird takes; with the steps all 200 lie within 50-110
+   deg of them, and the 184 whose earlier posture was plausible keep it to 1e-9 rad);
 2. the root of the mode's reduced equations of motion at zero joint rates, phidd(phi) =
-   0, by CasADi's Newton rootfinder from that minimum (|phidd| < 1e-12 rad/s^2). In the
+   0, by CasADi's Newton rootfinder (|phidd| < 1e-12 rad/s^2): from the minimum in the
+   free mode; where the free minimum lies on the surface (gap bound active) the free
+   equations have no root there and the root is the slide mode's ("the body lies on the
+   surface"; its normal force must press, N >= 0), by Newton from the free minimum, then
+   the minimization on the flattened body's constraints and Newton again from there. In the
    slide mode they include the contact constraints through their Baumgarte-stabilized
    acceleration equations (alpha^2 C = 0 at rest), so the root lies on the surface.
 
@@ -35,8 +43,23 @@ from ..model.side import ModelSpec
 
 #: Newton tolerance on the joint accelerations, rad/s^2 (the issue's residual: < 1e-10).
 REST_ABSTOL = 1e-12
-#: Steps of the continuation in gravity.
-GRAVITY_STEPS = 10
+#: Newton also stops when a step moves no angle more than this, rad: on stiff postures
+#: (d(phidd)/dphi ~ 1e4 1/s^2) round-off keeps |phidd| near 1e-12 out of reach, and
+#: CasADi's default 1e-12 stopped it at 1e-8 rad/s^2; 1e-14 leaves |phidd| <~ 1e-10.
+REST_STEPTOL = 1e-14
+#: The settling's first step (rad): a proximal step of the descent moves no joint angle
+#: more than about twice this (else it is retaken smaller).
+SETTLE_STEP = 0.25
+#: rho's factor after each accepted step (the steps grow as the descent goes on).
+SETTLE_RELAX = 0.25
+#: The settling stops when a step moves no angle more than this (rad), or after
+#: SETTLE_MAX steps; the unregularized minimum follows from there.
+SETTLE_DONE = 1e-3
+SETTLE_MAX = 200
+#: The free minimum's gap (m) at or below which the surface bound counts as active (IPOPT
+#: stops up to ~1e-8 m inside a bound; a free equilibrium clear of the surface has a gap
+#: of millimetres).
+SURFACE_ACTIVE = 1e-7
 
 
 @dataclass(frozen=True)
@@ -60,7 +83,8 @@ class Posture:
 
 @lru_cache(maxsize=32)
 def _solvers(spec: ModelSpec):
-    """(IPOPT minimizer of V, rootfinder of phidd = 0, phidd Function, n) of a mode."""
+    """(IPOPT minimizer of V + rho/2 |phi - anchor|^2, rootfinder of phidd = 0, phidd
+    Function, n, gradient of V) of a mode."""
     from ..model.joint_ode import build_reduced
 
     red = build_reduced(spec)
@@ -72,14 +96,18 @@ def _solvers(spec: ModelSpec):
     T = p[m.names.index("T")]
     acc = red.rhs(xr, p, 0.0)[n:2 * n] / T
     g = ca.Function("rest_g", [phi, p], [acc])
-    rf = ca.rootfinder("rest", "newton", g, {"abstol": REST_ABSTOL, "max_iter": 60, "error_on_fail": True})
+    rf = ca.rootfinder("rest", "newton", g, {"abstol": REST_ABSTOL, "abstolStep": REST_STEPTOL, "max_iter": 60,
+                                             "error_on_fail": True})
     x = red.full(xr, p, 0.0)[0]
     _, _, C, _, _, V, gap = m.mech(x, p, 0.0)
     cons = C[5:] if spec.mode != "free" else gap
-    nlp = ca.nlpsol("rest_min", "ipopt", {"x": phi, "p": p, "f": V, "g": cons},
+    anchor, rho = ca.SX.sym("anchor", n), ca.SX.sym("rho")
+    f = V + 0.5 * rho * ca.sumsqr(phi - anchor)
+    nlp = ca.nlpsol("rest_min", "ipopt", {"x": phi, "p": ca.vertcat(p, anchor, rho), "f": f, "g": cons},
                     {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
                      "ipopt.max_iter": 500})
-    return nlp, rf, g, n
+    grad = ca.Function("rest_grad", [phi, p], [ca.gradient(V, phi)])
+    return nlp, rf, g, n, grad
 
 
 def rest_rootfinder(spec: ModelSpec) -> ca.Function:
@@ -100,7 +128,7 @@ def _state(spec: ModelSpec, p: np.ndarray, phi: np.ndarray) -> tuple[float, floa
     """(max |phidd|, gap, N) at the posture phi with zero rates."""
     from ..model.joint_ode import build_reduced
 
-    _, _, g, n = _solvers(spec)
+    _, _, g, n, _ = _solvers(spec)
     red = build_reduced(spec)
     xr = np.concatenate([phi, np.zeros(n + 2)])
     res = float(np.max(np.abs(np.asarray(g(phi, p)))))
@@ -111,17 +139,59 @@ def _state(spec: ModelSpec, p: np.ndarray, phi: np.ndarray) -> tuple[float, floa
 
 def _solve(spec: ModelSpec, p: np.ndarray, guess: np.ndarray, bounded: bool) -> np.ndarray:
     """Minimize V from the guess (gap >= 0 when ``bounded``, the mode's contact
-    constraints in slide), then polish the root of phidd = 0 (raises RuntimeError)."""
-    nlp, rf, _, _ = _solvers(spec)
-    kw = {}
+    constraints in slide), then polish the root of phidd = 0 (raises RuntimeError); with
+    the surface bound, the descent is settled first (``_settle``)."""
+    nlp, rf, _, n, grad = _solvers(spec)
     if spec.mode == "free":
         kw = {"lbg": 0.0 if bounded else -np.inf, "ubg": np.inf}
     else:
         kw = {"lbg": 0.0, "ubg": 0.0}
-    r = nlp(x0=guess, p=p, **kw)
-    if not nlp.stats()["success"]:
-        raise RuntimeError(nlp.stats()["return_status"])
-    return np.asarray(rf(np.asarray(r["x"]).ravel(), p)).ravel()
+
+    x0 = np.asarray(guess, dtype=float)
+
+    def solve(x, rho):
+        r = nlp(x0=x, p=np.concatenate([p, x, [rho]]), **kw)
+        if not nlp.stats()["success"]:
+            raise RuntimeError(nlp.stats()["return_status"])
+        return r
+
+    if spec.mode == "free" and bounded:
+        # towards the surface: follow the potential's descent from the guess in bounded
+        # steps first (IPOPT's long first steps may jump to a far minimum)
+        x0 = _settle(solve, x0, rho=float(np.linalg.norm(np.asarray(grad(x0, p)))) / SETTLE_STEP)
+    r = solve(x0, 0.0)
+    x = np.asarray(r["x"]).ravel()
+    if spec.mode == "free" and bounded and float(r["g"]) <= SURFACE_ACTIVE:
+        # the minimum lies on the surface: the free chain has no equilibrium there (the
+        # surface holds it up), so no Newton polish of the free equations; the slide
+        # step polishes it on the surface
+        return x
+    return np.asarray(rf(x, p)).ravel()
+
+
+def _settle(solve, x: np.ndarray, rho: float) -> np.ndarray:
+    """Proximal steps of the potential's descent from x (implicit Euler on the gradient
+    flow: each step minimizes V + rho/2 |phi - phi_k|^2), every step moving no angle more
+    than ~2 SETTLE_STEP (rho raised and the step retaken otherwise, or when IPOPT does not
+    converge), rho halved after
+    each step, until a step moves no angle more than SETTLE_DONE."""
+    for _ in range(SETTLE_MAX):
+        if rho <= 0.0:
+            break
+        try:
+            x_new = np.asarray(solve(x, rho)["x"]).ravel()
+        except RuntimeError:                     # IPOPT did not converge: a shorter step
+            rho *= 4.0
+            continue
+        step = float(np.max(np.abs(x_new - x)))
+        if step > 2.0 * SETTLE_STEP:
+            rho *= 4.0
+            continue
+        x = x_new
+        if step < SETTLE_DONE:
+            break
+        rho *= SETTLE_RELAX
+    return x
 
 
 def rest_posture(specs: dict[str, ModelSpec], p: np.ndarray, guess, contact: str, where: str) -> Posture:
@@ -145,6 +215,11 @@ def rest_posture(specs: dict[str, ModelSpec], p: np.ndarray, guess, contact: str
     if gap > 1e-9:
         return Posture(tuple(phi), "free", res, gap, 0.0)
     try:
+        try:        # the slide equilibrium near the free minimum on the surface: Newton from it
+            phi = np.asarray(_solvers(specs["slide"])[1](phi, p)).ravel()
+        except RuntimeError:
+            pass
+        # then the minimum on the surface's constraints from there (C = 0 to round-off)
         phs = _solve(specs["slide"], p, phi, bounded=True)
     except RuntimeError as e:
         raise InputError(where, f"no resting posture found (body on the surface: {e}); give phi_deg instead") from None
