@@ -257,8 +257,13 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     except OptimizeError as e:
         return _err(str(e), 3)
     files = write_outputs(result, problem, Path(args.out), map_n=0 if args.no_map else None, progress=log)
-    print(f"optimum peak {result.peak_sim:.4f} {result.unit} (base design {result.peak_base:.4f}); NLP/re-simulation "
+    what = "peak" if result.tail is None else f"tail mean above p{result.tail['percentile']:g}"
+    print(f"optimum {what} {result.peak_sim:.4f} {result.unit} (base design {result.peak_base:.4f}); NLP/re-simulation "
           f"agreement {result.agreement_rel:.1e}; " + ", ".join(f"{k} = {v:.6g}" for k, v in result.design.items()))
+    if result.tail is not None:
+        t0, t1 = result.tail["base"], result.tail["opt"]
+        print(f"{len(result.birds)} birds: p{result.tail['percentile']:g} {t0['percentile_value']:.4f} -> "
+              f"{t1['percentile_value']:.4f}, worst {t0['worst']:.4f} -> {t1['worst']:.4f} {result.unit}")
     print(f"time {result.timings['total_s']:.1f} s (global {result.timings['global_s']:.1f} s, polish "
           f"{result.timings['polish_s']:.1f} s); {result.counts['simulations_total']} simulations, "
           f"{result.counts['nlp_evaluations']} NLP evaluations")

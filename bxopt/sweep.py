@@ -267,6 +267,18 @@ class Population:
             out = np.concatenate([out, x[(x >= 0) & (x <= 1)]])
         return out[:n]
 
+    def quantile_sizes(self, n: int) -> np.ndarray:
+        """n sizes at the distribution's (i + 1/2) / n quantiles, i = 0..n-1: a
+        deterministic, evenly spread sample (the normal truncated to [0, 1])."""
+        from statistics import NormalDist
+
+        u = (np.arange(n) + 0.5) / n
+        if self.dist == "uniform":
+            return self.low + (self.high - self.low) * u
+        nd = NormalDist(self.mean, self.sd)
+        a, b = nd.cdf(0.0), nd.cdf(1.0)
+        return np.array([nd.inv_cdf(a + (b - a) * x) for x in u])
+
     def angles(self, s: float) -> list[float] | None:
         """Explicit start angles (deg) of the bird of size s: linear in s between the two
         given (``posture = "explicit"``)."""
@@ -307,6 +319,46 @@ class SweepSpec:
                 base = _validate(d, "base")
             d = set_value(d, name, v, base)
         return d
+
+
+def parse_population(table: dict, where: str = "population", extra: tuple[str, ...] = ()) -> Population:
+    """A ``[population]`` table (module doc) -> Population; ``extra``: further keys the
+    caller reads itself (an optimization problem's ``n``, ``percentile``)."""
+    pt = check_table(table, _POP_KEYS | set(extra), where)
+    kw: dict[str, Any] = {}
+    size = pt.get("size", {"dist": "uniform"})
+    if not isinstance(size, dict) or size.get("dist", "uniform") not in ("uniform", "normal"):
+        raise InputError(f"{where}.size", "must be {dist = \"uniform\", low, high} or "
+                                            "{dist = \"normal\", mean, sd}")
+    kw["dist"] = size.get("dist", "uniform")
+    for k in ("low", "high", "mean", "sd"):
+        if k in size:
+            kw[k] = _num(size[k], f"{where}.size.{k}")
+    if not (0 <= kw.get("low", 0.0) < kw.get("high", 1.0) <= 1):
+        raise InputError(f"{where}.size", "needs 0 <= low < high <= 1")
+    if "posture_phase" in pt:
+        kw["posture_phase"] = _int(pt["posture_phase"], f"{where}.posture_phase")
+    if ("phi_deg_small" in pt) != ("phi_deg_large" in pt):
+        raise InputError(f"{where}.phi_deg_large", "give both phi_deg_small and phi_deg_large")
+    posture = pt.get("posture", "explicit" if "phi_deg_small" in pt else "rest")
+    if posture not in ("rest", "explicit"):
+        raise InputError(f"{where}.posture", f"must be \"rest\" or \"explicit\", got {posture!r}")
+    if posture == "explicit" and "phi_deg_small" not in pt:
+        raise InputError(f"{where}.phi_deg_small", "posture = \"explicit\" needs phi_deg_small and "
+                                                     "phi_deg_large")
+    kw["posture"] = posture
+    for k in ("phi_deg_small", "phi_deg_large"):
+        if k in pt:
+            v = pt[k]
+            if not isinstance(v, list) or len(v) != 4:
+                raise InputError(f"{where}.{k}", "must be a list of 4 angles in deg")
+            kw[k] = tuple(_num(x, f"{where}.{k}") for x in v)
+    for k in ("rest_follows", "scale_plan"):
+        if k in pt:
+            if not isinstance(pt[k], bool):
+                raise InputError(f"{where}.{k}", "must be true or false")
+            kw[k] = pt[k]
+    return Population(**kw)
 
 
 def _validate(d: dict, where: str):
@@ -387,41 +439,7 @@ def parse_spec(d: dict, root: str | Path = ".") -> SweepSpec:
         params.append(Param(name, vals, lo, hi, num, scale))
     pop = None
     if method == "population":
-        pt = check_table(d.get("population", {}), _POP_KEYS, "population")
-        kw: dict[str, Any] = {}
-        size = pt.get("size", {"dist": "uniform"})
-        if not isinstance(size, dict) or size.get("dist", "uniform") not in ("uniform", "normal"):
-            raise InputError("population.size", "must be {dist = \"uniform\", low, high} or "
-                                                "{dist = \"normal\", mean, sd}")
-        kw["dist"] = size.get("dist", "uniform")
-        for k in ("low", "high", "mean", "sd"):
-            if k in size:
-                kw[k] = _num(size[k], f"population.size.{k}")
-        if not (0 <= kw.get("low", 0.0) < kw.get("high", 1.0) <= 1):
-            raise InputError("population.size", "needs 0 <= low < high <= 1")
-        if "posture_phase" in pt:
-            kw["posture_phase"] = _int(pt["posture_phase"], "population.posture_phase")
-        if ("phi_deg_small" in pt) != ("phi_deg_large" in pt):
-            raise InputError("population.phi_deg_large", "give both phi_deg_small and phi_deg_large")
-        posture = pt.get("posture", "explicit" if "phi_deg_small" in pt else "rest")
-        if posture not in ("rest", "explicit"):
-            raise InputError("population.posture", f"must be \"rest\" or \"explicit\", got {posture!r}")
-        if posture == "explicit" and "phi_deg_small" not in pt:
-            raise InputError("population.phi_deg_small", "posture = \"explicit\" needs phi_deg_small and "
-                                                         "phi_deg_large")
-        kw["posture"] = posture
-        for k in ("phi_deg_small", "phi_deg_large"):
-            if k in pt:
-                v = pt[k]
-                if not isinstance(v, list) or len(v) != 4:
-                    raise InputError(f"population.{k}", "must be a list of 4 angles in deg")
-                kw[k] = tuple(_num(x, f"population.{k}") for x in v)
-        for k in ("rest_follows", "scale_plan"):
-            if k in pt:
-                if not isinstance(pt[k], bool):
-                    raise InputError(f"population.{k}", "must be true or false")
-                kw[k] = pt[k]
-        pop = Population(**kw)
+        pop = parse_population(d.get("population", {}))
     n = _int(d.get("n", 0), "n")
     if method not in ("grid", "list") and n < 1:
         raise InputError("n", f"method {method!r} needs n >= 1 (cases; base samples for sobol, "
@@ -497,11 +515,11 @@ def case_dict(spec: SweepSpec, values: tuple[float, ...], base_d: dict | None = 
     for name, v in zip(spec.names, values):
         d = set_value(d, name, v, base)
         if name == "bird.size" and spec.population is not None:
-            d = _population_bird(spec.population, d, v, base)
+            d = population_bird(spec.population, d, v, base)
     return d
 
 
-def _population_bird(pop: Population, d: dict, s: float, base) -> dict:
+def population_bird(pop: Population, d: dict, s: float, base) -> dict:
     """The settings that follow a population's bird: its start posture (at rest by
     ``bxopt.hybrid.posture``, or explicit angles) and SF-2a's given plan lengths L_t, L_b scaled
     by the bird's (L1 + L2 + L3) and L4 against the base bird's."""
@@ -897,5 +915,5 @@ def write_parquet(csv_path: Path, pq_path: Path) -> Path:
 
 __all__ = ["SweepSpec", "Param", "Population", "SweepResult", "parse_spec", "load_spec", "cases", "case_dict",
            "set_value", "bird_of_size", "extract", "evaluate", "columns", "read_rows", "sweep", "dask_executor",
-           "write_parquet", "BIRD_SIZE", "METHODS", "DEFAULT_OUTPUTS"]
+           "write_parquet", "parse_population", "population_bird", "BIRD_SIZE", "METHODS", "DEFAULT_OUTPUTS"]
 

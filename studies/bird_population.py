@@ -22,7 +22,10 @@ The optimized design: ``--design FILE`` (the ``optimum.json`` that ``bxopt optim
 writes, whose "design" maps design names to values, or a TOML table of design names and
 values) runs the same birds through it and overlays its distribution;
 ``OPTIMIZED_DESIGN`` is the hook to fix one in the study; without either, the main job's
-optimum (``results/design_optimization/optimum.json``, when it exists) is used.
+optimum (``results/design_optimization/optimum.json``, when it exists) is used. The
+population-tail design (``results/population_optimization/optimum.json``: the lowest mean
+peak of the worst quarter of 8 birds of this size distribution) is overlaid too when it
+exists.
 
 Writes ``results/bird_population/``: rows.csv per design (one row per bird), peaks.png
 (histogram of the peak toe force and its scatter against the body mass) and README.md
@@ -79,25 +82,28 @@ def prepare(n: int = N_BIRDS, design: dict | None = None, posture: str = "rest")
             "method": "population", "n": n, "seed": SEED, "outputs": OUTPUTS, "population": pop}
 
 
-def _optimum_beside(out: Path) -> dict | None:
-    """The design of the main job's optimization (``design_optimization/optimum.json`` beside
-    ``out``), if it has run: the population then goes through the optimized machine too."""
+def _optimum_beside(out: Path, study: str = "design_optimization") -> dict | None:
+    """The design of one of the main job's optimizations (``<study>/optimum.json`` beside
+    ``out``), if it has run: the population then goes through that machine too."""
     import json
 
-    p = out.parent / "design_optimization" / "optimum.json"
+    p = out.parent / study / "optimum.json"
     return json.loads(p.read_text())["design"] if p.is_file() else None
 
 
 def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: dict | None = None,
-         workers: int | None = None, plots: bool = True, posture: str = "rest") -> Path:
+         workers: int | None = None, plots: bool = True, posture: str = "rest", population_design: bool = True) -> Path:
     out = Path(out)
     design = design if design is not None else (OPTIMIZED_DESIGN or _optimum_beside(out))
-    runs = {"thesis machine": prepare(n, posture=posture)}
+    runs = {"thesis machine": ("thesis", prepare(n, posture=posture))}
     if design:
-        runs["optimized design"] = prepare(n, design, posture)
+        runs["optimized design"] = ("optimized", prepare(n, design, posture))
+    tail = _optimum_beside(out, "population_optimization") if population_design else None
+    if tail:
+        runs["population-tail design"] = ("population_optimized", prepare(n, tail, posture))
     rows = {}
-    for k, (label, spec) in enumerate(runs.items()):
-        d = out / ("thesis" if k == 0 else "optimized")
+    for label, (sub, spec) in runs.items():
+        d = out / sub
         sweep(parse_spec(spec), d, workers=workers, force=True, progress=False)
         rows[label] = read_rows(d / "rows.csv")
     lines = ["# Bird population through the Table 4-2 machine", "",

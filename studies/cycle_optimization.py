@@ -12,7 +12,6 @@ Run: ``python -m studies.cycle_optimization [--full] [--out results/cycle_optimi
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from studies import design_optimization
@@ -25,8 +24,4 @@ def main(out: str | Path = "results/cycle_optimization", short: bool = True) -> 
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="results/cycle_optimization")
-    ap.add_argument("--full", action="store_true", help="the problem file's own settings (slow)")
-    a = ap.parse_args()
-    print(main(a.out, short=not a.full))
+    design_optimization.command(__doc__, "results/cycle_optimization", main)

@@ -31,17 +31,20 @@ PROBLEM = HERE / "problems" / "table4-2_three_birds.toml"
 SHORT = {"global_evals": 24, "max_iter": 10, "starts": 1, "outer_rounds": 1, "map_n": 5}
 
 
-def prepare(short: bool = True, problem_path: Path = PROBLEM):
-    """The problem, with the short settings unless ``short`` is False."""
+def prepare(short: bool = True, problem_path: Path = PROBLEM, settings: dict | None = None):
+    """The problem, with the short settings (``settings``, default ``SHORT``) unless
+    ``short`` is False."""
     pr = load_problem(problem_path)
     if short:
-        pr.solver = replace(pr.solver, **SHORT)
+        pr.solver = replace(pr.solver, **(SHORT if settings is None else settings))
     return pr
 
 
-def main(out: str | Path = "results/design_optimization", short: bool = True, problem_path: Path = PROBLEM) -> Path:
+def main(out: str | Path = "results/design_optimization", short: bool = True, problem_path: Path = PROBLEM,
+         settings: dict | None = None) -> Path:
     out = Path(out)
-    pr = prepare(short, problem_path)
+    settings = SHORT if settings is None else settings
+    pr = prepare(short, problem_path, settings)
     res = optimize(pr, progress=print)
     write_outputs(res, pr, out, progress=print)
     rows = "\n".join(f"| `{k}` | {res.base_design[k]:.6g} | {v:.6g} |" for k, v in res.design.items())
@@ -53,13 +56,35 @@ def main(out: str | Path = "results/design_optimization", short: bool = True, pr
                    "(re-simulated)" if res.ipopt.get("kept_start") and kept else "")
     per_bird = "\n".join(f"| {b['bird']} | {b['peak_base']:.4f} at {b['t_peak_base']:.4f} s | {b['peak_opt']:.4f} at "
                          f"{b['t_peak_opt']:.4f} s | {seq(b)} |" for b in res.birds)
+    if res.tail is None:
+        birds = ", ".join(pr.birds or ("the base bird",))
+        what, over, tail = "peak", "the worst over the birds", ""
+    else:
+        q = res.tail["percentile"]
+        birds = (f"{len(res.birds)} of a population, sizes " + ", ".join(f"{x:.3f}" for x in pr.bird_sizes())
+                 + " (`bxopt.sweep.BIRD_SIZE`: 0 small, 0.5 medium, 1 large)")
+        what, over = f"tail mean above p{q:g}", f"the mean of the birds' peaks above their {q:g}th percentile, CVaR"
+        rowt = "\n".join(f"| {lab} | {res.tail[k]['tail_mean']:.4f} | {res.tail[k]['percentile_value']:.4f} | "
+                         f"{res.tail[k]['median']:.4f} | {res.tail[k]['worst']:.4f} | "
+                         f"{', '.join(res.tail[k]['tail_birds'])} |"
+                         for k, lab in (("base", "thesis design"), ("opt", "optimum")))
+        tail = f"""
+The birds' peaks ({res.unit}; the percentile by linear interpolation between the birds; the tail's
+birds are those at or above the tail mean's level t):
+
+| design | tail mean above p{q:g} (the objective) | p{q:g} | median | worst | the tail's birds |
+| --- | --- | --- | --- | --- | --- |
+{rowt}
+
+![birds](birds.png)
+"""
     text = f"""# Design optimization: {pr.title}
 
 Problem: `{problem_path.relative_to(HERE.parent)}` ({'short settings of the main job' if short else 'its own settings'}:
-{', '.join(f'{k} = {v}' for k, v in (SHORT if short else {}).items()) or 'as in the file'}).
-Birds: {', '.join(pr.birds or ('the base bird',))}. Objective: `{pr.objective}` (the worst over the birds).
+{', '.join(f'{k} = {v}' for k, v in (settings if short else {}).items()) or 'as in the file'}).
+Birds: {birds}. Objective: `{pr.objective}` ({over}).
 
-| | peak ({res.unit}) |
+| | {what} ({res.unit}) |
 | --- | --- |
 | thesis design (Table 4-2) | {res.peak_base:.4f} |
 | optimum, re-simulated by the event-driven simulator | {res.peak_sim:.4f} |
@@ -75,6 +100,7 @@ Per bird (re-simulated; peak and its time on the run's clock):
 | --- | --- | --- | --- |
 {per_bird}
 
+{tail}
 Polish: IPOPT {res.ipopt['status']} in {res.ipopt['iterations']} iterations{polish_note}.
 Sequence of events of the re-simulation agrees with the NLP's: {res.sequence_agrees}.
 IPOPT status and iterations, the outer rounds, the constraint values and multipliers:
@@ -84,9 +110,14 @@ IPOPT status and iterations, the outer rounds, the constraint values and multipl
     return out
 
 
-if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="results/design_optimization")
+def command(doc: str, default_out: str, run) -> None:
+    """The command line of an optimization study: ``--out`` and ``--full``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--out", default=default_out)
     ap.add_argument("--full", action="store_true", help="the problem file's own settings (slow)")
     a = ap.parse_args()
-    print(main(a.out, short=not a.full))
+    print(run(a.out, short=not a.full))
+
+
+if __name__ == "__main__":
+    command(__doc__, "results/design_optimization", main)

@@ -14,6 +14,7 @@ from . import (
     cycle_optimization,
     design_optimization,
     machine_cycle,
+    population_optimization,
     thesis_ch3,
     thesis_ch4,
     thesis_prelim,
@@ -22,10 +23,11 @@ from . import (
 STUDIES = {"core_cases": core_cases, "contact_cases": contact_cases, "thesis_ch3": thesis_ch3,
            "thesis_ch4": thesis_ch4, "thesis_prelim": thesis_prelim, "appendix_a": appendix_a,
            "machine_cycle": machine_cycle, "calibration": calibration, "design_optimization": design_optimization,
-           "bird_population": bird_population, "cycle_optimization": cycle_optimization}
+           "bird_population": bird_population, "cycle_optimization": cycle_optimization,
+           "population_optimization": population_optimization}
 #: Order of submission to the workers: the longest studies first (measured cost order).
-LONGEST_FIRST = ("cycle_optimization", "design_optimization", "thesis_ch3", "contact_cases", "thesis_ch4",
-                 "calibration", "core_cases",
+LONGEST_FIRST = ("cycle_optimization", "population_optimization", "design_optimization", "thesis_ch3",
+                 "contact_cases", "thesis_ch4", "calibration", "core_cases",
                  "bird_population", "thesis_prelim", "machine_cycle", "appendix_a")
 
 

@@ -5,12 +5,13 @@ from studies import bird_population
 
 
 def test_bird_population_writes_rows_and_readme(tmp_path):
-    out = bird_population.main(tmp_path / "pop", n=8, design={"phase[1].omega": 4.0}, workers=1, plots=False)
+    out = bird_population.main(tmp_path / "pop", n=8, design={"phase[1].omega": 4.0}, workers=1, plots=False,
+                               population_design=False)
     base = read_rows(out / "thesis" / "rows.csv")
     opt = read_rows(out / "optimized" / "rows.csv")
     assert len(base) == len(opt) == 8
-    bad = [r for r in base + opt if r["status"] != "ok"]     # the posture finder fails for ~2 % of birds
-    assert len(bad) <= 2 and all("resting posture" in r["error"] for r in bad), [r["error"] for r in bad]
+    bad = [r for r in base + opt if r["status"] != "ok"]     # every bird has its resting posture
+    assert not bad, [r["error"] for r in bad]
     assert [r["bird.size"] for r in base] == [r["bird.size"] for r in opt]        # the same birds
     assert all(0.0 <= r["bird.size"] <= 1.0 for r in base)
     assert any(a["peak.F_toe"] != b["peak.F_toe"] for a, b in zip(base, opt)

@@ -219,3 +219,105 @@ def test_birds_side_by_side_on_two_cores_give_the_runs_own_numbers():
         assert np.max(np.abs(Ja - Jb)) <= 1e-6 * np.max(np.abs(Jb))
     finally:
         joint.close()
+
+
+# ---------------------------------------------------------------------------- a population's tail
+def test_tail_mean_is_the_cvar():
+    """``objectives.tail_mean`` against the sorted-sample formula of the mean of the worst
+    (1 - alpha) share (the k-th largest peak taken in part), which it must equal to
+    round-off; it bounds numpy's percentile from above, is the worst bird once
+    (1 - alpha) n <= 1, and for uniform peaks on [0, 1] tends to (1 + alpha) / 2 (within
+    5e-3 at 20000 samples: the sampling error is ~1e-3)."""
+    from bxopt.optimize.objectives import over_birds, tail_mean
+
+    rng = np.random.default_rng(4)
+    for n in (3, 7, 20):
+        x = rng.random(n) * 10
+        for q in (50.0, 75.0, 90.0):
+            share = (1 - q / 100) * n
+            xs = np.sort(x)[::-1]
+            k = math.ceil(share - 1e-12)
+            ref = (np.sum(xs[:k - 1]) + (share - (k - 1)) * xs[k - 1]) / share
+            assert tail_mean(x, q) == pytest.approx(ref, rel=1e-12, abs=1e-12)
+            assert tail_mean(x, q) >= np.percentile(x, q) - 1e-12
+            if share <= 1:
+                assert tail_mean(x, q) == pytest.approx(x.max(), rel=1e-12)
+    assert tail_mean(rng.random(20000), 80.0) == pytest.approx(0.9, abs=5e-3)
+    assert over_birds([1.0, 3.0, 2.0], None) == 3.0
+
+
+def _population(problem, n: int = 3, percentile: float = 50.0):
+    """The problem over n population birds at the size quantiles (1/2n, 3/2n, ...), each
+    starting at the base's F-1 angles (a given posture: the old readings rest at the start),
+    the objective their tail mean above the percentile."""
+    from bxopt.sweep import Population
+
+    phi = tuple(problem.base["phase"][0]["initial"]["phi_deg"])
+    problem.population = Population(posture="explicit", phi_deg_small=phi, phi_deg_large=phi, rest_follows=False)
+    problem.population_n, problem.percentile = n, percentile
+    problem.__post_init__()
+    return problem
+
+
+@pytest.fixture(scope="module")
+def tail_solved():
+    problem = _population(_old_readings(load_problem(PROBLEM)))
+    return problem, optimize(problem)
+
+
+def test_population_tail_optimum_is_the_fine_scans(tail_solved):
+    """Three birds, the tail mean above their median (the worst bird's peak and half the
+    second's, over 1.5): a scan of the simulator at 0.25 ms steps (compiled engine) has its
+    minimum inside the bound, and the NLP's optimum lies within one step of it, no higher
+    (1e-4 relative, as for one bird); the NLP's tail mean agrees with the re-simulated
+    one to 1e-3 (the issue's bound), and the reported distribution is the re-simulated
+    birds' own (the tail mean, numpy's percentile)."""
+    from bxopt.optimize.objectives import tail_mean
+    from bxopt.optimize.solve import bird_runs, evaluate_design
+
+    problem, r = tail_solved
+    bases = bird_runs(problem, "compiled")
+    xs = np.arange(0.0, 0.06 + 1e-12, 0.00025)
+    vals = [evaluate_design(problem, bases, np.array([x]))["peak"] for x in xs]
+    k = int(np.argmin(vals))
+    assert 0.0 < xs[k] < 0.06
+    assert abs(r.design["phase[0].finger.start"] - xs[k]) <= 0.00025 + 1e-9
+    assert r.peak_sim <= vals[k] * (1 + 1e-4)
+    assert r.peak_sim < r.peak_base
+    assert r.agreement_rel <= 1e-3 and r.sequence_agrees
+    peaks = [b["peak_opt"] for b in r.birds]
+    assert len(peaks) == 3 and r.tail["percentile"] == 50.0
+    assert r.tail["opt"]["tail_mean"] == pytest.approx(tail_mean(peaks, 50.0), rel=1e-12)
+    assert r.tail["opt"]["percentile_value"] == pytest.approx(np.percentile(peaks, 50.0), rel=1e-12)
+    assert r.peak_sim == pytest.approx(r.tail["opt"]["tail_mean"], rel=1e-12)
+    assert r.tail["opt"]["worst"] > r.peak_sim > r.tail["opt"]["percentile_value"]
+
+
+def test_population_problem_file_and_its_errors(tmp_path):
+    """[population] in a problem file: n birds at the quantiles of the size distribution
+    (masses those of ``bxopt.sweep.bird_of_size``), each with the sweep's posture setting;
+    bad input names its field."""
+    from bxopt.errors import InputError
+    from bxopt.sweep import bird_of_size
+
+    scen = Path("studies/scenarios").resolve()
+    text = open(PROBLEM).read().replace('base = "../scenarios/', f'base = "{scen}/')
+    pop = '[population]\nn = 4\nsize = { dist = "uniform", low = 0.0, high = 1.0 }\nposture = "rest"\n\n'
+    p = tmp_path / "p.toml"
+    p.write_text(text.replace("[objective]\n", pop + "[objective]\npercentile = 75\n"))
+    pr = load_problem(p)
+    bases = pr.bird_bases()
+    assert pr.bird_sizes() == pytest.approx([0.125, 0.375, 0.625, 0.875], rel=1e-12)
+    for (label, raw), s in zip(bases, pr.bird_sizes()):
+        assert raw["bird"]["m"] == pytest.approx(bird_of_size(s)["m"], rel=1e-12)
+        assert raw["phase"][0]["initial"] == "rest" and label == f"s={s:.3f}"
+    for bad, field in ((text.replace("[objective]\n", pop.replace("n = 4", "n = 1") + "[objective]\n"), "population.n"),
+                       (text.replace("[objective]\n", "[objective]\npercentile = 100\n"), "objective.percentile"),
+                       (text.replace("[objective]\n", "[objective]\npercentile = 90\n"), "objective.percentile"),
+                       (text.replace("[objective]\n", pop.replace('posture = "rest"', 'sampling = "lhs"')
+                                     + "[objective]\n"), "population.sampling"),
+                       ('birds = ["small"]\n' + text.replace("[objective]\n", pop + "[objective]\n"), "population")):
+        p.write_text(bad)
+        with pytest.raises(InputError) as e:
+            load_problem(p)
+        assert e.value.field == field, (field, str(e.value))

@@ -6,6 +6,12 @@ terms F and -F, a resultant is one term sqrt(Fx^2 + Fy^2)). The same function ru
 CasADi expressions (the NLP) and on numpy arrays (a re-simulation, the global stage),
 ``lib`` being ``casadi`` or ``numpy``. ``impact``: whether the touch-downs' average toe
 forces (impulse / contact.impact_duration, N) count as terms too.
+
+Over several birds the objective is the worst bird's peak, or (``percentile``) the mean of
+the peaks above that percentile of the birds (``tail_mean``, CVaR): a percentile itself
+jumps from one bird to another as the design moves and has no derivative there; the tail
+mean is the smooth epigraph form (an upper bound of the percentile) that the NLP and the
+global stage share, and the percentile is reported beside it.
 """
 
 from __future__ import annotations
@@ -82,3 +88,32 @@ def trajectory_peak(obj: Objective, traj, phases: tuple[str, ...] | None = None)
             if e["kind"] == "touchdown" and (not phases or e["phase"] in phases) and e["avg_force_toe_N"] > best:
                 best, t_best = float(e["avg_force_toe_N"]), float(e["t"])
     return best, t_best
+
+
+# ---------------------------------------------------------------------------- over the birds
+def tail_mean(peaks, percentile: float) -> float:
+    """The mean of the birds' peaks above their ``percentile`` (CVaR, N): with alpha =
+    percentile / 100 and n equally likely birds, min over t of t + sum(max(0, p_i - t)) /
+    ((1 - alpha) n), attained at one of the p_i (Rockafellar and Uryasev's form, the one
+    the NLP's epigraph uses). It bounds the percentile from above and is the worst
+    bird once (1 - alpha) n <= 1."""
+    return _tail(peaks, percentile)[0]
+
+
+def tail_level(peaks, percentile: float) -> float:
+    """The t of ``tail_mean``'s minimum (one of the peaks, at or above the percentile), N."""
+    return _tail(peaks, percentile)[1]
+
+
+def _tail(peaks, percentile: float) -> tuple[float, float]:
+    p = np.asarray(peaks, dtype=float).ravel()
+    w = 1.0 / ((1.0 - percentile / 100.0) * p.size)
+    vals = [t + w * np.sum(np.maximum(p - t, 0.0)) for t in p]
+    i = int(np.argmin(vals))
+    return float(vals[i]), float(p[i])
+
+
+def over_birds(peaks, percentile: float | None) -> float:
+    """The objective over the birds' peaks: the worst bird (``percentile`` None), else
+    ``tail_mean``."""
+    return float(np.max(peaks)) if percentile is None else tail_mean(peaks, percentile)

@@ -6,6 +6,12 @@ Problem file (paths relative to the file)::
     base = "../scenarios/sf2b_contact_table4-2.toml"
     birds = ["small", "medium", "large"]        # optional: one design for these presets
 
+    [population]                                # optional, instead of birds: n birds between
+    n = 12                                      #   Table 4-1's small and large (bxopt.sweep's
+    sampling = "quantiles"                      #   population: size, posture, scale_plan; sizes
+    size = { dist = "uniform", low = 0.0, high = 1.0 }   # at the (i + 1/2) / n quantiles, or
+    posture = "rest"                            #   sampling = "random" with seed)
+
     [set]                                       # optional: values set in the base scenario
     "solver.output_dt" = 0.004                  #   (same names as the variables)
 
@@ -17,6 +23,8 @@ Problem file (paths relative to the file)::
 
     [objective]
     kind = "peak_toe_resultant"                 # bxopt.optimize.objectives.OBJECTIVES
+    percentile = 90                             # optional, several birds: the mean of the birds'
+                                                #   peaks above this percentile (CVaR), not the worst
     phases = ["SF2b"]                           # optional: only these phases' samples
     smooth = "none"                             # or "lse": log-sum-exp with ``beta`` (1/N)
     beta = 20.0
@@ -55,11 +63,15 @@ from ..errors import InputError
 from ..gradients import design_value, load_raw
 from ..gradients import set_value as _set_value  # noqa: I001
 from ..presets import PRESETS
+from ..sweep import Population, parse_population, population_bird
+from ..sweep import set_value as _set_case_value
 from .objectives import objective
 
-_TOP = {"base", "set", "birds", "variable", "objective", "constraints", "solver", "title"}
+_TOP = {"base", "set", "birds", "population", "variable", "objective", "constraints", "solver", "title"}
 _VAR = {"name", "lower", "upper", "reason"}
-_OBJ = {"kind", "phases", "smooth", "beta"}
+_OBJ = {"kind", "phases", "smooth", "beta", "percentile"}
+_POP = ("n", "sampling", "seed")
+SAMPLINGS = ("quantiles", "random")
 _CON = {"birds_per_minute", "other_time", "max_joint_torque", "end_theta_min_deg", "guards"}
 _SOL = {"max_iter", "tol", "outer_rounds", "global", "global_evals", "starts", "seed", "peak_rtol", "map", "map_n",
         "trust"}
@@ -100,6 +112,11 @@ class Problem:
     smooth: str = "none"
     beta: float = 20.0
     birds: tuple[str, ...] | None = None
+    population: Population | None = None
+    population_n: int = 0
+    population_sampling: str = "quantiles"
+    population_seed: int = 1
+    percentile: float | None = None
     birds_per_minute: float | None = None
     other_time: float = 0.0
     max_joint_torque: float | None = None
@@ -128,6 +145,22 @@ class Problem:
             for b in self.birds:
                 if b not in PRESETS:
                     raise InputError("birds", f"unknown preset {b!r}; allowed: {', '.join(PRESETS)}")
+        if self.population is not None:
+            if self.birds:
+                raise InputError("population", "give either birds or [population], not both")
+            if self.population_n < 2:
+                raise InputError("population.n", f"must be >= 2 birds, got {self.population_n}")
+            if self.population_sampling not in SAMPLINGS:
+                raise InputError("population.sampling", f"must be one of {', '.join(SAMPLINGS)}, got "
+                                                        f"{self.population_sampling!r}")
+        if self.percentile is not None:
+            if not (isinstance(self.percentile, (int, float)) and 0.0 < self.percentile < 100.0):
+                raise InputError("objective.percentile", f"must be in (0, 100), got {self.percentile!r}")
+            if len(self.bird_sizes() if self.population is not None else (self.birds or ())) < 2:
+                raise InputError("objective.percentile", "needs several birds (birds = [...] or [population])")
+            if self.smooth != "none":
+                raise InputError("objective.smooth", "must be 'none' with a percentile (the tail mean is an "
+                                                     "epigraph already)")
         if self.birds_per_minute is not None and not self.birds_per_minute > 0:
             raise InputError("constraints.birds_per_minute", f"must be > 0, got {self.birds_per_minute}")
         if self.solver.global_stage not in GLOBAL_STAGES:
@@ -152,8 +185,27 @@ class Problem:
             return None
         return 60.0 / self.birds_per_minute - self.other_time
 
+    def bird_sizes(self) -> list[float]:
+        """The population's bird sizes in [0, 1] (``bxopt.sweep.BIRD_SIZE``); [] without one."""
+        if self.population is None:
+            return []
+        if self.population_sampling == "random":
+            import numpy as np
+
+            return [float(x) for x in self.population.sizes(self.population_n,
+                                                             np.random.default_rng(self.population_seed))]
+        return [float(x) for x in self.population.quantile_sizes(self.population_n)]
+
     def bird_bases(self) -> list[tuple[str, dict]]:
-        """(label, scenario dict) per bird: the base with [bird] set to each preset."""
+        """(label, scenario dict) per bird: the base with [bird] set to each preset, or
+        to each population bird (size s, with its posture and plan lengths as in a sweep)."""
+        if self.population is not None:
+            base = scenario_from_dict(self.base)
+            out = []
+            for sz in self.bird_sizes():
+                raw = _set_case_value(self.base, "bird.size", sz, base)
+                out.append((f"s={sz:.3f}", copy.deepcopy(population_bird(self.population, raw, sz, base))))
+            return out
         if not self.birds:
             return [(str(self.base.get("bird", {}).get("preset", "base")), self.base)]
         out = []
@@ -186,6 +238,18 @@ def load_problem(path: str | Path) -> Problem:
                 raise InputError(f"variable[{i}].{k}", "missing (required)")
         variables.append(Variable(str(v["name"]), float(v["lower"]), float(v["upper"]), str(v.get("reason", ""))))
     o = check_table(d.get("objective", {}), _OBJ, "objective")
+    pop, pkw = None, {}
+    if "population" in d:
+        pt = d["population"]
+        pop = parse_population(pt, "population", _POP) if isinstance(pt, dict) else None
+        if pop is None:
+            raise InputError("population", "must be a table")
+        for k, kind in (("n", int), ("seed", int), ("sampling", str)):
+            if k in pt:
+                if not isinstance(pt[k], kind) or isinstance(pt[k], bool):
+                    raise InputError(f"population.{k}", f"must be {'an integer' if kind is int else 'a string'}, "
+                                                        f"got {pt[k]!r}")
+                pkw[f"population_{k}"] = pt[k]
     c = check_table(d.get("constraints", {}), _CON, "constraints")
     s = check_table(d.get("solver", {}), _SOL, "solver")
     so = SolverOptions(**{("global_stage" if k == "global" else k): (tuple(v) if k == "map" else v)
@@ -193,6 +257,7 @@ def load_problem(path: str | Path) -> Problem:
     return Problem(base=base, variables=variables, objective=o.get("kind", "peak_toe_resultant"),
                    phases=tuple(o["phases"]) if "phases" in o else None, smooth=o.get("smooth", "none"),
                    beta=float(o.get("beta", 20.0)), birds=tuple(d["birds"]) if "birds" in d else None,
+                   population=pop, **pkw, percentile=o.get("percentile"),
                    birds_per_minute=c.get("birds_per_minute"), other_time=float(c.get("other_time", 0.0)),
                    max_joint_torque=c.get("max_joint_torque"), end_theta_min_deg=c.get("end_theta_min_deg"),
                    guards=bool(c.get("guards", True)), solver=so, title=str(d.get("title", "")))

@@ -7,7 +7,10 @@
   at the optimum, each bird, against the bound s* the optimum holds;
 - convergence.png: IPOPT's objective and primal infeasibility per iteration (all rounds);
 - peak_map.png: the re-simulated peak over two variables (the others at the optimum),
-  the optimum marked (a line over one variable for one-variable problems).
+  the optimum marked (a line over one variable for one-variable problems);
+- birds.png (with ``objective.percentile``): every bird's peak at the base design and at
+  the optimum against its size or order, with the tail mean, the percentile and the
+  worst bird of each.
 """
 
 from __future__ import annotations
@@ -55,11 +58,21 @@ def write_outputs(result: OptResult, problem: Problem, out: str | Path, map_n: i
         return np.max(np.vstack(obj.terms(ch, np)), axis=0)
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    many = len(result.birds) > 6                 # a population: no legend entry per bird
     for i, (tb, to) in enumerate(zip(result.trajectories["base"], result.trajectories["opt"])):
         lab = result.birds[i]["bird"]
-        ax.plot(tb.t, per_sample(tb), color=f"C{i}", lw=0.8, ls="--", label=f"{lab}: base design")
-        ax.plot(to.t, per_sample(to), color=f"C{i}", lw=1.2, label=f"{lab}: optimum")
-    ax.axhline(result.peak_nlp, color="k", lw=0.8, ls=":", label=f"bound s* = {result.peak_nlp:.4g} {obj.unit}")
+        c = plt.cm.viridis(i / max(1, len(result.birds) - 1)) if many else f"C{i}"
+        ax.plot(tb.t, per_sample(tb), color=c, lw=0.6 if many else 0.8, ls="--",
+                label=None if many else f"{lab}: base design")
+        ax.plot(to.t, per_sample(to), color=c, lw=0.9 if many else 1.2, label=None if many else f"{lab}: optimum")
+    if many:
+        ax.plot([], [], "k--", lw=0.6, label="base design (each bird)")
+        ax.plot([], [], "k-", lw=0.9, label="optimum (each bird, colour by order)")
+    if result.tail is None:
+        ax.axhline(result.peak_nlp, color="k", lw=0.8, ls=":", label=f"bound s* = {result.peak_nlp:.4g} {obj.unit}")
+    else:
+        ax.axhline(result.tail["opt"]["level"], color="k", lw=0.8, ls=":",
+                   label=f"optimum's tail level t = {result.tail['opt']['level']:.4g} {obj.unit}")
     ax.set_xlabel("t (s)")
     ax.set_ylabel(f"{obj.name} per sample ({obj.unit})")
     ax.set_title(obj.doc)
@@ -88,10 +101,37 @@ def write_outputs(result: OptResult, problem: Problem, out: str | Path, map_n: i
         plt.close(fig)
         files.append(p)
 
+    if result.tail is not None:
+        files.append(_birds_plot(result, out, plt))
     n = map_n or problem.solver.map_n
     if n and n >= 2:
         files.append(_peak_map(result, problem, out, n, plt, progress))
     return files
+
+
+def _birds_plot(result: OptResult, out: Path, plt) -> Path:
+    """Every bird's peak, base design and optimum, with each design's tail mean,
+    percentile and worst bird."""
+    q = result.tail["percentile"]
+    x = np.arange(len(result.birds))
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for key, lab, c, m in (("base", "base design", "C0", "o"), ("opt", "optimum", "C1", "s")):
+        pk = [b[f"peak_{key}"] for b in result.birds]
+        t = result.tail[key]
+        ax.plot(x, pk, m, color=c, label=f"{lab}: each bird")
+        ax.axhline(t["tail_mean"], color=c, lw=1.2, label=f"{lab}: tail mean above p{q:g} = {t['tail_mean']:.4g}")
+        ax.axhline(t["percentile_value"], color=c, lw=0.8, ls="--",
+                   label=f"{lab}: p{q:g} = {t['percentile_value']:.4g}")
+    ax.set_xticks(x, [b["bird"] for b in result.birds], rotation=45, fontsize=7)
+    ax.set_xlabel("bird")
+    ax.set_ylabel(f"peak ({result.unit})")
+    ax.legend(fontsize=7)
+    ax.set_title("the birds' peaks (the objective: the mean of the tail above the percentile)", fontsize=9)
+    fig.tight_layout()
+    p = out / "birds.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
 
 
 def _peak_map(result: OptResult, problem: Problem, out: Path, n: int, plt, progress) -> Path:

@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import InputError, SolverError
 from ..gradients import DifferentiableRun, apply_design, design_value
 from ..simulate import simulate
-from .objectives import objective, trajectory_peak
+from .objectives import objective, over_birds, tail_level, trajectory_peak
 from .parallel import JointGraph, workers_for
 from .problem import Problem
 from .transcription import run_channels, transcribe
@@ -80,6 +80,7 @@ class OptResult:
     sequence_agrees: bool
     smooth_gap: float | None = None
     kink: dict | None = None
+    tail: dict | None = None
     starts: list[dict] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     trajectories: dict = field(default_factory=dict, repr=False)
@@ -122,7 +123,8 @@ def _violations(problem: Problem, traj) -> dict[str, float]:
 
 def evaluate_design(problem: Problem, bases: list[tuple[str, dict]], d: np.ndarray) -> dict:
     """Simulate every bird at design d: per bird (label, peak, time, sequence,
-    violations, trajectory), the worst peak and the penalized value."""
+    violations, trajectory), the objective over the birds (``peak``: the worst bird's,
+    or their tail mean with ``objective.percentile``), the worst and the penalized value."""
     obj = objective(problem.objective)
     birds = []
     for label, raw in bases:
@@ -131,9 +133,23 @@ def evaluate_design(problem: Problem, bases: list[tuple[str, dict]], d: np.ndarr
         seq = [(e["phase"], e["kind"]) for e in tr.events if e["kind"] in ("touchdown", "release")]
         birds.append({"bird": label, "peak": pk, "t_peak": tp, "sequence": seq, "violations": _violations(problem, tr),
                       "trajectory": tr})
-    worst = max(b["peak"] for b in birds)
+    peaks = [b["peak"] for b in birds]
+    value = over_birds(peaks, problem.percentile)
     viol = sum(sum(b["violations"].values()) for b in birds)
-    return {"birds": birds, "peak": worst, "penalized": worst + PENALTY * viol, "feasible": viol <= 1e-9}
+    return {"birds": birds, "peak": value, "worst": max(peaks), "penalized": value + PENALTY * viol,
+            "feasible": viol <= 1e-9}
+
+
+def tail_report(problem: Problem, ev: dict) -> dict:
+    """The birds' distribution at one evaluated design: the tail mean (the objective),
+    the percentile itself (numpy's linear interpolation between the birds), the tail's
+    level t, the worst bird and the birds at or above t, N."""
+    peaks = np.array([b["peak"] for b in ev["birds"]])
+    q = problem.percentile
+    level = tail_level(peaks, q)
+    return {"tail_mean": float(ev["peak"]), "percentile_value": float(np.percentile(peaks, q)), "level": level,
+            "worst": float(peaks.max()), "median": float(np.median(peaks)),
+            "tail_birds": [b["bird"] for b in ev["birds"] if b["peak"] >= level]}
 
 
 def _global_stage(problem: Problem, bases, counter: _Counter, log) -> tuple[list[np.ndarray], dict]:
@@ -307,7 +323,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                              "inf_du": float(idu)})
         d_new = tr.design(x)
         terms = np.asarray(tr.terms(x)).ravel()
-        peak_nlp = float(np.max(terms))
+        peak_nlp = tr.peak(terms)
         worst = max(cons.items(), key=lambda kv: kv[1]["max_violation"])
         violated = worst[1]["max_violation"] > 1e3 * FEAS_TOL
         if st["return_status"] == "Infeasible_Problem_Detected" or (violated and worst[0] == "cycle_time"):
@@ -336,7 +352,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                 x0 = tr.x0
                 t0_terms = np.asarray(tr.terms(x0)).ravel()
                 g0 = np.asarray(ca.Function("g", [tr.nlp["x"]], [tr.nlp["g"]])(x0)).ravel()
-                pk0 = float(np.max(t0_terms))
+                pk0 = tr.peak(t0_terms)
                 same0 = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind in r.sequence]
                             for b, r in zip(ev_start["birds"], runs))
                 best = {"d": start.copy(), "x": x0, "f": pk0, "tr": tr, "cons": _group_report(tr, g0, 0 * g0),
@@ -354,11 +370,11 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                "peak_sim": ev["peak"], "agreement_rel": agree, "same_sequence": same,
                "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         rounds.append(rec)
-        log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations, peak NLP {peak_nlp:.5g}, "
+        log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations, NLP {peak_nlp:.5g}, "
             f"re-simulated {ev['peak']:.5g} (rel {agree:.1e}), sequence {'same' if same else 'changed'}, {wall:.1f} s")
         kink = None
         active = [lab for lab, v in zip(tr.term_labels, terms) if v >= peak_nlp * (1 - KINK_RTOL)]
-        if len(active) > 1:
+        if len(active) > 1 and problem.percentile is None:
             times = []
             for bb, i in active:
                 times.append({"bird": dae_bases[bb][0], "t": (float(runs[bb].evaluate(d_new)["t"][i])
@@ -392,7 +408,8 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
         fast_bases = dae_bases
     d_base = np.array([design_value(problem.base, n) for n in problem.names])
     base_eval = evaluate_design(problem, dae_bases, d_base)
-    log(f"base design: peak {base_eval['peak']:.5g} {obj.unit}" +
+    what = "peak" if problem.percentile is None else f"tail mean above p{problem.percentile:g}"
+    log(f"base design: {what} {base_eval['peak']:.5g} {obj.unit}" +
         ("" if base_eval["feasible"] else " (violates a constraint)"))
     starts, ginfo = ([_start(problem)], {"method": "none", "simulations": 0})
     if problem.solver.global_stage != "none":
@@ -430,6 +447,10 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
     ev = [r.get("nlp_evals", {}) for res in results for r in res["rounds"]]
     counts["nlp_evaluations"] = sum(e.get("n_call_nlp_f", 0) + e.get("n_call_nlp_g", 0) for e in ev)
     counts["nlp_jacobians"] = sum(e.get("n_call_nlp_jac_g", 0) + e.get("n_call_nlp_grad_f", 0) for e in ev)
+    tail = None
+    if problem.percentile is not None:
+        tail = {"percentile": float(problem.percentile), "base": tail_report(problem, base_eval),
+                "opt": tail_report(problem, best["eval"])}
     birds = []
     for b, bb in zip(best["eval"]["birds"], base_eval["birds"]):
         birds.append({"bird": b["bird"], "peak_opt": b["peak"], "t_peak_opt": b["t_peak"], "peak_base": bb["peak"],
@@ -444,12 +465,12 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
                "kept_start": bool(best.get("kept_start", False))},
         rounds=best["rounds"], history=hist, global_stage={k: v for k, v in ginfo.items() if k != "wall_s"},
         counts=counts, agreement_rel=best["agree"], sequence_agrees=best["same"], smooth_gap=smooth_gap,
-        kink=best["kink"],
+        kink=best["kink"], tail=tail,
         starts=[{"start": r["rounds"][0]["start"], "peak_sim": r["eval"]["peak"]} for r in results] + failures,
         timings={"total_s": time.perf_counter() - t_all, "global_s": ginfo.get("wall_s", 0.0), "polish_s": t_pol},
         trajectories={"base": [b["trajectory"] for b in base_eval["birds"]],
                       "opt": [b["trajectory"] for b in best["eval"]["birds"]]})
-    log(f"optimum: peak {res.peak_sim:.5g} {obj.unit} (base {res.peak_base:.5g}); " +
+    log(f"optimum: {what} {res.peak_sim:.5g} {obj.unit} (base {res.peak_base:.5g}); " +
         ", ".join(f"{n} = {v:.5g}" for n, v in res.design.items()) + f"; {res.timings['total_s']:.1f} s, "
         f"{counts['simulations_total']} simulations + {counts['nlp_evaluations']} NLP evaluations")
     return res

@@ -20,7 +20,11 @@ Functions from one segment to the next). Constraints, by group (reported by name
 - ``end_theta``: the last side-plane sample's shackle angle >= end_theta_min_deg.
 
 With ``smooth = "lse"`` the objective is (1/beta) log sum exp(beta F_k) over the same
-terms instead of s (no ``peak`` group); its gap to the true peak is reported.
+terms instead of s (no ``peak`` group); its gap to the true peak is reported. With
+``objective.percentile`` (several birds) it is the birds' tail mean (CVaR) in Rockafellar
+and Uryasev's epigraph: t + sum(v_b) / ((1 - alpha) n) with v_b >= 0 and every term of
+bird b <= t + v_b (the ``peak`` group), which equals ``objectives.tail_mean`` of the
+birds' peaks at the NLP's optimum over (t, v).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ..gradients import DifferentiableRun
-from .objectives import objective
+from .objectives import objective, over_birds, tail_level
 from .problem import Problem
 
 #: Scales of the event residuals: a gap in mm, a dwell in ms (N as is).
@@ -65,6 +69,15 @@ class Transcription:
     upper: np.ndarray
     terms: ca.Function = field(repr=False, default=None)   # x -> every peak term (and impact)
     term_labels: list = field(default_factory=list)          # per term: (bird, sample index or "impact j")
+    percentile: float | None = None
+
+    def bird_peaks(self, terms: np.ndarray) -> np.ndarray:
+        """Each bird's peak (its largest term), from ``terms(x)``."""
+        return _bird_peaks(self.term_labels, terms)
+
+    def peak(self, terms: np.ndarray) -> float:
+        """The objective over the birds (the worst, or the tail mean), from ``terms(x)``."""
+        return over_birds(self.bird_peaks(np.asarray(terms).ravel()), self.percentile)
 
     def design(self, x: np.ndarray) -> np.ndarray:
         u = np.asarray(x, dtype=float).ravel()[:self.n_design]
@@ -73,6 +86,12 @@ class Transcription:
     def taus(self, x: np.ndarray) -> list[np.ndarray]:
         x = np.asarray(x, dtype=float).ravel()
         return [x[s] for s in self.tau_slices]
+
+
+def _bird_peaks(labels: list, terms: np.ndarray) -> np.ndarray:
+    birds = np.array([b for b, _ in labels])
+    terms = np.asarray(terms).ravel()
+    return np.array([float(np.max(terms[birds == b])) for b in range(int(birds.max()) + 1)])
 
 
 def _segment_rows(run: DifferentiableRun) -> np.ndarray:
@@ -96,8 +115,11 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
     u = ca.MX.sym("u", nd)
     d = ca.DM(lower) + ca.DM(upper - lower) * u
     taus = [ca.MX.sym(f"tau{b}", r.tau0.size) for b, r in enumerate(runs)]
-    use_s = problem.smooth == "none"
+    tail = problem.percentile is not None
+    use_s = problem.smooth == "none" and not tail
     s = ca.MX.sym("s") if use_s else None
+    t_var = ca.MX.sym("t") if tail else None
+    v_var = ca.MX.sym("v", len(runs)) if tail else None
     gs: dict[str, list] = {k: [] for k in ("events", "order", "peak", "guard_gap", "guard_N", "guard_pull",
                                            "cycle_time", "joint_torque", "end_theta")}
     bounds: dict[str, tuple[float, float]] = {
@@ -147,6 +169,8 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
         all_terms.append(tv)
         if use_s:
             gs["peak"].append(tv - s)
+        elif tail:
+            gs["peak"].append(tv - t_var - v_var[b])
         if problem.guards:
             inner = _segment_rows(run)
             contact = np.array([phases[k].contact.model == "rigid" for k in run.phase_of_sample])
@@ -182,10 +206,12 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
     allt = ca.vertcat(*all_terms)
     if use_s:
         f = s
+    elif tail:
+        f = t_var + ca.sum1(v_var) / ((1.0 - problem.percentile / 100.0) * len(runs))
     else:
         mx = ca.mmax(allt)
         f = mx + ca.log(ca.sum1(ca.exp(problem.beta * (allt - mx)))) / problem.beta
-    x = ca.vertcat(u, *taus, *([s] if use_s else []))
+    x = ca.vertcat(u, *taus, *([s] if use_s else []), *([t_var, v_var] if tail else []))
     u0 = (np.asarray(d_start) - lower) / (upper - lower)
     tau0 = [r.tau0 for r in runs]
     xs = [u0] + tau0
@@ -198,6 +224,13 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
         xs.append(np.array([s0]))
         lbx.append(np.array([0.0]))
         ubx.append(np.array([np.inf]))
+    elif tail:                       # t at the tail mean's minimizer, v the excesses over it
+        x_tmp = np.concatenate(xs + [np.zeros(1 + len(runs))])
+        pk = _bird_peaks(labels, np.asarray(terms_fn(x_tmp)).ravel())
+        t0 = tail_level(pk, problem.percentile)
+        xs += [np.array([t0]), np.maximum(pk - t0, 0.0)]
+        lbx += [np.array([0.0]), np.zeros(len(runs))]
+        ubx += [np.array([np.inf]), np.full(len(runs), np.inf)]
     tau_slices, o = [], nd
     for t in tau0:
         tau_slices.append(slice(o, o + t.size))
@@ -205,4 +238,5 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
     return Transcription(nlp={"x": x, "f": f, "g": ca.vertcat(*g_parts)}, x0=np.concatenate(xs),
                          lbx=np.concatenate(lbx), ubx=np.concatenate(ubx), lbg=np.array(lbg), ubg=np.array(ubg),
                          groups=groups, n_design=nd, tau_slices=tau_slices, s_index=o if use_s else None,
-                         lower=lower, upper=upper, terms=terms_fn, term_labels=labels)
+                         lower=lower, upper=upper, terms=terms_fn, term_labels=labels,
+                         percentile=problem.percentile)
