@@ -14,10 +14,11 @@ while the argmax stays put). The map from design values to the integrator's para
 vector p and initial angles is affine or quadratic in each value for every name except
 through SF-2b's duration (pi/2 - theta)/omega; it is differentiated by central
 differences of ``pack_params`` (exact up to rounding for affine and quadratic entries),
-``param_jacobian`` (the api branch's design table can replace it). Runs with contact
-events or several phases need exact derivatives through the hybrid sequence (the
-optimize branch's ``bxopt/gradients.py``, not merged yet): for them ``method = "fd"``,
-central differences of ``simulate`` run as a sweep, is used and labelled so.
+``param_jacobian``. Runs with contact events or several phases take exact derivatives
+through the hybrid sequence from ``bxopt.gradients`` (``method = "gradients"``, the
+default for them: forward sensitivities with the event times implicit) for the names it
+takes, and central differences of ``simulate`` run as a sweep for the others
+(``method = "fd"`` for all); each name's method is reported.
 """
 
 from __future__ import annotations
@@ -327,7 +328,7 @@ def _peak_rows(outputs, channels: tuple[str, ...], n: int, Y: dict, y: np.ndarra
 
 def gradient_jacobian(d: dict, names: list[str], outputs=LOCAL_OUTPUTS):
     """(values, Jacobian rows, the names it covers, {refused name: reason}) of peak
-    outputs through the hybrid sequence by the optimize branch's ``bxopt.gradients``
+    outputs through the hybrid sequence by ``bxopt.gradients``
     (exact: forward sensitivities, event times implicit). Names it refuses (entering the
     model nonlinearly, e.g. bird lengths) are returned for another method."""
     from .gradients import DifferentiableRun
@@ -469,8 +470,8 @@ def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_O
                            {"sample_t": [float(t[j]) for j in idx]})
     if method == "fd":
         val, J, v0 = fd_jacobian(d, base, names, outputs, h, out=out, workers=workers)
-        note = (f"central differences of simulate (relative step {h:g}): exact derivatives through contact events "
-                "and phase changes need the optimize branch's bxopt/gradients.py")
+        note = (f"central differences of simulate (relative step {h:g}); method 'gradients' takes exact "
+                "derivatives through contact events and phase changes (bxopt.gradients)")
         return LocalResult(names, v0, outputs, val, J, "fd", note)
     raise InputError("sensitivity.method", f"must be auto, idas, gradients or fd, got {method!r}")
 

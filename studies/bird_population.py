@@ -53,6 +53,11 @@ POSTURE = [15.0, 58.38, 55.27, 4.89]
 #: Design values of the optimized machine (design names -> values), or None until the
 #: optimizer's result is given (``--design``).
 OPTIMIZED_DESIGN: dict | None = None
+#: What the overlaid designs are (README).
+DESIGN_NOTES = {"optimized design": "optimized design: results/design_optimization's, the lowest worst peak of the "
+                                    "three Table 4-1 birds",
+                "population-tail design": "population-tail design: results/population_optimization's, the lowest "
+                                          "mean peak of the worst quarter of 8 birds of this size distribution"}
 OUTPUTS = ["peak.F_toe", "peak.F_toe_n", "touchdown.count", "touchdown[0].avg_force_toe_N",
            "summary.residuals.C_max_m"]
 
@@ -114,7 +119,12 @@ def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: 
                 "Table 4-2's F-1 angles for every bird")
              + "; SF-2a's L_t, L_b scaled with the bird's legs. Machine: three_functions_table4-2.toml with SF-2a "
              "and SF-2b continuing from the previous phase, compiled engine. Peak toe force = max |F_toe| over the "
-             "run.", "",
+             "run." + ("" if len(runs) == 1 else
+                       " Designs: the thesis machine (Table 4-2); " + "; ".join(DESIGN_NOTES[k] for k in runs if k in
+                                                                                DESIGN_NOTES)
+                       + ". Both were optimized on the run of table4-2_three_birds.toml (every bird from Table 4-2's "
+                       "F-1 angles, SF-2a from Table 4-2's plan-view start) and are run here from rest with SF-2a "
+                       "continuing, as the thesis machine is."), "",
              "| design | birds ok | not ok | peak F_toe median (N) | 5 % | 95 % | max | phase of the peak (most) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for label, rs in rows.items():

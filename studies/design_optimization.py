@@ -77,6 +77,7 @@ birds are those at or above the tail mean's level t):
 {rowt}
 
 ![birds](birds.png)
+
 """
     text = f"""# Design optimization: {pr.title}
 
@@ -100,8 +101,7 @@ Per bird (re-simulated; peak and its time on the run's clock):
 | --- | --- | --- | --- |
 {per_bird}
 
-{tail}
-Polish: IPOPT {res.ipopt['status']} in {res.ipopt['iterations']} iterations{polish_note}.
+{tail}Polish: IPOPT {res.ipopt['status']} in {res.ipopt['iterations']} iterations{polish_note}.
 Sequence of events of the re-simulation agrees with the NLP's: {res.sequence_agrees}.
 IPOPT status and iterations, the outer rounds, the constraint values and multipliers:
 `optimum.json`. Figures: ![requirement](requirement.png) ![convergence](convergence.png)
