@@ -321,3 +321,15 @@ def test_population_problem_file_and_its_errors(tmp_path):
         with pytest.raises(InputError) as e:
             load_problem(p)
         assert e.value.field == field, (field, str(e.value))
+
+
+def test_population_outputs(tail_solved, tmp_path):
+    """optimum.json carries the birds' distribution at both designs; birds.png is written."""
+    from bxopt.optimize.report import write_outputs
+
+    problem, r = tail_solved
+    files = write_outputs(r, problem, tmp_path, map_n=0)
+    d = json.loads((tmp_path / "optimum.json").read_text())
+    assert d["tail"]["percentile"] == 50.0 and set(d["tail"]) == {"percentile", "base", "opt"}
+    assert d["tail"]["opt"]["tail_mean"] == pytest.approx(d["peak_sim"], rel=1e-12)
+    assert "birds.png" in {f.name for f in files}

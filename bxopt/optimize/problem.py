@@ -58,6 +58,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from ..config import check_table, read_toml, scenario_from_dict
 from ..errors import InputError
 from ..gradients import design_value, load_raw
@@ -190,8 +192,6 @@ class Problem:
         if self.population is None:
             return []
         if self.population_sampling == "random":
-            import numpy as np
-
             return [float(x) for x in self.population.sizes(self.population_n,
                                                              np.random.default_rng(self.population_seed))]
         return [float(x) for x in self.population.quantile_sizes(self.population_n)]

@@ -77,11 +77,7 @@ def write_outputs(result: OptResult, problem: Problem, out: str | Path, map_n: i
     ax.set_ylabel(f"{obj.name} per sample ({obj.unit})")
     ax.set_title(obj.doc)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p = out / "requirement.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    files.append(p)
+    files.append(_save(fig, out / "requirement.png", plt))
 
     if result.history:
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
@@ -95,11 +91,7 @@ def write_outputs(result: OptResult, problem: Problem, out: str | Path, map_n: i
             if result.history[j]["iter"] == 0:
                 a1.axvline(j - 0.5, color="0.7", lw=0.8)
                 a2.axvline(j - 0.5, color="0.7", lw=0.8)
-        fig.tight_layout()
-        p = out / "convergence.png"
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        files.append(p)
+        files.append(_save(fig, out / "convergence.png", plt))
 
     if result.tail is not None:
         files.append(_birds_plot(result, out, plt))
@@ -107,6 +99,13 @@ def write_outputs(result: OptResult, problem: Problem, out: str | Path, map_n: i
     if n and n >= 2:
         files.append(_peak_map(result, problem, out, n, plt, progress))
     return files
+
+
+def _save(fig, path: Path, plt) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _birds_plot(result: OptResult, out: Path, plt) -> Path:
@@ -127,11 +126,7 @@ def _birds_plot(result: OptResult, out: Path, plt) -> Path:
     ax.set_ylabel(f"peak ({result.unit})")
     ax.legend(fontsize=7)
     ax.set_title("the birds' peaks (the objective: the mean of the tail above the percentile)", fontsize=9)
-    fig.tight_layout()
-    p = out / "birds.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
+    return _save(fig, out / "birds.png", plt)
 
 
 def _peak_map(result: OptResult, problem: Problem, out: Path, n: int, plt, progress) -> Path:
@@ -176,10 +171,7 @@ def _peak_map(result: OptResult, problem: Problem, out: Path, n: int, plt, progr
         ax.set_ylabel(b.name)
     ax.legend(fontsize=8)
     ax.set_title("re-simulated peak (other variables at the optimum)", fontsize=9)
-    fig.tight_layout()
-    p = out / "peak_map.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    p = _save(fig, out / "peak_map.png", plt)
     if progress:
         progress(f"peak map: {p}")
     return p

@@ -11,6 +11,10 @@ simulations and wall time each used. Peaks are the re-simulated (DAE) peaks of
 |F_toe| including the impacts' average forces.
 
     .venv/bin/python -m studies.bench.optimize_bench [--cma-evals 1500] [--birds medium,all] [--starts 2]
+    .venv/bin/python -m studies.bench.optimize_bench --problem studies/problems/table4-2_population.toml --birds file
+
+``--problem`` takes any problem file; ``--birds file`` keeps its own birds or population
+(and objective), ``medium`` and ``all`` set the Table 4-1 presets.
 
 Counts: "simulations" are simulate() calls (either engine); the optimizer's NLP also
 evaluates the run's integrations inside IPOPT ("NLP evaluations", each one run, and
@@ -32,10 +36,13 @@ from bxopt.optimize.solve import bird_runs
 PROBLEM = "studies/problems/table4-2_three_birds.toml"
 
 
-def problem(birds, global_evals: int, seed: int, starts: int = 2, max_iter: int = 30) -> Problem:
-    """The problem file's problem for ``birds``, with the bench's solver settings."""
-    pr = load_problem(PROBLEM)
-    pr.birds = tuple(birds)
+def problem(birds, global_evals: int, seed: int, starts: int = 2, max_iter: int = 30,
+            path: str = PROBLEM) -> Problem:
+    """The problem file's problem for ``birds`` (None: the file's own), with the bench's
+    solver settings."""
+    pr = load_problem(path)
+    if birds is not None:
+        pr.birds, pr.population, pr.percentile = tuple(birds), None, None
     pr.solver = SolverOptions(global_stage="cma", global_evals=global_evals, max_iter=max_iter, seed=seed,
                               starts=starts, outer_rounds=3)
     return pr
@@ -84,12 +91,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--starts", type=int, default=2)
     ap.add_argument("--max-iter", type=int, default=30)
+    ap.add_argument("--problem", default=PROBLEM, help=f"problem file (default {PROBLEM})")
     a = ap.parse_args()
     rows = []
     for which in a.birds.split(","):
-        birds = ("medium",) if which == "medium" else ("small", "medium", "large")
-        pr = problem(birds, a.global_evals, a.seed, a.starts, a.max_iter)
-        print(f"== {which}: {', '.join(birds)}")
+        birds = {"medium": ("medium",), "all": ("small", "medium", "large"), "file": None}[which]
+        pr = problem(birds, a.global_evals, a.seed, a.starts, a.max_iter, a.problem)
+        print(f"== {which}: {', '.join(b for b, _ in pr.bird_bases())}")
         t0 = time.perf_counter()
         r = optimize(pr, progress=print)
         t_opt = time.perf_counter() - t0
@@ -101,6 +109,8 @@ def main() -> None:
         rows.append((which, r.peak_base, r.peak_sim, n_opt, r.counts["nlp_evaluations"], r.counts["nlp_jacobians"],
                      t_opt, c["peak"], c["simulations"], c["wall_s"], c["simulations"] / n_all))
     print()
+    print(f"problem {a.problem}; objective: the worst peak over the birds, or their tail mean where the file "
+          "gives a percentile")
     print("| birds | thesis design peak (N) | optimizer peak (N) | optimizer simulations + NLP evals + Jacobians "
           "| optimizer wall (s) | CMA-ES peak (N) | CMA-ES simulations | CMA-ES wall (s) | CMA-ES / optimizer runs |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
