@@ -333,3 +333,41 @@ def test_population_outputs(tail_solved, tmp_path):
     assert d["tail"]["percentile"] == 50.0 and set(d["tail"]) == {"percentile", "base", "opt"}
     assert d["tail"]["opt"]["tail_mean"] == pytest.approx(d["peak_sim"], rel=1e-12)
     assert "birds.png" in {f.name for f in files}
+
+
+class _FailingGraph:
+    """A stand-in for a run's graph whose integration fails as IDAS does."""
+
+    def n_out(self):
+        return 1
+
+    def numel_out(self, i):
+        return 2
+
+    def __call__(self, d, tau):
+        raise RuntimeError('Error in Function::call for \'run_graph\'\n.../idas_interface.cpp:620: IDACalcIC returned '
+                           '"IDA_LINESEARCH_FAIL". Consult IDAS documentation.')
+
+
+class _FailingRun:
+    d0, tau0, graph = np.zeros(1), np.zeros(0), _FailingGraph()
+
+    def graph_jacobian(self, d, tau):
+        return self.graph(d, tau)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failing_bird_integration_is_nan_to_ipopt_and_recorded(workers):
+    """When a bird's integration fails inside the birds-side-by-side graph (in this
+    process or in a worker), its value and Jacobian are NaN (IPOPT's invalid point, as a
+    failing integrator Function is in one process) and the failure's last line is kept;
+    nothing is raised through CasADi's callback (which would print a Python traceback)."""
+    from bxopt.optimize.parallel import JointGraph
+
+    jg = JointGraph([_FailingRun(), _FailingRun()], workers=workers)
+    try:
+        assert np.all(np.isnan(np.asarray(jg(np.zeros(1)))))
+        assert np.all(np.isnan(jg.jacobian_at(np.zeros(1))))
+        assert len(jg.failures) == 2 and "IDA_LINESEARCH_FAIL" in jg.failures[0]
+    finally:
+        jg.close()

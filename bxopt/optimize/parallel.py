@@ -56,6 +56,7 @@ class JointGraph(DenseCallback):
         self.pool = mp.get_context("fork").Pool(workers) if workers > 1 else None
         self._jac = None
         self._last: tuple | None = None
+        self.failures: list[str] = []
         self.construct(name, {})
 
     def close(self) -> None:
@@ -72,10 +73,22 @@ class JointGraph(DenseCallback):
         return tasks
 
     def _map(self, fn, tasks):
-        return self.pool.map(fn, tasks) if self.pool is not None else [fn(t) for t in tasks]
+        """fn over the birds; None where a bird's integration fails (RuntimeError: IDAS),
+        the failure's last line recorded in ``failures``. The caller then returns NaN,
+        which IPOPT treats as an invalid point (a shorter step, or a stop) as it does a
+        failing CasADi integrator in one process; raising here would make CasADi print
+        the callback's Python traceback."""
+        try:
+            return self.pool.map(fn, tasks) if self.pool is not None else [fn(t) for t in tasks]
+        except RuntimeError as e:
+            lines = [ln for ln in str(e).splitlines() if ln.strip()]
+            self.failures.append(lines[-1][:200] if lines else "RuntimeError")
+            return None
 
     def value(self, x: np.ndarray) -> np.ndarray:
         parts = self._map(_value, self.split(x))
+        if parts is None:
+            return np.full(self.n_out, np.nan)
         return np.concatenate([v for p in parts for v in p])
 
     def jacobian_at(self, x: np.ndarray) -> np.ndarray:
@@ -84,6 +97,8 @@ class JointGraph(DenseCallback):
         if self._last is not None and np.array_equal(self._last[0], x):
             return self._last[1]
         blocks = self._map(_jacobian, self.split(x))
+        if blocks is None:
+            return np.full((self.n_out, self.n_in), np.nan)
         J = np.zeros((self.n_out, self.n_in))
         row, col = 0, self.nd
         for b, jb in enumerate(blocks):

@@ -310,6 +310,10 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             if joint is not None:       # later evaluations of tr run in this process
                 joint.close()
         st = solver.stats()
+        fails = list(joint.failures) if joint is not None else []
+        if fails:
+            log(f"  round {rnd}: {len(fails)} evaluations of the birds' runs failed in IDAS (NaN to IPOPT); the "
+                f"last: {fails[-1]}")
         if not st["success"] and st["iter_count"] == 0:
             raise OptimizeError(f"IPOPT stopped at the start ({st['return_status']}): the derivatives could not be "
                                 "evaluated there (IDAS sensitivities failed); try another start")
@@ -346,7 +350,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                 + ("the previous round's result stands" if best is not None else "the start stands"))
             rounds.append({"round": rnd, "start": dict(zip(problem.names, map(float, d))),
                            "status": st["return_status"], "success": False, "iterations": int(st["iter_count"]),
-                           "kept": "start", "reason": why,
+                           "kept": "start", "reason": why, "integration_failures": len(fails),
                            "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}})
             if best is None:
                 x0 = tr.x0
@@ -368,6 +372,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                "result": dict(zip(problem.names, map(float, d_new))), "status": st["return_status"],
                "success": bool(st["success"]), "iterations": int(st["iter_count"]), "peak_nlp": peak_nlp,
                "peak_sim": ev["peak"], "agreement_rel": agree, "same_sequence": same,
+               "integration_failures": len(fails),
                "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         rounds.append(rec)
         log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations, NLP {peak_nlp:.5g}, "
