@@ -710,6 +710,21 @@ def animate(traj: Trajectory, bird: Bird, path: str | Path, fps: int = 25, every
 
 # --------------------------------------------------------------------- files
 
+def _freeze_layout(fig: Figure) -> None:
+    """Run the constrained layout once and fix every axes at its position rounded to 1e-7
+    of the figure, layout engine off: the solver's result differed between processes in
+    its last bits (measured: the same run's centre.png came out in two pixel variants in
+    about one process of three; their SVGs differed only in the clip boxes' hashed ids,
+    the boxes equal to 6 decimals)."""
+    if fig.get_layout_engine() is None:
+        return
+    fig.draw_without_rendering()
+    boxes = [(ax, np.round(ax.get_position().bounds, 7)) for ax in fig.axes]
+    fig.set_layout_engine("none")
+    for ax, b in boxes:
+        ax.set_position(b)
+
+
 def _title(fig: Figure, traj: Trajectory) -> None:
     """Scenario title and, for a failed run, its message as the figure's title."""
     lines = [t] if (t := (traj.scenario or {}).get("title")) else []
@@ -803,6 +818,7 @@ def write_figures(traj: Trajectory, bird: Bird, out_dir: str | Path, prefix: str
     paths = []
     for name, fig in figs:
         p = out / f"{prefix}{name}.png"
+        _freeze_layout(fig)
         fig.savefig(p, dpi=DPI)
         fig.clear()
         paths.append(p)

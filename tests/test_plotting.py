@@ -51,6 +51,26 @@ def test_write_figures(run, tmp_path):
     assert plt.get_fignums() == []
 
 
+def test_layout_is_frozen_at_rounded_positions(run):
+    """Before saving, a figure's constrained layout is run once and fixed: the engine off,
+    every axes at a position rounded to 1e-7 of the figure and the same as the solver's to
+    that (the solver's last bits differ between processes: the same run's centre.png came
+    out in two pixel variants, ~1 in 3 runs of the main job, before)."""
+    s, tr = run
+    fig = Figure(figsize=(12.0, 4.2), layout="constrained")
+    a = fig.subplots(1, 3)
+    plotting.plot_centre(a[0], a[1], tr)
+    plotting.plot_centre_velocity(a[2], tr)
+    fig.draw_without_rendering()
+    solved = [np.array(ax.get_position().bounds) for ax in fig.axes]
+    plotting._freeze_layout(fig)
+    assert fig.get_layout_engine() is None or type(fig.get_layout_engine()).__name__ == "PlaceHolderLayoutEngine"
+    for ax, b in zip(fig.axes, solved):
+        got = np.array(ax.get_position().bounds)
+        np.testing.assert_allclose(got, b, rtol=0, atol=5e-8)
+        np.testing.assert_allclose(got, np.round(got, 7), rtol=0, atol=1e-15)   # (width = x1 - x0: round-off)
+
+
 @pytest.mark.parametrize("n", [1, 5, 8])
 def test_snapshots_draw_n_ellipses(run, n):
     s, tr = run
