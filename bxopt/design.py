@@ -30,9 +30,7 @@ Names that enter no p (``head.*``) map to an empty list.
 
 from __future__ import annotations
 
-import copy
 import math
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +41,7 @@ from .hybrid.param_vector import declared
 from .hybrid.phases import model_spec, output_grid, pack_params, phase_duration, phase_modes
 from .model.lagrange import Model
 from .model.side import build_model
+from .names import name_path, set_value
 from .params import Phase, Scenario
 from .simulate import PhaseStart, simulate
 
@@ -168,26 +167,6 @@ def phase_setups(scenario: Scenario) -> list[PhaseSetup]:
 
 # --------------------------------------------------------------------------- design names
 
-_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?")
-#: Per-segment / per-joint lists a name may index: (table, key) -> length.
-_LISTS = {("bird", "m"): 4, ("bird", "L"): 4, ("joints", "k"): 4, ("joints", "damping"): 4,
-          ("joints", "rest_deg"): 4}
-
-
-def name_path(name: str) -> list:
-    """A design name's path in the scenario's dict form: ``phase[1].finger.start`` ->
-    ``['phase', 1, 'finger', 'start']``."""
-    parts: list = []
-    for tok in name.split("."):
-        m = _TOKEN.fullmatch(tok)
-        if not m:
-            raise InputError(name, "not a design-variable name (e.g. shackle.D, phase[1].finger.start)")
-        parts.append(m.group(1))
-        if m.group(2) is not None:
-            parts.append(int(m.group(2)))
-    return parts
-
-
 def _resolved(scenario: Scenario, parts: list) -> float | None:
     """The value a name has in the validated scenario (the file's unit: SI or degrees)."""
     s = scenario
@@ -248,37 +227,20 @@ def design_value(raw: dict, name: str, scenario: Scenario | None = None) -> floa
 
 
 def apply_design(raw: dict, values: dict[str, float]) -> Scenario:
-    """The scenario with ``values`` (design name -> value, the file's unit) set in a copy of
-    its dict form, re-validated: every check of the file applies to a design too."""
-    d = copy.deepcopy(raw)
-    base = None
+    """The scenario with ``values`` (design name -> value, the file's unit) set in its dict
+    form (``bxopt.names.set_value``: a copy, preset lists written out from the validated
+    base when a name indexes one), re-validated: every check of the file applies to a
+    design too."""
+    d = raw
+    base: list = []
+
+    def resolved():                 # the validated base, built only if a name needs it
+        if not base:
+            base.append(scenario_from_dict(raw))
+        return base[0]
+
     for name, v in values.items():
-        parts = name_path(name)
-        node = d
-        for j, k in enumerate(parts[:-1]):
-            nxt = parts[j + 1]
-            if isinstance(k, int):
-                node = node[k]
-                continue
-            if (parts[j - 1] if j else None, k) in _LISTS or (j == 1 and (parts[0], k) in _LISTS):
-                if k not in node:           # a preset's or a default list: write it in full first
-                    base = base or scenario_from_dict(raw)
-                    node[k] = [_resolved(base, parts[:j + 1] + [i]) for i in range(_LISTS[(parts[0], k)])]
-                node = node[k]
-                continue
-            if k not in node:
-                if isinstance(nxt, int):
-                    raise InputError(name, f"the scenario has no {'.'.join(map(str, parts[:j + 1]))} list")
-                node[k] = {}
-            node = node[k]
-        last = parts[-1]
-        if isinstance(last, int) and not isinstance(node, list):
-            raise InputError(name, "not a list entry")
-        if isinstance(last, int) and last >= len(node):
-            raise InputError(name, f"index out of range (the list has {len(node)} entries)")
-        node[last] = float(v)
-        if parts[0] == "phase" and parts[2:] == ["motion", "time"]:
-            d["phase"][parts[1]].pop("omega", None)     # the time replaces the omega shorthand
+        d = set_value(d, name, float(v), resolved)
     return scenario_from_dict(d)
 
 

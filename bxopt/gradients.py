@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 
 from .config import read_toml, scenario_from_dict
-from .design import apply_design, design_value, name_path
+from .design import apply_design, design_value
 from .errors import InputError
 from .hybrid import transitions
 from .hybrid.cycle import stages
@@ -52,7 +52,7 @@ from .hybrid.rules import REARM_GAP
 from .model.side import build_model
 from .simulate import simulate
 
-__all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "set_value", "DEFAULT_CHANNELS"]
+__all__ = ["DifferentiableRun", "apply_design", "design_value", "load_raw", "DEFAULT_CHANNELS"]
 
 #: The channels a run samples unless told otherwise.
 DEFAULT_CHANNELS = ("F_toe_x", "F_toe_y", "F_toe_t", "F_toe_n", "gap", "N", "theta")
@@ -81,35 +81,6 @@ def load_raw(path: str | Path) -> dict:
     d = read_toml(path)
     scenario_from_dict(d)
     return d
-
-
-def set_value(raw: dict, name: str, value: float) -> None:
-    """Set a design variable's key (a path such as ``phase[0].finger.start``) in a
-    scenario's dict form, in place (numbers only; validate with scenario_from_dict)."""
-    parts = name_path(name)
-    node = raw
-    for a, b in zip(parts[:-1], parts[1:]):
-        if isinstance(a, int):
-            if not isinstance(node, list) or a >= len(node):
-                raise InputError(name, "index out of range in the scenario")
-            node = node[a]
-            continue
-        if not isinstance(node, dict):
-            raise InputError(name, "does not name a key of the scenario")
-        if a not in node:
-            if isinstance(b, int):
-                raise InputError(name, f"the scenario has no list {a!r} to index (write it out in the file)")
-            node[a] = {}
-        node = node[a]
-    last = parts[-1]
-    if isinstance(last, int):
-        if not isinstance(node, list) or last >= len(node):
-            raise InputError(name, "index out of range in the scenario")
-        node[last] = float(value)
-    else:
-        if not isinstance(node, dict):
-            raise InputError(name, "does not name a key of the scenario")
-        node[last] = float(value)
 
 
 @dataclass

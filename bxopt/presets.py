@@ -57,3 +57,29 @@ def preset(name: str) -> Bird:
         return PRESETS[name]
     except KeyError:
         raise InputError("bird.preset", f"must be one of {sorted(PRESETS)}, got {name!r}") from None
+
+
+#: The population's size parameter s: every mass, length and semi-axis of the bird is
+#: interpolated piecewise-linearly between Table 4-1's three birds, s = 0 small,
+#: s = 0.5 medium, s = 1 large (the thesis's own three sizes lie on the path; phi5 is
+#: 37 deg for all of them; rod and body inertias follow from m, L, a, b by the defaults
+#: of ``bxopt.params.default_inertia``).
+BIRD_SIZE = {"knots": (0.0, 0.5, 1.0), "presets": ("small", "medium", "large")}
+
+
+def bird_of_size(s: float) -> dict:
+    """The bird table (TOML form) of population size ``s`` in [0, 1] (see ``BIRD_SIZE``)."""
+    if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0.0 <= s <= 1.0:
+        raise InputError("bird.size", f"must be in [0, 1] (0 small, 0.5 medium, 1 large), got {s!r}")
+    knots = BIRD_SIZE["knots"]
+    birds = [preset(n) for n in BIRD_SIZE["presets"]]
+    k = 0 if s <= knots[1] else 1
+    w = (s - knots[k]) / (knots[k + 1] - knots[k])
+    lo, hi = birds[k], birds[k + 1]
+
+    def mix(a, b):
+        return (1 - w) * a + w * b
+
+    return {"m": [mix(a, b) for a, b in zip(lo.m, hi.m)], "L": [mix(a, b) for a, b in zip(lo.L, hi.L)],
+            "a": mix(lo.a, hi.a), "b": mix(lo.b, hi.b), "c": mix(lo.c, hi.c),
+            "phi5_deg": math.degrees(mix(lo.phi5, hi.phi5))}

@@ -110,7 +110,8 @@ def design_names(d: dict, base) -> list[str]:
 
 def values_of(d: dict, base, names: list[str]) -> list[float]:
     """The nominal value of each design name in the scenario (file units)."""
-    from .sweep import lookup, parse_name, resolved_list
+    from .names import parse_name, resolved_list
+    from .sweep import lookup
 
     out = []
     for n in names:
@@ -144,7 +145,7 @@ def _default(base, name: str) -> float:
 
 
 def _apply(d: dict, base, names, vals) -> dict:
-    from .sweep import set_value
+    from .names import set_value
 
     for n, v in zip(names, vals):
         d = set_value(d, n, float(v), base)
@@ -343,7 +344,7 @@ def gradient_jacobian(d: dict, names: list[str], outputs=LOCAL_OUTPUTS):
     chans = tuple(dict.fromkeys(chans))
     from .backends.idas import quiet_stderr
     from .config import scenario_from_dict
-    from .sweep import set_value
+    from .names import set_value
 
     base = scenario_from_dict(d)
     for n, v in zip(names, values_of(d, base, names)):      # lists a preset fills, written out

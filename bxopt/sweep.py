@@ -71,6 +71,8 @@ import numpy as np
 
 from .config import check_table, read_toml
 from .errors import InputError
+from .names import parse_name, set_value
+from .presets import BIRD_SIZE, bird_of_size
 
 METHODS = ("grid", "list", "lhs", "mc", "population", "sobol", "morris")
 FORMATS = ("csv", "parquet")
@@ -81,137 +83,6 @@ _TOP_KEYS = {"title", "base", "method", "n", "seed", "outputs", "format", "worke
              "fixed", "parameters", "population", "sensitivity"}
 _PARAM_KEYS = {"values", "low", "high", "num", "scale"}
 _POP_KEYS = {"size", "posture", "posture_phase", "phi_deg_small", "phi_deg_large", "rest_follows", "scale_plan"}
-
-#: The population's size parameter s: every mass, length and semi-axis of the bird is
-#: interpolated piecewise-linearly between Table 4-1's three birds, s = 0 small,
-#: s = 0.5 medium, s = 1 large (the thesis's own three sizes lie on the path; phi5 is
-#: 37 deg for all of them; rod and body inertias follow from m, L, a, b by the defaults
-#: of ``bxopt.params.default_inertia``).
-BIRD_SIZE = {"knots": (0.0, 0.5, 1.0), "presets": ("small", "medium", "large")}
-
-
-# ---------------------------------------------------------------------------- names
-_TOKEN = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
-
-
-def parse_name(name: str, where: str = "parameters") -> list[tuple[str, int | None]]:
-    """``"phase[0].finger.peak"`` -> [("phase", 0), ("finger", None), ("peak", None)]."""
-    if not isinstance(name, str) or not name:
-        raise InputError(where, f"a design name must be a non-empty string, got {name!r}")
-    out = []
-    for part in name.split("."):
-        m = _TOKEN.match(part)
-        if not m:
-            raise InputError(f"{where}.{name}", "not a design name: keys separated by '.', list entries as "
-                                                "key[i] (e.g. phase[0].omega, bird.L[2])")
-        out.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
-    return out
-
-
-def resolved_list(base, path: list[tuple[str, int | None]]) -> list | None:
-    """The value a scenario file left out (a preset's list, a default) from the validated
-    base scenario, in the file's units (degrees for ``_deg`` keys)."""
-    keys = [k for k, _ in path]
-    deg = [math.degrees(x) for x in (base.joints.rest or ())]
-    top = {("bird", "m"): base.bird.m, ("bird", "L"): base.bird.L, ("bird", "I"): base.bird.I,
-           ("joints", "k"): base.joints.k, ("joints", "damping"): base.joints.damping,
-           ("joints", "rest_deg"): deg}
-    if tuple(keys) in top:
-        return list(top[tuple(keys)])
-    if keys[0] == "phase" and path[0][1] is not None and path[0][1] < len(base.phases):
-        ph = base.phases[path[0][1]]
-        rest = tuple(keys[1:])
-        if rest == ("initial", "phi_deg") and ph.initial is not None:
-            return [math.degrees(x) for x in ph.initial.phi]
-        if rest == ("initial", "dphi") and ph.initial is not None:
-            return list(ph.initial.dphi)
-        if rest == ("finger", "lever"):
-            return list(ph.finger.lever)
-        if rest == ("rest_deg",):
-            return [math.degrees(x) for x in ph.pallet.rest]
-        if rest == ("walls",) and ph.pallet.walls is not None:
-            return list(ph.pallet.walls)
-    return None
-
-
-def set_value(d: dict, name: str, value: Any, base=None) -> dict:
-    """A copy of the scenario dict ``d`` with design ``name`` set to ``value`` (the containers
-    along the path are copied, the rest shared). ``base`` (the validated base Scenario) fills
-    list entries the file leaves to a preset or default."""
-    if name == "bird.m" and not isinstance(value, list):
-        return _set_total_mass(d, value, base)
-    if name == "bird.size":
-        return _set_size(d, value)
-    path = parse_name(name)
-    root = dict(d)
-    node: Any = root
-    for depth, (key, idx) in enumerate(path):
-        last = depth == len(path) - 1
-        if not isinstance(node, dict):
-            raise InputError(name, f"{'.'.join(k for k, _ in path[:depth])} is not a table")
-        if idx is None:
-            if last:
-                node[key] = value
-            else:
-                child = node.get(key, {})
-                if not isinstance(child, dict):
-                    raise InputError(name, f"{key} is not a table")
-                node[key] = dict(child)
-                node = node[key]
-            continue
-        lst = node.get(key)
-        if lst is None and base is not None:
-            lst = resolved_list(base, path[:depth + 1])
-        if not isinstance(lst, list):
-            raise InputError(name, f"{key} is not a list in the base scenario (give it there, or drop [{idx}])")
-        if idx >= len(lst):
-            raise InputError(name, f"index {idx} out of range: {key} has {len(lst)} entries")
-        lst = list(lst)
-        node[key] = lst
-        if last:
-            lst[idx] = value
-        else:
-            if not isinstance(lst[idx], dict):
-                raise InputError(name, f"{key}[{idx}] is not a table")
-            lst[idx] = dict(lst[idx])
-            node = lst[idx]
-    return root
-
-
-def _set_total_mass(d: dict, total, base) -> dict:
-    if base is None:
-        raise InputError("bird.m", "the total mass needs the base scenario's segment masses")
-    if isinstance(total, bool) or not isinstance(total, (int, float)) or not total > 0:
-        raise InputError("bird.m", f"a total mass must be a number > 0 kg, got {total!r}")
-    m = base.bird.m
-    return set_value(d, "bird", {**d.get("bird", {}), "m": [x * total / sum(m) for x in m]})
-
-
-def bird_of_size(s: float) -> dict:
-    """The bird table (TOML form) of population size ``s`` in [0, 1] (see ``BIRD_SIZE``)."""
-    from .presets import preset
-
-    if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0.0 <= s <= 1.0:
-        raise InputError("bird.size", f"must be in [0, 1] (0 small, 0.5 medium, 1 large), got {s!r}")
-    knots = BIRD_SIZE["knots"]
-    birds = [preset(n) for n in BIRD_SIZE["presets"]]
-    k = 0 if s <= knots[1] else 1
-    w = (s - knots[k]) / (knots[k + 1] - knots[k])
-    lo, hi = birds[k], birds[k + 1]
-
-    def mix(a, b):
-        return (1 - w) * a + w * b
-
-    return {"m": [mix(a, b) for a, b in zip(lo.m, hi.m)], "L": [mix(a, b) for a, b in zip(lo.L, hi.L)],
-            "a": mix(lo.a, hi.a), "b": mix(lo.b, hi.b), "c": mix(lo.c, hi.c),
-            "phi5_deg": math.degrees(mix(lo.phi5, hi.phi5))}
-
-
-def _set_size(d: dict, s) -> dict:
-    out = dict(d)
-    out["bird"] = bird_of_size(s)
-    return out
-
 
 # ---------------------------------------------------------------------------- the sweep file
 @dataclass(frozen=True)

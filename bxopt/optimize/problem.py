@@ -63,10 +63,9 @@ import numpy as np
 from ..config import check_table, read_toml, scenario_from_dict
 from ..errors import InputError
 from ..gradients import design_value, load_raw
-from ..gradients import set_value as _set_value  # noqa: I001
+from ..names import set_value
 from ..presets import PRESETS
 from ..sweep import Population, parse_population, population_bird
-from ..sweep import set_value as _set_case_value
 from .objectives import objective
 
 _TOP = {"base", "set", "birds", "population", "variable", "objective", "constraints", "solver", "title"}
@@ -203,7 +202,7 @@ class Problem:
             base = scenario_from_dict(self.base)
             out = []
             for sz in self.bird_sizes():
-                raw = _set_case_value(self.base, "bird.size", sz, base)
+                raw = set_value(self.base, "bird.size", sz, base)
                 out.append((f"s={sz:.3f}", copy.deepcopy(population_bird(self.population, raw, sz, base))))
             return out
         if not self.birds:
@@ -226,9 +225,9 @@ def load_problem(path: str | Path) -> Problem:
     base = load_raw(path.parent / d["base"])
     sets = check_table(d.get("set", {}), set(d.get("set", {})), "set")
     if sets:
-        base = copy.deepcopy(base)
+        sc = scenario_from_dict(base)
         for k, v in sets.items():
-            _set_value(base, k, v)
+            base = set_value(base, k, v, sc)
         scenario_from_dict(base)
     variables = []
     for i, v in enumerate(d.get("variable", [])):
