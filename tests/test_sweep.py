@@ -232,6 +232,28 @@ def test_a_dying_worker_is_retried_once_then_recorded(tmp_path):
     assert "died" not in by[5] and all("died" not in by[i] for i in range(10) if i != 3)
 
 
+def test_a_dying_dask_worker_is_retried_then_recorded(tmp_path):
+    """The same on a Dask LocalCluster of worker processes (the path of ``--scheduler``): a
+    task that kills its worker every time comes back as a recorded death (after Dask's own
+    retry, allowed-failures = 1 here, and map_tasks' one), one that kills it once is
+    re-run by Dask and gives its record; none is lost or doubled."""
+    distributed = pytest.importorskip("distributed")
+    import dask
+
+    flag = str(tmp_path / "flag")
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        ex = client.get_executor(pure=False)
+        recs = [r for chunk in map_tasks(_maybe_die, [(i, flag) for i in range(10)], executor=ex, chunksize=2,
+                                         died=lambda task, msg: {"i": task[0], "died": msg})
+                for r in chunk]
+    by = {r["i"]: r for r in recs}
+    assert sorted(by) == list(range(10)) and len(recs) == 10
+    assert "died" in by[3] and "worker died twice" in by[3]["died"]
+    assert all("died" not in by[i] for i in range(10) if i != 3)
+
+
 def test_parquet_copy_has_the_csv_rows(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
     r = sweep(_write(tmp_path, _spec_text(n=6, extra="").replace('seed = 5', 'seed = 5\nformat = "parquet"')),
