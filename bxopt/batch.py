@@ -9,8 +9,10 @@ in completion order. Where they run:
 * ``workers <= 1`` and no executor: in this process.
 * ``workers > 1``: a local ``ProcessPoolExecutor`` on a *fork* context (POSIX), so it
   works from a script without an ``if __name__ == "__main__":`` guard (spawn would re-run
-  the script in every worker). Where fork is missing, spawn is used and a worker that is
-  started by an unguarded script fails at once with :data:`GUARD_MESSAGE`.
+  the script in every worker). Where fork is missing, spawn is used: a spawn worker that
+  re-runs an unguarded script stops before it touches any file (``refuse_spawned_rerun``),
+  and the pool, which probes its workers at start-up, fails at once with
+  :data:`GUARD_MESSAGE`.
 * ``executor``: any ``concurrent.futures``-like executor with ``submit`` (for example a
   Dask ``Client.get_executor()``, see ``bxopt.sweep.dask_executor``).
 
@@ -106,15 +108,32 @@ def start_method() -> str:
     return "fork" if "fork" in mp.get_all_start_methods() else "spawn"
 
 
+def refuse_spawned_rerun() -> None:
+    """Raise GUARD_MESSAGE in a spawn worker that is re-running an unguarded calling script
+    (its main module is then ``__mp_main__``): before any file is touched, so that the
+    worker cannot write into the outputs of the run that started it."""
+    if getattr(sys.modules.get("__main__"), "__name__", None) == "__mp_main__":
+        raise RuntimeError(GUARD_MESSAGE)
+
+
+def _probe() -> int:
+    return 1
+
+
 class LocalPool:
     """A ``ProcessPoolExecutor`` on the fork context (see the module docstring) that can be
     restarted after a worker died."""
 
     def __init__(self, workers: int, initializer: Callable | None = None, initargs: tuple = ()) -> None:
-        if mp.parent_process() is not None and start_method() == "spawn":
-            raise RuntimeError(GUARD_MESSAGE)      # we are a spawn worker re-running an unguarded script
+        refuse_spawned_rerun()
         self.workers, self.initializer, self.initargs = workers, initializer, initargs
         self.ex = self._new()
+        if start_method() == "spawn":          # a pool whose workers die at start-up: say why, at once
+            try:
+                self.ex.submit(_probe).result()
+            except Exception:  # noqa: BLE001 - BrokenProcessPool: the workers re-ran an unguarded script
+                self.ex.shutdown(wait=False, cancel_futures=True)
+                raise RuntimeError(GUARD_MESSAGE) from None
 
     def _new(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(self.workers, mp_context=mp.get_context(start_method()),
@@ -329,6 +348,7 @@ def run_batch(scenarios: Iterable[Scenario], *, workers: int = 1, executor=None,
     ``out`` is refused unless ``force``."""
     from functools import partial
 
+    refuse_spawned_rerun()
     t0 = time.perf_counter()
     path = Path(out) if out is not None else None
     if path is not None and path.exists() and not force:

@@ -642,8 +642,9 @@ def sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int | None 
     executor / scheduler: a ready executor, or a Dask scheduler address (default: the file's).
     resume: run only the cases missing from ``out``'s rows.csv. force: start over.
     """
-    from .batch import Progress, default_workers, map_tasks
+    from .batch import Progress, default_workers, map_tasks, refuse_spawned_rerun
 
+    refuse_spawned_rerun()
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
     out = Path(out)

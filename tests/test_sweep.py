@@ -211,6 +211,30 @@ def test_pool_works_from_a_script_without_main_guard(tmp_path):
     assert len(read_rows(tmp_path / "o" / "rows.csv")) == 16
 
 
+def test_where_the_pool_spawns_an_unguarded_script_fails_at_once_and_writes_nothing_twice(tmp_path):
+    """Where the platform has no fork (here forced: ``bxopt.batch.start_method`` returns
+    "spawn"), an unguarded script's workers re-run it: each stops before touching a file
+    and the calling sweep fails at once with GUARD_MESSAGE. Measured before: the workers
+    re-ran the whole sweep into the same directory (NUL bytes in rows.csv) and the caller
+    died on the mangled rows."""
+    from bxopt.batch import GUARD_MESSAGE
+
+    p = _write(tmp_path, _spec_text(n=6))
+    script = tmp_path / "unguarded_spawn.py"
+    script.write_text(textwrap.dedent(f"""
+        import bxopt.batch
+        bxopt.batch.start_method = lambda: "spawn"
+        from bxopt.sweep import sweep
+        sweep({str(p)!r}, {str(tmp_path / 'o')!r}, workers=2, progress=False)
+        """))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, timeout=120)
+    assert res.returncode != 0
+    assert res.stderr.decode().strip().splitlines()[-1] == f"RuntimeError: {GUARD_MESSAGE}"
+    rows = tmp_path / "o" / "rows.csv"
+    assert not rows.exists() or b"\x00" not in rows.read_bytes()
+
+
 def _maybe_die(task):
     """Dies (the whole worker process) on task 3 always, on task 5 only on its first try."""
     i, flag = task
