@@ -214,9 +214,9 @@ def test_pool_works_from_a_script_without_main_guard(tmp_path):
 def test_where_the_pool_spawns_an_unguarded_script_fails_at_once_and_writes_nothing_twice(tmp_path):
     """Where the platform has no fork (here forced: ``bxopt.batch.start_method`` returns
     "spawn"), an unguarded script's workers re-run it: each stops before touching a file
-    and the calling sweep fails at once with GUARD_MESSAGE. Measured before: the workers
-    re-ran the whole sweep into the same directory (NUL bytes in rows.csv) and the caller
-    died on the mangled rows."""
+    and the calling sweep fails at once with GUARD_MESSAGE; the same call under a guard runs
+    on the spawn pool. Measured before: the workers re-ran the whole sweep into the same
+    directory (NUL bytes in rows.csv) and the caller died on the mangled rows."""
     from bxopt.batch import GUARD_MESSAGE
 
     p = _write(tmp_path, _spec_text(n=6))
@@ -233,6 +233,11 @@ def test_where_the_pool_spawns_an_unguarded_script_fails_at_once_and_writes_noth
     assert res.stderr.decode().strip().splitlines()[-1] == f"RuntimeError: {GUARD_MESSAGE}"
     rows = tmp_path / "o" / "rows.csv"
     assert not rows.exists() or b"\x00" not in rows.read_bytes()
+    guarded = script.read_text().replace("sweep(", "if __name__ == '__main__':\n    sweep(")
+    script.write_text(guarded.replace("/o'", "/g'"))                      # the same call, guarded: it runs
+    res = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, timeout=120)
+    assert res.returncode == 0, res.stderr.decode()
+    assert [r["status"] for r in read_rows(tmp_path / "g" / "rows.csv")] == ["ok"] * 6
 
 
 def _maybe_die(task):
