@@ -80,10 +80,8 @@ def set_value(d: dict, name: str, value: Any, base=None) -> dict:
     (the segment masses scaled in proportion), ``bird.size`` a bird between Table 4-1's
     (``bxopt.presets.bird_of_size``); ``phase[k].motion.time`` replaces the phase's omega
     shorthand."""
-    if callable(base):
-        base = base()
     if name == "bird.m" and not isinstance(value, list):
-        return _set_total_mass(d, value, base)
+        return _set_total_mass(d, value, _base(base))
     if name == "bird.size":
         return _set_size(d, value)
     path = parse_name(name)
@@ -111,7 +109,7 @@ def set_value(d: dict, name: str, value: Any, base=None) -> dict:
             continue
         lst = node.get(key)
         if lst is None and base is not None:
-            lst = resolved_list(base, path[:depth + 1])
+            lst = resolved_list(_base(base), path[:depth + 1])
         if not isinstance(lst, list):
             raise InputError(name, f"{key} is not a list in the base scenario (give it there, or drop [{idx}])")
         if idx >= len(lst):
@@ -126,6 +124,11 @@ def set_value(d: dict, name: str, value: Any, base=None) -> dict:
             lst[idx] = dict(lst[idx])
             node = lst[idx]
     return root
+
+
+def _base(base):
+    """The validated base Scenario (``base`` itself, or what the function ``base`` returns)."""
+    return base() if callable(base) else base
 
 
 def _set_total_mass(d: dict, total, base) -> dict:

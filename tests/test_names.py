@@ -40,3 +40,18 @@ def test_motion_time_replaces_the_omega_shorthand_in_designs_and_sweeps_alike():
     assert by_design.phases[1].motion.time == pytest.approx(0.2)
     assert by_design.phases[1].motion.travel == pytest.approx(math.radians(45.0))
     assert "omega" in raw["phase"][1]                    # the base dict is not changed
+
+
+def test_apply_design_validates_the_base_only_when_a_preset_list_needs_it(monkeypatch):
+    """The base is validated lazily: a plain key costs one validation (the result's), an
+    entry of a preset's list two (the base's, to write the list out, and the result's)."""
+    import bxopt.design as design
+
+    calls = []
+    real = design.scenario_from_dict
+    monkeypatch.setattr(design, "scenario_from_dict", lambda d: calls.append(1) or real(d))
+    raw = read_toml(CYCLE)
+    apply_design(raw, {"shackle.D": 0.17, "phase[1].motion.time": 0.2})
+    assert len(calls) == 1
+    apply_design(raw, {"bird.L[2]": 0.09})
+    assert len(calls) == 3
