@@ -109,39 +109,11 @@ def design_names(d: dict, base) -> list[str]:
 
 
 def values_of(d: dict, base, names: list[str]) -> list[float]:
-    """The nominal value of each design name in the scenario (file units)."""
-    from .names import parse_name, resolved_list
-    from .sweep import lookup
+    """The nominal value of each design name in the scenario (file units; ``base`` the
+    validated scenario): ``bxopt.design.design_value``."""
+    from .design import design_value
 
-    out = []
-    for n in names:
-        path = parse_name(n)
-        try:
-            v = lookup(d, path)
-        except (KeyError, IndexError, TypeError):
-            lst = resolved_list(base, path)
-            v = lst[path[-1][1]] if lst is not None and path[-1][1] is not None else _default(base, n)
-        out.append(float(v))
-    return out
-
-
-def _default(base, name: str) -> float:
-    """A value the file leaves to a default, read from the validated scenario."""
-    m = {"shackle.D": base.shackle.D, "shackle.theta_deg": math.degrees(base.shackle.theta),
-         "shackle.R": base.shackle.R, "bird.a": base.bird.a, "bird.b": base.bird.b, "bird.c": base.bird.c}
-    if name in m:
-        return m[name]
-    import re
-
-    g = re.match(r"^phase\[(\d+)\]\.(.+)$", name)
-    if g:
-        ph = base.phases[int(g.group(1))]
-        key = g.group(2)
-        table = {"duration": ph.duration, "omega": ph.omega, "mu": ph.contact.mu, "finger.peak": ph.finger.peak,
-                 "finger.start": ph.finger.start, "finger.duration": ph.finger.duration}
-        if key in table:
-            return table[key]
-    raise InputError(name, "no nominal value in the scenario")
+    return [design_value(d, n, base) for n in names]
 
 
 def _apply(d: dict, base, names, vals) -> dict:
