@@ -371,3 +371,20 @@ def test_a_failing_bird_integration_is_nan_to_ipopt_and_recorded(workers):
         assert len(jg.failures) == 2 and "IDA_LINESEARCH_FAIL" in jg.failures[0]
     finally:
         jg.close()
+
+
+def test_population_random_sampling_is_seeded():
+    """``sampling = "random"``: the sizes are the sweep population's draws for the seed (the
+    same seed the same birds, another seed others), inside the distribution's range."""
+    from bxopt.sweep import Population
+
+    pr = load_problem(PROBLEM)
+    pr.population = Population(dist="uniform", low=0.2, high=0.8, posture="explicit",
+                               phi_deg_small=(15.0, 58.38, 55.27, 4.89), phi_deg_large=(15.0, 58.38, 55.27, 4.89))
+    pr.population_n, pr.population_sampling, pr.population_seed = 5, "random", 3
+    pr.__post_init__()
+    a = pr.bird_sizes()
+    assert a == pr.bird_sizes() and len(a) == 5 and all(0.2 <= x <= 0.8 for x in a)
+    assert a == pytest.approx(list(pr.population.sizes(5, np.random.default_rng(3))), rel=0)
+    pr.population_seed = 4
+    assert pr.bird_sizes() != a
