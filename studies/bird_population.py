@@ -99,7 +99,11 @@ def _optimum_beside(out: Path, study: str = "design_optimization") -> dict | Non
 def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: dict | None = None,
          workers: int | None = None, plots: bool = True, posture: str = "rest", population_design: bool = True) -> Path:
     out = Path(out)
+    given = design is not None or OPTIMIZED_DESIGN is not None
     design = design if design is not None else (OPTIMIZED_DESIGN or _optimum_beside(out))
+    notes = dict(DESIGN_NOTES)
+    if given:
+        notes["optimized design"] = "optimized design: the one given (--design or OPTIMIZED_DESIGN)"
     runs = {"thesis machine": ("thesis", prepare(n, posture=posture))}
     if design:
         runs["optimized design"] = ("optimized", prepare(n, design, posture))
@@ -120,11 +124,10 @@ def main(out: str | Path = "results/bird_population", n: int = N_BIRDS, design: 
              + "; SF-2a's L_t, L_b scaled with the bird's legs. Machine: three_functions_table4-2.toml with SF-2a "
              "and SF-2b continuing from the previous phase, compiled engine. Peak toe force = max |F_toe| over the "
              "run." + ("" if len(runs) == 1 else
-                       " Designs: the thesis machine (Table 4-2); " + "; ".join(DESIGN_NOTES[k] for k in runs if k in
-                                                                                DESIGN_NOTES)
-                       + ". Both were optimized on the run of table4-2_three_birds.toml (every bird from Table 4-2's "
-                       "F-1 angles, SF-2a from Table 4-2's plan-view start) and are run here from rest with SF-2a "
-                       "continuing, as the thesis machine is."), "",
+                       " Designs: the thesis machine (Table 4-2); " + "; ".join(notes[k] for k in runs if k in notes)
+                       + ". The main job's optimized designs were optimized on the run of table4-2_three_birds.toml "
+                       "(every bird from Table 4-2's F-1 angles, SF-2a from Table 4-2's plan-view start) and are run "
+                       "here from rest with SF-2a continuing, as the thesis machine is."), "",
              "| design | birds ok | not ok | peak F_toe median (N) | 5 % | 95 % | max | phase of the peak (most) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for label, rs in rows.items():
