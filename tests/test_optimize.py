@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from bxopt.cli import main
-from bxopt.gradients import apply_design
+from bxopt.gradients import apply_design, design_value
 from bxopt.optimize import InfeasibleError, load_problem, objective, optimize, trajectory_peak
 from bxopt.simulate import simulate
 
@@ -148,31 +148,40 @@ def test_lse_variant_and_birds_side_by_side():
     n_peak = dict((n, s.stop - s.start) for n, s in tr.groups)["peak"]
     assert n_peak == sum(r.n_samples + len(r.impacts) for r in runs)
     terms = np.asarray(tr.terms(tr.x0)).ravel()
-    assert tr.x0[tr.s_index] == pytest.approx(np.max(terms))
+    assert tr.objective_value(tr.x0[tr.s_index]) == pytest.approx(np.max(terms))
+    assert np.allclose(np.concatenate(tr.taus(tr.x0)), np.concatenate([r.tau0 for r in runs]), rtol=1e-15)
     problem.smooth, problem.beta = "lse", 5.0
     tl = transcribe(problem, runs, d0)
-    f = float(ca.Function("f", [tl.nlp["x"]], [tl.nlp["f"]])(tl.x0))
+    f = tl.objective_value(ca.Function("f", [tl.nlp["x"]], [tl.nlp["f"]])(tl.x0))
     assert np.max(terms) <= f <= np.max(terms) + math.log(terms.size) / 5.0
 
 
-def test_a_polish_that_stops_short_keeps_its_start():
-    """IPOPT cut to one iteration from the base design: it stops with the touch-down's
-    switching condition not yet met, so the round keeps its start, verified by its own
-    re-simulation (never a design worse than where the polish began)."""
+def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
+    """The rule that a polish never returns a design worse than where it began: IPOPT cut to
+    one iteration from the base design (a feasible step down, measured: 6.760 -> 6.746 N),
+    with the re-simulation made to report every design but the start 1 N higher, so the
+    round keeps its start, verified by the start's own re-simulation."""
+    from bxopt.optimize import solve
     from bxopt.optimize.solve import bird_runs, evaluate_design
 
     problem = _old_readings(load_problem(PROBLEM))
     problem.solver.global_stage = "none"
     problem.solver.max_iter = 1
     problem.solver.outer_rounds = 1
-    r = optimize(problem)
-    start = np.clip([r.base_design[n] for n in problem.names], [v.lower for v in problem.variables],
+    start = np.clip([design_value(problem.base, n) for n in problem.names], [v.lower for v in problem.variables],
                     [v.upper for v in problem.variables])
+
+    def worse_elsewhere(pr, bases, d):
+        ev = evaluate_design(pr, bases, d)
+        return ev if np.array_equal(np.asarray(d), start) else {**ev, "peak": ev["peak"] + 1.0}
+
+    monkeypatch.setattr(solve, "evaluate_design", worse_elsewhere)
+    r = optimize(problem)
     assert r.ipopt["kept_start"] and r.ipopt["iterations"] == 1
     np.testing.assert_allclose([r.design[n] for n in problem.names], start, rtol=0, atol=1e-15)
     ev = evaluate_design(problem, bird_runs(problem, "dae"), start)
     assert r.peak_sim == pytest.approx(ev["peak"], rel=1e-12)
-    assert r.rounds[0]["kept"] == "start"
+    assert r.rounds[0]["kept"] == "start" and "above the start's" in r.rounds[0]["reason"]
 
 
 def test_birds_side_by_side_on_two_cores_give_the_runs_own_numbers():
@@ -388,3 +397,40 @@ def test_population_random_sampling_is_seeded():
     assert a == pytest.approx(list(pr.population.sizes(5, np.random.default_rng(3))), rel=0)
     pr.population_seed = 4
     assert pr.bird_sizes() != a
+
+
+def test_free_samples_after_a_release_are_guarded_as_the_simulator_arms_them():
+    """The NLP's gap guard follows the simulator's touch-down rule (bxopt.hybrid.rules):
+    after a release the touch-down is armed only once the gap has reached REARM_GAP at a
+    sample point, and until then fires only below -REARM_GAP, so those free samples are
+    guarded by gap >= -REARM_GAP and all others by gap >= 0. (Guarded by 0, the cycle's large
+    bird started the NLP infeasible, at -6.4e-8 m just after its release, and IPOPT moved
+    the peak from 52 to 186 N.) The case: the SF-2b contact file at D = 0.195 m (touch-down,
+    slide, release); the arming sample is read off simulate's own trajectory."""
+    import casadi as ca
+
+    from bxopt.gradients import DifferentiableRun, load_raw
+    from bxopt.hybrid.rules import REARM_GAP, armed_from
+    from bxopt.optimize.problem import Problem, Variable
+    from bxopt.optimize.solve import FEAS_TOL
+    from bxopt.optimize.transcription import _gap_floor, run_channels, transcribe
+
+    raw = load_raw(Path(__file__).parents[1] / "studies" / "scenarios" / "sf2b_contact_table4-2.toml")
+    raw["shackle"]["D"] = 0.195
+    pr = Problem(base=raw, variables=[Variable("shackle.D", 0.19, 0.2, "a test's range")])
+    run = DifferentiableRun(raw, pr.names, channels=run_channels(pr))
+    assert [sg.mode for sg in run.segs] == ["free", "slide", "free"]
+    tr = run.trajectory
+    t_rel = next(e["t"] for e in tr.events if e["kind"] == "release")
+    after = np.flatnonzero(tr.t >= t_rel)[1:]         # the free mode's samples from the release on
+    k = armed_from(tr["gap"][after])
+    assert 1 <= k < after.size
+    floor = _gap_floor(run)
+    n_before = len(run.segs[0].s_grid) + len(run.segs[1].s_grid)
+    expect = np.zeros(run.n_samples)
+    expect[n_before:n_before + k] = -REARM_GAP
+    np.testing.assert_array_equal(floor, expect)
+    t = transcribe(pr, [run], run.d0)
+    g = np.asarray(ca.Function("g", [t.nlp["x"]], [t.nlp["g"]])(t.x0)).ravel()
+    sl = dict(t.groups)["guard_gap"]
+    assert np.min(g[sl] - t.lbg[sl]) >= -FEAS_TOL

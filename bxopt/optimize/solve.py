@@ -386,7 +386,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                                                                if isinstance(i, int) else i)})
             kink = {"active_terms": len(active), "where": times,
                     "note": "the peak is attained at several samples: the optimum sits on a kink of max"}
-        best = {"d": d_new, "x": x, "f": float(sol["f"]), "tr": tr, "cons": cons, "stats": st,
+        best = {"d": d_new, "x": x, "f": tr.objective_value(sol["f"]), "tr": tr, "cons": cons, "stats": st,
                 "peak_nlp": peak_nlp, "eval": ev, "same": same, "agree": agree, "terms": terms,
                 "kink": kink, "runs": runs}
         d = d_new

@@ -1,7 +1,10 @@
 """The NLP of a problem along the mode sequences of the current design.
 
 Decision variables: the design u in [0, 1] (d = lower + (upper - lower) u), every bird's
-switching times tau (phase-local, s) and the epigraph variable s (N) of the peak.
+switching times tau (phase-local, held in ms) and the epigraph variable s of the peak (held
+in units of the start's largest term, as is the objective: ``Transcription.f_scale``; the
+scaling makes a unit step weigh alike in every variable, which the limited-memory Hessian's
+identity start assumes: unscaled, IPOPT moved s up to 10x the peak before coming back).
 Each bird's run is a ``bxopt.gradients.DifferentiableRun`` built at the current design:
 one IDAS interval per mode segment with the switching times as its ends (shooting in the
 segments, single shooting in the states: the state passes through the transition
@@ -11,8 +14,9 @@ Functions from one segment to the next). Constraints, by group (reported by name
   dwell's end (ms) = 0, at each switching time;
 - ``order``: switching times increasing within a phase and before its end;
 - ``peak``: every sample's objective term <= s, and every counted impact's average force;
-- ``guard_gap``, ``guard_N``: gap >= 0 in free-mode samples, N >= 0 in contact-mode
-  samples (interior samples of each segment: the ends are the events themselves);
+- ``guard_gap``, ``guard_N``: gap >= 0 in free-mode samples (>= -REARM_GAP after a
+  release until the simulator's rule arms the touch-down, ``_gap_floor``), N >= 0 in
+  contact-mode samples (interior samples of each segment: the ends are the events themselves);
 - ``guard_pull``: at a touch-down released at once, the contact's normal force right after
   the impact <= 0 (it pulls, so the release at once stays the sequence);
 - ``cycle_time``: the simulated phases last at most 60 / birds_per_minute - other_time;
@@ -36,12 +40,15 @@ import casadi as ca
 import numpy as np
 
 from ..gradients import DifferentiableRun
+from ..hybrid.rules import REARM_GAP, armed_from
 from .objectives import objective, over_birds, tail_level
 from .problem import Problem
 
 #: Scales of the event residuals: a gap in mm, a dwell in ms (N as is).
 GAP_SCALE = 1e3
 TIME_SCALE = 1e3
+#: The switching times' unit in the NLP's variables, s (ms).
+TAU_UNIT = 1e-3
 
 
 def run_channels(problem: Problem) -> tuple[str, ...]:
@@ -70,6 +77,7 @@ class Transcription:
     terms: ca.Function = field(repr=False, default=None)   # x -> every peak term (and impact)
     term_labels: list = field(default_factory=list)          # per term: (bird, sample index or "impact j")
     percentile: float | None = None
+    f_scale: float = 1.0            # the objective's (and s's, t's, v's) unit in the NLP, N
 
     def bird_peaks(self, terms: np.ndarray) -> np.ndarray:
         """Each bird's peak (its largest term), from ``terms(x)``."""
@@ -84,8 +92,13 @@ class Transcription:
         return self.lower + (self.upper - self.lower) * u
 
     def taus(self, x: np.ndarray) -> list[np.ndarray]:
+        """Each bird's switching times, s (the NLP holds them in ms)."""
         x = np.asarray(x, dtype=float).ravel()
-        return [x[s] for s in self.tau_slices]
+        return [TAU_UNIT * x[s] for s in self.tau_slices]
+
+    def objective_value(self, f: float) -> float:
+        """The NLP's objective value in the objective's unit (the NLP holds it scaled)."""
+        return float(f) * self.f_scale
 
 
 def _bird_peaks(labels: list, terms: np.ndarray) -> np.ndarray:
@@ -103,6 +116,31 @@ def _segment_rows(run: DifferentiableRun) -> np.ndarray:
     return np.array(inner, dtype=bool)
 
 
+def _gap_floor(run: DifferentiableRun) -> np.ndarray:
+    """Per sample, the gap (m) the simulator's touch-down rule allows (``bxopt.hybrid.rules``):
+    after a release the indicator is armed only once the gap has reached REARM_GAP at a
+    sample point, and until then a touch-down fires only on a penetration deeper than
+    REARM_GAP, so those free samples are guarded by gap >= -REARM_GAP; 0 elsewhere. Where
+    the arming falls is taken from the run at its design (the sequence the NLP follows)."""
+    n = run.n_samples
+    gap = run.evaluate()["y"][run.channels.index("gap") * n:][:n]
+    floor = np.zeros(n)
+    o, armed, prev = 0, True, None
+    for sg in run.segs:
+        m = len(sg.s_grid)
+        if prev is None or sg.phase != prev.phase:
+            armed = True                        # a phase's start: its touch-down is armed
+        elif sg.mode == "free" and prev.mode != "free":
+            armed = False                       # a release (an event or at a stop)
+        if sg.mode == "free" and not armed:
+            k = armed_from(gap[o:o + m])
+            floor[o:o + k] = -REARM_GAP
+            armed = k < m
+        o += m
+        prev = sg
+    return floor
+
+
 def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndarray,
                joint=None) -> Transcription:
     """The NLP at the runs' design (``d_start``, which they were built at). ``joint``: the
@@ -114,12 +152,12 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
     nd = lower.size
     u = ca.MX.sym("u", nd)
     d = ca.DM(lower) + ca.DM(upper - lower) * u
-    taus = [ca.MX.sym(f"tau{b}", r.tau0.size) for b, r in enumerate(runs)]
+    # the switching times are decision variables in ms (TAU_UNIT): a step in them then weighs
+    # like a step in u or in the scaled peak, which L-BFGS's first (identity) Hessian assumes
+    tau_n = [ca.MX.sym(f"tau{b}", r.tau0.size) for b, r in enumerate(runs)]
+    taus = [TAU_UNIT * t for t in tau_n]
     tail = problem.percentile is not None
     use_s = problem.smooth == "none" and not tail
-    s = ca.MX.sym("s") if use_s else None
-    t_var = ca.MX.sym("t") if tail else None
-    v_var = ca.MX.sym("v", len(runs)) if tail else None
     gs: dict[str, list] = {k: [] for k in ("events", "order", "peak", "guard_gap", "guard_N", "guard_pull",
                                            "cycle_time", "joint_torque", "end_theta")}
     bounds: dict[str, tuple[float, float]] = {
@@ -165,19 +203,15 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
             if keep:
                 terms.append(imp[keep])
                 labels += [(b, f"impact {i}") for i in keep]
-        tv = ca.vertcat(*terms)
-        all_terms.append(tv)
-        if use_s:
-            gs["peak"].append(tv - s)
-        elif tail:
-            gs["peak"].append(tv - t_var - v_var[b])
+        all_terms.append(ca.vertcat(*terms))
         if problem.guards:
             inner = _segment_rows(run)
             contact = np.array([phases[k].contact.model == "rigid" for k in run.phase_of_sample])
             free = np.flatnonzero(inner & contact & (run.mode_of_sample == "free")).tolist()
             slide = np.flatnonzero(inner & (run.mode_of_sample == "slide")).tolist()
             if free:
-                gs["guard_gap"].append(GAP_SCALE * ch["gap"][free])
+                floor = _gap_floor(run)[free]
+                gs["guard_gap"].append(GAP_SCALE * (ch["gap"][free] - ca.DM(floor)))
             if slide:
                 gs["guard_N"].append(ch["N"][slide])
             if pull.shape[0]:                   # an at-once release stays one: its contact pulls
@@ -190,6 +224,34 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
             gs["end_theta"].append(ch["theta"][xy[-1]] - math.radians(problem.end_theta_min_deg))
         if b == 0 and problem.cycle_time is not None:
             gs["cycle_time"].append(ca.sum1(T) - problem.cycle_time)
+    allt = ca.vertcat(*all_terms)
+    u0 = (np.asarray(d_start) - lower) / (upper - lower)
+    tau0 = [r.tau0 / TAU_UNIT for r in runs]
+    xs = [u0] + tau0
+    lbx = [np.zeros(nd)] + [np.zeros(t.size) for t in tau0]
+    ubx = [np.ones(nd)] + [np.full(t.size, np.inf) for t in tau0]
+    terms0 = np.asarray(ca.Function("terms0", [u, *tau_n], [allt])(u0, *tau0)).ravel()
+    # the peak's variables (s, or the tail's t and v) and the objective in units of the
+    # start's largest term, so the objective is ~1 and its gradient ~1 in them
+    scale = max(float(np.max(np.abs(terms0))), 1e-9)
+    if use_s:
+        s_n = ca.MX.sym("s")
+        gs["peak"] = [tv - scale * s_n for tv in all_terms]
+        f = s_n
+        extra, xs_extra = [s_n], [np.array([np.max(terms0) / scale])]
+        lb_extra, ub_extra = [np.array([0.0])], [np.array([np.inf])]
+    elif tail:                       # t at the tail mean's minimizer, v the excesses over it
+        t_n, v_n = ca.MX.sym("t"), ca.MX.sym("v", len(runs))
+        gs["peak"] = [tv - scale * (t_n + v_n[b]) for b, tv in enumerate(all_terms)]
+        f = t_n + ca.sum1(v_n) / ((1.0 - problem.percentile / 100.0) * len(runs))
+        pk = _bird_peaks(labels, terms0)
+        t0 = tail_level(pk, problem.percentile)
+        extra, xs_extra = [t_n, v_n], [np.array([t0]) / scale, np.maximum(pk - t0, 0.0) / scale]
+        lb_extra, ub_extra = [np.array([0.0]), np.zeros(len(runs))], [np.array([np.inf]), np.full(len(runs), np.inf)]
+    else:
+        mx = ca.mmax(allt)
+        f = (mx + ca.log(ca.sum1(ca.exp(problem.beta * (allt - mx)))) / problem.beta) / scale
+        extra, xs_extra, lb_extra, ub_extra = [], [], [], []
     g_parts, lbg, ubg, groups = [], [], [], []
     off = 0
     for name, parts in gs.items():
@@ -203,34 +265,11 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
         ubg += [hi] * m
         groups.append((name, slice(off, off + m)))
         off += m
-    allt = ca.vertcat(*all_terms)
-    if use_s:
-        f = s
-    elif tail:
-        f = t_var + ca.sum1(v_var) / ((1.0 - problem.percentile / 100.0) * len(runs))
-    else:
-        mx = ca.mmax(allt)
-        f = mx + ca.log(ca.sum1(ca.exp(problem.beta * (allt - mx)))) / problem.beta
-    x = ca.vertcat(u, *taus, *([s] if use_s else []), *([t_var, v_var] if tail else []))
-    u0 = (np.asarray(d_start) - lower) / (upper - lower)
-    tau0 = [r.tau0 for r in runs]
-    xs = [u0] + tau0
-    lbx = [np.zeros(nd)] + [np.zeros(t.size) for t in tau0]
-    ubx = [np.ones(nd)] + [np.full(t.size, np.inf) for t in tau0]
+    x = ca.vertcat(u, *tau_n, *extra)
+    xs += xs_extra
+    lbx += lb_extra
+    ubx += ub_extra
     terms_fn = ca.Function("terms", [x], [allt])
-    if use_s:
-        x_tmp = np.concatenate(xs + [np.zeros(1)])
-        s0 = float(np.max(np.asarray(terms_fn(x_tmp))))
-        xs.append(np.array([s0]))
-        lbx.append(np.array([0.0]))
-        ubx.append(np.array([np.inf]))
-    elif tail:                       # t at the tail mean's minimizer, v the excesses over it
-        x_tmp = np.concatenate(xs + [np.zeros(1 + len(runs))])
-        pk = _bird_peaks(labels, np.asarray(terms_fn(x_tmp)).ravel())
-        t0 = tail_level(pk, problem.percentile)
-        xs += [np.array([t0]), np.maximum(pk - t0, 0.0)]
-        lbx += [np.array([0.0]), np.zeros(len(runs))]
-        ubx += [np.array([np.inf]), np.full(len(runs), np.inf)]
     tau_slices, o = [], nd
     for t in tau0:
         tau_slices.append(slice(o, o + t.size))
@@ -239,4 +278,4 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
                          lbx=np.concatenate(lbx), ubx=np.concatenate(ubx), lbg=np.array(lbg), ubg=np.array(ubg),
                          groups=groups, n_design=nd, tau_slices=tau_slices, s_index=o if use_s else None,
                          lower=lower, upper=upper, terms=terms_fn, term_labels=labels,
-                         percentile=problem.percentile)
+                         percentile=problem.percentile, f_scale=scale)
