@@ -184,6 +184,51 @@ def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
     assert r.rounds[0]["kept"] == "start" and "above the start's" in r.rounds[0]["reason"]
 
 
+def test_a_rejected_last_point_falls_back_to_ipopts_best_verified_iterate(monkeypatch):
+    """When IPOPT's last point is not taken (here: its re-simulation made to report 1 N
+    more), the round takes the best earlier iterate that meets every constraint and whose
+    own re-simulation is below the start's: the design is one of IPOPT's iterates, its
+    reported peak is its honest re-simulation, and it is below the start's."""
+    from bxopt.optimize import solve
+    from bxopt.optimize.solve import bird_runs, evaluate_design
+
+    problem = _old_readings(load_problem(PROBLEM))
+    problem.solver.global_stage = "none"
+    problem.solver.max_iter = 3
+    problem.solver.outer_rounds = 1
+    start = np.clip([design_value(problem.base, n) for n in problem.names], [v.lower for v in problem.variables],
+                    [v.upper for v in problem.variables])
+    state = {"after_start": False, "spoiled": None}
+    iterates: list = []
+    real_iterates = solve._Iterates
+
+    class Keep(real_iterates):
+        def eval(self, arg):
+            iterates.append(problem.variables[0].lower + (problem.variables[0].upper - problem.variables[0].lower)
+                            * float(np.asarray(arg[0]).ravel()[0]))
+            return super().eval(arg)
+
+    def spoil_last(pr, bases, d):
+        ev = evaluate_design(pr, bases, d)
+        at_start = bool(np.array_equal(np.asarray(d), start))
+        if state["after_start"] and not at_start and state["spoiled"] is None:
+            state["spoiled"] = np.array(d, dtype=float)          # IPOPT's last point
+            return {**ev, "peak": ev["peak"] + 1.0}
+        state["after_start"] = at_start or state["after_start"]
+        return ev
+
+    monkeypatch.setattr(solve, "_Iterates", Keep)
+    monkeypatch.setattr(solve, "evaluate_design", spoil_last)
+    r = optimize(problem)
+    assert state["spoiled"] is not None and r.rounds[0]["taken"].startswith("iterate ")
+    k = int(r.rounds[0]["taken"].split()[1])
+    d = np.array([r.design[n] for n in problem.names])
+    assert d[0] == pytest.approx(iterates[k], rel=1e-12) and not np.array_equal(d, state["spoiled"])
+    honest = evaluate_design(problem, bird_runs(problem, "dae"), d)
+    start_peak = evaluate_design(problem, bird_runs(problem, "dae"), start)["peak"]
+    assert r.peak_sim == pytest.approx(honest["peak"], rel=1e-12) and r.peak_sim < start_peak
+
+
 def test_birds_side_by_side_on_two_cores_give_the_runs_own_numbers():
     """``bxopt.optimize.parallel.JointGraph`` (the birds' graphs in a fork pool): its value
     and its Jacobian are each run's own, evaluated in this process (the value bit for bit;

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import sys
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -23,15 +25,41 @@ from ..gradients import DenseCallback
 _RUNS: list = []
 
 
+@contextmanager
+def _quiet():
+    """A worker's C-level stdout and stderr silenced: an IDAS failure's own lines and
+    CasADi's dump of the failing call's inputs (the failure reaches the parent as its
+    exception's message, which ``JointGraph`` records and the optimizer reports)."""
+    saved = []
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                fd = stream.fileno()
+            except (AttributeError, OSError, ValueError):
+                continue
+            stream.flush()
+            saved.append((fd, os.dup(fd)))
+            os.dup2(null, fd)
+        yield
+    finally:
+        for fd, dup in saved:
+            os.dup2(dup, fd)
+            os.close(dup)
+        os.close(null)
+
+
 def _value(args: tuple) -> list[np.ndarray]:
     b, d, tau = args
-    return [np.asarray(v).ravel() for v in _RUNS[b].graph(d, tau)]
+    with _quiet():
+        return [np.asarray(v).ravel() for v in _RUNS[b].graph(d, tau)]
 
 
 def _jacobian(args: tuple) -> list[np.ndarray]:
     """Bird b's outputs' Jacobians w.r.t. [d, tau_b]."""
     b, d, tau = args
-    return _RUNS[b].graph_jacobian(d, tau)
+    with _quiet():
+        return _RUNS[b].graph_jacobian(d, tau)
 
 
 def workers_for(n_birds: int) -> int:

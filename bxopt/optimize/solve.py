@@ -49,6 +49,76 @@ KINK_RTOL = 1e-4
 MAX_SPARE_STARTS = 4
 
 
+#: IPOPT started as a warm start: every start is a simulated design with its own switching
+#: times, feasible, and the epigraph's terms at the peak active. IPOPT's defaults (with the
+#: limited-memory Hessian the adaptive barrier, from mu = 0.1, points pushed 1e-2 into the
+#: bounds) lift s by about (number of terms) x mu above the peak: on the machine cycle's three
+#: birds (3300 terms) the objective rose from 1 to 61 times the start's in 10 iterations;
+#: with these options the same 10 iterations went down (51.95 -> 51.18 N, re-simulated).
+IPOPT_WARM = {"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8,
+              "ipopt.bound_frac": 1e-8, "ipopt.slack_bound_push": 1e-8, "ipopt.slack_bound_frac": 1e-8}
+#: IPOPT's iterates re-simulated, best objective first, when its last point is not taken.
+MAX_ITERATE_TRIES = 2
+
+
+class _Iterates(ca.Callback):
+    """IPOPT's iteration callback: keeps every iterate's x, objective and g (NLP units)."""
+
+    def __init__(self, nx: int, ng: int) -> None:
+        ca.Callback.__init__(self)
+        self.nx, self.ng = nx, ng
+        self.rows: list[tuple[np.ndarray, float, np.ndarray]] = []
+        self.construct("iterates", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.rows.append((np.asarray(arg[0], dtype=float).ravel(), float(arg[1]),
+                          np.asarray(arg[2], dtype=float).ravel()))
+        return [0]
+
+
+def _best_iterate(problem: Problem, tr, rows, tried: np.ndarray, ev_start: dict, dae_bases, counter) -> tuple | None:
+    """The best of IPOPT's earlier iterates that meets every constraint (as its last point
+    must) and whose re-simulation is below the start's peak: (index, x, g, evaluation), or
+    None. Tried best objective first, at most MAX_ITERATE_TRIES re-simulations."""
+    if not rows or not ev_start["feasible"]:
+        return None
+    f0 = rows[0][1]
+    ok = []
+    for k, (x, f, g) in enumerate(rows[1:], start=1):
+        viol = max(rec["max_violation"] for rec in _group_report(tr, g, 0 * g).values())
+        if viol <= 1e3 * FEAS_TOL and f < f0 and not np.array_equal(tr.design(x), tried):
+            ok.append((f, k))
+    for _, k in sorted(ok)[:MAX_ITERATE_TRIES]:
+        x, _, g = rows[k]
+        ev = evaluate_design(problem, dae_bases, tr.design(x))
+        counter.sims["verify"] += len(dae_bases)
+        if ev["feasible"] and ev["peak"] < ev_start["peak"]:
+            return k, x, g, ev
+    return None
+
+
 class InfeasibleError(InputError):
     """The problem has no feasible point IPOPT could find: names the constraint."""
 
@@ -291,9 +361,10 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         workers = workers_for(len(runs))
         joint = JointGraph(runs, workers) if workers > 1 else None
         tr = transcribe(problem, runs, d, joint)
+        its = _Iterates(tr.x0.size, tr.lbg.size)
         opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": so.max_iter,
                 "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
-                "ipopt.sb": "yes", "print_time": False}
+                "ipopt.sb": "yes", "print_time": False, "iteration_callback": its, **IPOPT_WARM}
         solver = ca.nlpsol("opt", "ipopt", tr.nlp, opts)
         lbx, ubx = tr.lbx.copy(), tr.ubx.copy()
         if so.trust < 1.0:          # this round's box around its start (a fraction of each range)
@@ -339,7 +410,25 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             ev_start = best["eval"]                     # this round starts at the last result
         ev = evaluate_design(problem, dae_bases, d_new)
         counter.sims["verify"] += len(dae_bases)
+        taken, f_val = None, float(sol["f"])
         if violated or not ev["feasible"] or (ev_start["feasible"] and ev["peak"] > ev_start["peak"]):
+            # IPOPT's last point is not taken: the best earlier iterate that meets every
+            # constraint and re-simulates below the start (IPOPT's iterates stay feasible
+            # once they are; an IDAS failure or the iteration limit can end it past them)
+            found = _best_iterate(problem, tr, its.rows, d_new, ev_start, dae_bases, counter)
+            if found is not None:
+                taken, x, g, ev = found
+                f_val = its.rows[taken][1]
+                lam = 0 * g                 # an iterate's multipliers are not IPOPT's final ones
+                cons = _group_report(tr, g, lam)
+                d_new = tr.design(x)
+                terms = np.asarray(tr.terms(x)).ravel()
+                peak_nlp = tr.peak(terms)
+                log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations; its iterate "
+                    f"{taken} (the best that meets every constraint) re-simulates at {ev['peak']:.5g}, below the "
+                    f"start's {ev_start['peak']:.5g}: taken")
+        if taken is None and (violated or not ev["feasible"]
+                              or (ev_start["feasible"] and ev["peak"] > ev_start["peak"])):
             # IPOPT stopped away from a feasible improvement (its iteration limit with a
             # switching condition or guard still violated, or a re-simulated peak above the
             # start's): the start stands, verified by its own re-simulation
@@ -372,7 +461,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                "result": dict(zip(problem.names, map(float, d_new))), "status": st["return_status"],
                "success": bool(st["success"]), "iterations": int(st["iter_count"]), "peak_nlp": peak_nlp,
                "peak_sim": ev["peak"], "agreement_rel": agree, "same_sequence": same,
-               "integration_failures": len(fails),
+               "integration_failures": len(fails), "taken": "last" if taken is None else f"iterate {taken}",
                "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         rounds.append(rec)
         log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations, NLP {peak_nlp:.5g}, "
@@ -386,14 +475,14 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                                                                if isinstance(i, int) else i)})
             kink = {"active_terms": len(active), "where": times,
                     "note": "the peak is attained at several samples: the optimum sits on a kink of max"}
-        best = {"d": d_new, "x": x, "f": tr.objective_value(sol["f"]), "tr": tr, "cons": cons, "stats": st,
+        best = {"d": d_new, "x": x, "f": tr.objective_value(f_val), "tr": tr, "cons": cons, "stats": st,
                 "peak_nlp": peak_nlp, "eval": ev, "same": same, "agree": agree, "terms": terms,
                 "kink": kink, "runs": runs}
         d = d_new
         u_new = x[:tr.n_design]
         boxed = so.trust < 1.0 and bool(np.any((np.abs(u_new - lbx[:tr.n_design]) < 1e-6) & (lbx[:tr.n_design] > 0))
                                         | np.any((np.abs(u_new - ubx[:tr.n_design]) < 1e-6) & (ubx[:tr.n_design] < 1)))
-        if same and agree <= so.peak_rtol and not boxed:
+        if same and agree <= so.peak_rtol and not boxed and taken is None and st["success"]:
             break
     best["rounds"] = rounds
     return best
