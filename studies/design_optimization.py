@@ -52,6 +52,7 @@ def main(out: str | Path = "results/design_optimization", short: bool = True, pr
         return ", ".join(f"{ph} {k}" for ph, k in b["sequence_opt"]) or "-"
 
     kept = [r for r in res.rounds if r.get("kept") == "start"]
+    nlp = {"ipopt": "IPOPT", "sqp": "SQP (CasADi's sqpmethod, qpOASES)"}[res.ipopt.get("nlp", "ipopt")]
     polish_note = (f"; it stopped short ({kept[0]['reason']}), so its start, the global stage's best, stands "
                    "(re-simulated)" if res.ipopt.get("kept_start") and kept else "")
     per_bird = "\n".join(f"| {b['bird']} | {b['peak_base']:.4f} at {b['t_peak_base']:.4f} s | {b['peak_opt']:.4f} at "
@@ -101,9 +102,10 @@ Per bird (re-simulated; peak and its time on the run's clock):
 | --- | --- | --- | --- |
 {per_bird}
 
-{tail}Polish: IPOPT {res.ipopt['status']} in {res.ipopt['iterations']} iterations{polish_note}.
+{tail}Polish: {nlp} {res.ipopt['status']} in {res.ipopt['iterations']} iterations{polish_note}.
 Sequence of events of the re-simulation agrees with the NLP's: {res.sequence_agrees}.
-IPOPT status and iterations, the outer rounds, the constraint values and multipliers:
+The NLP solver's status and iterations, the outer rounds (each with the point it took: its last,
+or its best iterate that meets every constraint), the constraint values and multipliers:
 `optimum.json`. Figures: ![requirement](requirement.png) ![convergence](convergence.png)
 """
     (out / "README.md").write_text(text)

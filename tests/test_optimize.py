@@ -45,9 +45,11 @@ def _old_readings(problem):
     return problem
 
 
-@pytest.fixture(scope="module")
-def solved():
+@pytest.fixture(scope="module", params=["ipopt", "sqp"])
+def solved(request):
+    """The one-variable problem solved by each of the polish's NLP solvers (solver.nlp)."""
     problem = _old_readings(load_problem(PROBLEM))
+    problem.solver.nlp = request.param
     return problem, optimize(problem)
 
 
@@ -479,3 +481,40 @@ def test_free_samples_after_a_release_are_guarded_as_the_simulator_arms_them():
     g = np.asarray(ca.Function("g", [t.nlp["x"]], [t.nlp["g"]])(t.x0)).ravel()
     sl = dict(t.groups)["guard_gap"]
     assert np.min(g[sl] - t.lbg[sl]) >= -FEAS_TOL
+
+
+def test_unknown_nlp_solver_names_the_field(tmp_path):
+    from bxopt.errors import InputError
+
+    src = Path(PROBLEM).read_text()
+    base = (Path(PROBLEM).parent / "../scenarios").resolve()
+    f = tmp_path / "p.toml"
+    assert "[solver]" in src
+    text = src.replace('base = "../scenarios/', f'base = "{base}/')
+    f.write_text(text.replace("[solver]", '[solver]\nnlp = "newton"'))
+    with pytest.raises(InputError, match=r"solver\.nlp.*ipopt, sqp"):
+        load_problem(f)
+
+
+def test_sequence_check_compares_event_times_not_only_kinds():
+    """The re-simulation "agrees with the NLP's sequence" only if its touch-downs and
+    releases fall at the NLP's switching times (within EVENT_TIME_TOL = 0.1 ms): on the
+    machine cycle a grazing contact kept the kinds (release, touch-down) and moved the
+    touch-down from the NLP's 0.262 s to 0.193 s. Here: the SF-2b contact case's own
+    switching times agree; the touch-down's moved by 1 ms does not, and the note names it."""
+    from bxopt.gradients import DifferentiableRun, load_raw
+    from bxopt.optimize.problem import Problem, Variable
+    from bxopt.optimize.solve import EVENT_TIME_TOL, _sequence_check, evaluate_design
+
+    raw = load_raw(Path(__file__).parents[1] / "studies" / "scenarios" / "sf2b_contact_table4-2.toml")
+    raw["shackle"]["D"] = 0.195
+    pr = Problem(base=raw, variables=[Variable("shackle.D", 0.19, 0.2, "a test's range")])
+    run = DifferentiableRun(raw, pr.names)
+    ev = evaluate_design(pr, [("base", raw)], run.d0)
+    tau = run.evaluate()["tau"]
+    assert _sequence_check(ev, [run], [tau]) == (True, "")
+    assert _sequence_check(ev, [run], [tau + 0.5 * EVENT_TIME_TOL])[0]
+    moved = tau.copy()
+    moved[0] += 1e-3
+    same, note = _sequence_check(ev, [run], [moved])
+    assert not same and "touchdown" in note

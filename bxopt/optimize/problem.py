@@ -37,7 +37,9 @@ Problem file (paths relative to the file)::
     guards = true                               # gap >= 0 in free, N >= 0 in contact samples
 
     [solver]
-    max_iter = 40                               # IPOPT iterations per round
+    nlp = "ipopt"                               # the polish's NLP solver: "ipopt" (interior
+                                                #   point) or "sqp" (CasADi's SQP, qpOASES QPs)
+    max_iter = 40                               # NLP iterations per round
     tol = 1e-6
     outer_rounds = 3                            # re-seeds when the re-simulated sequence differs
     global = "cma"                              # "cma", "scan" or "none"
@@ -75,8 +77,9 @@ _POP = ("n", "sampling", "seed")
 SAMPLINGS = ("quantiles", "random")
 _CON = {"birds_per_minute", "other_time", "max_joint_torque", "end_theta_min_deg", "guards"}
 _SOL = {"max_iter", "tol", "outer_rounds", "global", "global_evals", "starts", "seed", "peak_rtol", "map", "map_n",
-        "trust"}
+        "trust", "nlp"}
 GLOBAL_STAGES = ("cma", "scan", "none")
+NLP_SOLVERS = ("ipopt", "sqp")
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,7 @@ class SolverOptions:
     map: tuple[str, str] | None = None
     map_n: int = 9
     trust: float = 1.0
+    nlp: str = "ipopt"
 
 
 @dataclass
@@ -169,6 +173,8 @@ class Problem:
         for k in ("max_iter", "outer_rounds", "starts"):
             if getattr(self.solver, k) < 1:
                 raise InputError(f"solver.{k}", "must be >= 1")
+        if self.solver.nlp not in NLP_SOLVERS:
+            raise InputError("solver.nlp", f"must be one of {', '.join(NLP_SOLVERS)}, got {self.solver.nlp!r}")
         if not 0.0 < self.solver.trust <= 1.0:
             raise InputError("solver.trust", f"must be in (0, 1], got {self.solver.trust}")
         if self.solver.map is not None:

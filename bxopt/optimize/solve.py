@@ -32,7 +32,7 @@ from ..errors import InputError, SolverError
 from ..gradients import DifferentiableRun, apply_design, design_value
 from ..simulate import simulate
 from .objectives import objective, over_birds, tail_level, trajectory_peak
-from .parallel import JointGraph, workers_for
+from .parallel import JointGraph, _quiet, workers_for
 from .problem import Problem
 from .transcription import run_channels, transcribe
 
@@ -42,6 +42,9 @@ PENALTY = 1e3
 #: Largest accepted constraint violation at a reported optimum (the NLP's scaled units:
 #: mm, N, ms, s, N m, rad), IPOPT's constr_viol_tol.
 FEAS_TOL = 1e-6
+#: A re-simulated event and the NLP's switching time count as the same event within this, s
+#: (the NLP meets its switching conditions to ~1e-6 mm or N, i.e. ~1e-8 s; samples are ~1 ms apart).
+EVENT_TIME_TOL = 1e-4
 #: Two peak terms count as both active (the optimum on a kink) within this relative gap.
 KINK_RTOL = 1e-4
 #: Further global-stage points tried when a start cannot be polished (a chattering
@@ -57,6 +60,28 @@ MAX_SPARE_STARTS = 4
 #: with these options the same 10 iterations went down (51.95 -> 51.18 N, re-simulated).
 IPOPT_WARM = {"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8,
               "ipopt.bound_frac": 1e-8, "ipopt.slack_bound_push": 1e-8, "ipopt.slack_bound_frac": 1e-8}
+
+
+def _ipopt(so) -> tuple[str, dict]:
+    return "ipopt", {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": so.max_iter,
+                     "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
+                     "ipopt.sb": "yes", **IPOPT_WARM}
+
+
+def _sqp(so) -> tuple[str, dict]:
+    """CasADi's SQP (line search on a merit function, limited-memory BFGS) with qpOASES's
+    active-set QPs: from a feasible start with the epigraph's terms active it keeps them
+    active instead of backing off into the interior; on the machine cycle's three birds 10
+    iterations took the worst peak from 51.95 to 47.35 N re-simulated, where IPOPT's 15 reached
+    50.69 N (studies/problems/cycle_three_birds.toml, trust 0.05)."""
+    return "sqpmethod", {"hessian_approximation": "limited-memory", "qpsol": "qpoases",
+                         "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+                         "max_iter": so.max_iter, "tol_du": so.tol, "tol_pr": FEAS_TOL, "print_header": False,
+                         "print_iteration": False, "print_status": False, "error_on_fail": False}
+
+
+#: The polish's NLP solvers by ``solver.nlp``: (CasADi plugin, options).
+NLP_SOLVERS = {"ipopt": _ipopt, "sqp": _sqp}
 #: IPOPT's iterates re-simulated, best objective first, when its last point is not taken.
 MAX_ITERATE_TRIES = 2
 
@@ -208,6 +233,33 @@ def evaluate_design(problem: Problem, bases: list[tuple[str, dict]], d: np.ndarr
     viol = sum(sum(b["violations"].values()) for b in birds)
     return {"birds": birds, "peak": value, "worst": max(peaks), "penalized": value + PENALTY * viol,
             "feasible": viol <= 1e-9}
+
+
+def _sequence_check(ev: dict, runs: list[DifferentiableRun], taus: list[np.ndarray]) -> tuple[bool, str]:
+    """Whether every bird's re-simulation goes through the NLP's events: the same touch-downs
+    and releases (``DifferentiableRun.sequence``) at the NLP's switching times, within
+    EVENT_TIME_TOL (a grazing contact can keep the kinds and move a touch-down by tens of ms:
+    the NLP's body passes the surface at a gap of ~0 where the simulator touches down).
+    Returns (agrees, a note naming the first difference)."""
+    for b, r, tau in zip(ev["birds"], runs, taus):
+        names = [ph.name for ph in r.scenario.phases]
+        want = [(names[k], kind) for k, kind in r.sequence]
+        if b["sequence"] != want:
+            return False, f" ({b['bird']}: {len(b['sequence'])} events against the NLP's {len(want)})"
+        tr = b["trajectory"]
+        start = {p.name: p.t_start for p in tr.phases}
+        located = []
+        for e in tr.events:
+            if e["kind"] not in ("touchdown", "release"):
+                continue
+            if located and e["kind"] == "release" and located[-1][0] == e["phase"] and located[-1][1] == e["t"]:
+                continue                    # released at once: the touch-down's own event
+            located.append((e["phase"], e["t"]))
+        for (ph, t), (_, kind, _), tk in zip(located, r.events, np.asarray(tau, dtype=float)):
+            if abs((t - start[ph]) - tk) > EVENT_TIME_TOL:
+                return False, (f" ({b['bird']}: {ph} {kind} at {t - start[ph]:.4f} s, the NLP's at {tk:.4f} s "
+                               "phase-local)")
+    return True, ""
 
 
 def tail_report(problem: Problem, ev: dict) -> dict:
@@ -362,40 +414,53 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         joint = JointGraph(runs, workers) if workers > 1 else None
         tr = transcribe(problem, runs, d, joint)
         its = _Iterates(tr.x0.size, tr.lbg.size)
-        opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": so.max_iter,
-                "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
-                "ipopt.sb": "yes", "print_time": False, "iteration_callback": its, **IPOPT_WARM}
-        solver = ca.nlpsol("opt", "ipopt", tr.nlp, opts)
+        plugin, opts = NLP_SOLVERS[so.nlp](so)
+        label = {"ipopt": "IPOPT", "sqp": "SQP"}[so.nlp]
+        with _quiet():                  # qpOASES prints its banner when it is built
+            solver = ca.nlpsol("opt", plugin, tr.nlp, {**opts, "print_time": False, "iteration_callback": its})
         lbx, ubx = tr.lbx.copy(), tr.ubx.copy()
         if so.trust < 1.0:          # this round's box around its start (a fraction of each range)
             u0 = tr.x0[:tr.n_design]
             lbx[:tr.n_design] = np.maximum(0.0, u0 - so.trust)
             ubx[:tr.n_design] = np.minimum(1.0, u0 + so.trust)
         try:
-            sol = solver(x0=tr.x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
+            with _quiet():              # qpOASES's banner, CasADi's warnings on a NaN evaluation
+                sol = solver(x0=tr.x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
+            st = solver.stats()
         except RuntimeError as e:
-            raise OptimizeError(f"IPOPT stopped: an evaluation failed ({str(e).splitlines()[-1][:160]}); try a "
-                                "start closer to a feasible design, narrower bounds or looser solver tolerances "
-                                "in the base scenario") from None
+            if len(its.rows) < 2:
+                raise OptimizeError(f"{so.nlp} stopped: an evaluation failed ({str(e).splitlines()[-1][:160]}); try "
+                                    "a start closer to a feasible design, narrower bounds or looser solver "
+                                    "tolerances in the base scenario") from None
+            # an evaluation failed past the start: its last iterate stands for its result (and
+            # is checked like one; the best earlier iterate is the fallback)
+            x_l, _, g_l = its.rows[-1]
+            sol = {"x": x_l, "g": g_l, "lam_g": np.zeros_like(g_l), "f": its.rows[-1][1]}
+            st = {"return_status": "Evaluation_Failed", "success": False, "iter_count": len(its.rows) - 1}
         finally:
             if joint is not None:       # later evaluations of tr run in this process
                 joint.close()
-        st = solver.stats()
         fails = list(joint.failures) if joint is not None else []
         if fails:
             log(f"  round {rnd}: {len(fails)} evaluations of the birds' runs failed in IDAS (NaN to IPOPT); the "
                 f"last: {fails[-1]}")
         if not st["success"] and st["iter_count"] == 0:
-            raise OptimizeError(f"IPOPT stopped at the start ({st['return_status']}): the derivatives could not be "
+            raise OptimizeError(f"{label} stopped at the start ({st['return_status']}): the derivatives could not be "
                                 "evaluated there (IDAS sensitivities failed); try another start")
         x = np.asarray(sol["x"]).ravel()
         g = np.asarray(sol["g"]).ravel()
         lam = np.asarray(sol["lam_g"]).ravel()
         cons = _group_report(tr, g, lam)
         it = st.get("iterations", {})
-        for k, (fo, ip, idu) in enumerate(zip(it.get("obj", []), it.get("inf_pr", []), it.get("inf_du", []))):
-            hist_all.append({"round": rnd, "iter": k, "objective": float(fo), "inf_pr": float(ip),
-                             "inf_du": float(idu)})
+        if it.get("obj"):                       # IPOPT's own record
+            for k, (fo, ip, idu) in enumerate(zip(it["obj"], it["inf_pr"], it["inf_du"])):
+                hist_all.append({"round": rnd, "iter": k, "objective": tr.objective_value(fo), "inf_pr": float(ip),
+                                 "inf_du": float(idu)})
+        else:                                   # from the iteration callback (the SQP)
+            for k, (_, fo, gk) in enumerate(its.rows):
+                viol = max(rec["max_violation"] for rec in _group_report(tr, gk, 0 * gk).values())
+                hist_all.append({"round": rnd, "iter": k, "objective": tr.objective_value(fo), "inf_pr": viol,
+                                 "inf_du": float("nan")})
         d_new = tr.design(x)
         terms = np.asarray(tr.terms(x)).ravel()
         peak_nlp = tr.peak(terms)
@@ -424,7 +489,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                 d_new = tr.design(x)
                 terms = np.asarray(tr.terms(x)).ravel()
                 peak_nlp = tr.peak(terms)
-                log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations; its iterate "
+                log(f"  round {rnd}: {label} {st['return_status']} in {st['iter_count']} iterations; its iterate "
                     f"{taken} (the best that meets every constraint) re-simulates at {ev['peak']:.5g}, below the "
                     f"start's {ev_start['peak']:.5g}: taken")
         if taken is None and (violated or not ev["feasible"]
@@ -435,26 +500,28 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             why = (f"constraint {worst[0]} still violated by {worst[1]['max_violation']:.2g}" if violated else
                    f"re-simulated peak {ev['peak']:.5g} above the start's {ev_start['peak']:.5g}"
                    if ev_start["feasible"] else "the result violates a constraint")
-            log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations: {why}; "
+            log(f"  round {rnd}: {label} {st['return_status']} in {st['iter_count']} iterations: {why}; "
                 + ("the previous round's result stands" if best is not None else "the start stands"))
             rounds.append({"round": rnd, "start": dict(zip(problem.names, map(float, d))),
                            "status": st["return_status"], "success": False, "iterations": int(st["iter_count"]),
                            "kept": "start", "reason": why, "integration_failures": len(fails),
                            "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}})
+            # the design that stands, as this round's NLP (built there, at its own switching
+            # times) sees it: its start point
+            x0 = tr.x0
+            t0_terms = np.asarray(tr.terms(x0)).ravel()
+            g0 = np.asarray(ca.Function("g", [tr.nlp["x"]], [tr.nlp["g"]])(x0)).ravel()
+            pk0 = tr.peak(t0_terms)
+            same0, _ = _sequence_check(ev_start, runs, tr.taus(x0))
+            at_start = {"x": x0, "f": pk0, "tr": tr, "cons": _group_report(tr, g0, 0 * g0), "peak_nlp": pk0,
+                        "same": same0, "agree": abs(ev_start["peak"] - pk0) / max(abs(ev_start["peak"]), 1e-12),
+                        "terms": t0_terms, "kink": None, "runs": runs}
             if best is None:
-                x0 = tr.x0
-                t0_terms = np.asarray(tr.terms(x0)).ravel()
-                g0 = np.asarray(ca.Function("g", [tr.nlp["x"]], [tr.nlp["g"]])(x0)).ravel()
-                pk0 = tr.peak(t0_terms)
-                same0 = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind in r.sequence]
-                            for b, r in zip(ev_start["birds"], runs))
-                best = {"d": start.copy(), "x": x0, "f": pk0, "tr": tr, "cons": _group_report(tr, g0, 0 * g0),
-                        "stats": st, "peak_nlp": pk0, "eval": ev_start, "same": same0,
-                        "agree": abs(ev_start["peak"] - pk0) / max(abs(ev_start["peak"]), 1e-12), "terms": t0_terms,
-                        "kink": None, "runs": runs, "kept_start": True}
+                best = {"d": start.copy(), "stats": st, "eval": ev_start, "kept_start": True, **at_start}
+            else:
+                best.update(at_start)
             break
-        same = all(b["sequence"] == [(r.scenario.phases[k].name, kind) for k, kind in r.sequence]
-                   for b, r in zip(ev["birds"], runs))
+        same, seq_note = _sequence_check(ev, runs, tr.taus(x))
         agree = abs(ev["peak"] - peak_nlp) / max(abs(ev["peak"]), 1e-12)
         wall = time.perf_counter() - t0
         rec = {"round": rnd, "start": dict(zip(problem.names, map(float, d))),
@@ -464,8 +531,9 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                "integration_failures": len(fails), "taken": "last" if taken is None else f"iterate {taken}",
                "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         rounds.append(rec)
-        log(f"  round {rnd}: IPOPT {st['return_status']} in {st['iter_count']} iterations, NLP {peak_nlp:.5g}, "
-            f"re-simulated {ev['peak']:.5g} (rel {agree:.1e}), sequence {'same' if same else 'changed'}, {wall:.1f} s")
+        log(f"  round {rnd}: {label} {st['return_status']} in {st['iter_count']} iterations, NLP {peak_nlp:.5g}, "
+            f"re-simulated {ev['peak']:.5g} (rel {agree:.1e}), sequence {'same' if same else 'changed' + seq_note}, "
+            f"{wall:.1f} s")
         kink = None
         active = [lab for lab, v in zip(tr.term_labels, terms) if v >= peak_nlp * (1 - KINK_RTOL)]
         if len(active) > 1 and problem.percentile is None:
@@ -539,8 +607,10 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
     counts = dict(counter.sims)
     counts["simulations_total"] = sum(counter.sims.values())
     ev = [r.get("nlp_evals", {}) for res in results for r in res["rounds"]]
-    counts["nlp_evaluations"] = sum(e.get("n_call_nlp_f", 0) + e.get("n_call_nlp_g", 0) for e in ev)
-    counts["nlp_jacobians"] = sum(e.get("n_call_nlp_jac_g", 0) + e.get("n_call_nlp_grad_f", 0) for e in ev)
+    counts["nlp_evaluations"] = sum(e.get("n_call_nlp_f", 0) + e.get("n_call_nlp_g", 0) + e.get("n_call_nlp_fg", 0)
+                                    for e in ev)
+    counts["nlp_jacobians"] = sum(e.get("n_call_nlp_jac_g", 0) + e.get("n_call_nlp_grad_f", 0)
+                                  + e.get("n_call_nlp_jac_fg", 0) for e in ev)
     tail = None
     if problem.percentile is not None:
         tail = {"percentile": float(problem.percentile), "base": tail_report(problem, base_eval),
@@ -555,7 +625,8 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
         base_design=dict(zip(problem.names, map(float, d_base))), objective=problem.objective, unit=obj.unit,
         peak_nlp=best["peak_nlp"], peak_sim=best["eval"]["peak"], peak_base=base_eval["peak"], birds=birds,
         constraints=best["cons"],
-        ipopt={"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"]),
+        ipopt={"nlp": problem.solver.nlp, "status": st["return_status"], "success": bool(st["success"]),
+               "iterations": int(st["iter_count"]),
                "kept_start": bool(best.get("kept_start", False))},
         rounds=best["rounds"], history=hist, global_stage={k: v for k, v in ginfo.items() if k != "wall_s"},
         counts=counts, agreement_rel=best["agree"], sequence_agrees=best["same"], smooth_gap=smooth_gap,
