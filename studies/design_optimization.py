@@ -4,9 +4,10 @@ One design (D, omega_y, omega_z, the finger pulse's start and duration) for the 
 medium and large birds, minimizing the worst peak shackle force over the Table 4-2
 three-function run: ``studies/problems/table4-2_three_birds.toml`` (bounds and their
 reasons are in that file), solved by ``bxopt.optimize`` (a CMA-ES stage on the compiled
-engine seeding IPOPT with exact IDAS sensitivities, verified by re-simulation).
+engine seeding the NLP polish, IPOPT or the SQP the file names, with exact IDAS
+sensitivities, verified by re-simulation).
 
-The main job runs it with short settings (``SHORT``: a small global stage and few IPOPT
+The main job runs it with short settings (``SHORT``: a small global stage and few NLP
 iterations, a coarse peak map); ``--full`` uses the problem file's own settings, as the
 benchmark ``studies/bench/optimize_bench.py`` does. Writes ``optimum.json`` (no timings),
 the toe-force histories before and after against the bound, the convergence history and

@@ -159,10 +159,11 @@ def test_lse_variant_and_birds_side_by_side():
 
 
 def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
-    """The rule that a polish never returns a design worse than where it began: IPOPT cut to
-    one iteration from the base design (a feasible step down, measured: 6.760 -> 6.746 N),
-    with the re-simulation made to report every design but the start 1 N higher, so the
-    round keeps its start, verified by the start's own re-simulation."""
+    """The rule that a polish never returns a design worse than where it began: the SQP cut
+    to one iteration from the base design (a feasible step down), with the re-simulation made
+    to report every design but the start 1 N higher, so the round keeps its start, verified
+    by the start's own re-simulation. (IPOPT's first iterate here violates the switching
+    condition, which the same rule rejects.)"""
     from bxopt.optimize import solve
     from bxopt.optimize.solve import bird_runs, evaluate_design
 
@@ -170,6 +171,7 @@ def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
     problem.solver.global_stage = "none"
     problem.solver.max_iter = 1
     problem.solver.outer_rounds = 1
+    problem.solver.nlp = "sqp"
     start = np.clip([design_value(problem.base, n) for n in problem.names], [v.lower for v in problem.variables],
                     [v.upper for v in problem.variables])
 
@@ -186,11 +188,13 @@ def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
     assert r.rounds[0]["kept"] == "start" and "above the start's" in r.rounds[0]["reason"]
 
 
-def test_a_rejected_last_point_falls_back_to_ipopts_best_verified_iterate(monkeypatch):
+def test_a_rejected_last_point_falls_back_to_the_best_verified_iterate(monkeypatch):
     """When IPOPT's last point is not taken (here: its re-simulation made to report 1 N
     more), the round takes the best earlier iterate that meets every constraint and whose
-    own re-simulation is below the start's: the design is one of IPOPT's iterates, its
-    reported peak is its honest re-simulation, and it is below the start's."""
+    own re-simulation is below the start's: the design is one of the solver's iterates, its
+    reported peak is its honest re-simulation, and it is below the start's. (The SQP: its
+    iterates from a feasible start stay feasible; the rule is the solver's registry entry's
+    alike.)"""
     from bxopt.optimize import solve
     from bxopt.optimize.solve import bird_runs, evaluate_design
 
@@ -198,6 +202,7 @@ def test_a_rejected_last_point_falls_back_to_ipopts_best_verified_iterate(monkey
     problem.solver.global_stage = "none"
     problem.solver.max_iter = 3
     problem.solver.outer_rounds = 1
+    problem.solver.nlp = "sqp"
     start = np.clip([design_value(problem.base, n) for n in problem.names], [v.lower for v in problem.variables],
                     [v.upper for v in problem.variables])
     state = {"after_start": False, "spoiled": None}

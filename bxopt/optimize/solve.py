@@ -52,20 +52,15 @@ KINK_RTOL = 1e-4
 MAX_SPARE_STARTS = 4
 
 
-#: IPOPT started as a warm start: every start is a simulated design with its own switching
-#: times, feasible, and the epigraph's terms at the peak active. IPOPT's defaults (with the
-#: limited-memory Hessian the adaptive barrier, from mu = 0.1, points pushed 1e-2 into the
-#: bounds) lift s by about (number of terms) x mu above the peak: on the machine cycle's three
-#: birds (3300 terms) the objective rose from 1 to 61 times the start's in 10 iterations;
-#: with these options the same 10 iterations went down (51.95 -> 51.18 N, re-simulated).
-IPOPT_WARM = {"ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8,
-              "ipopt.bound_frac": 1e-8, "ipopt.slack_bound_push": 1e-8, "ipopt.slack_bound_frac": 1e-8}
-
-
 def _ipopt(so) -> tuple[str, dict]:
+    """IPOPT with its own defaults on the NLP in s and N (unscaled): measured on the thesis
+    run's three birds (table4-2_three_birds.toml) 9 iterations, 47.6 s, where the scaled NLP
+    took 30 without converging, and 16 (86.8 s) with a warm start's barrier (mu_init 1e-5,
+    bounds pushed 1e-8). On the machine cycle it backs off into the interior from the
+    feasible start (3300 epigraph terms lift s by about their number x mu): use "sqp" there."""
     return "ipopt", {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": so.max_iter,
                      "ipopt.tol": so.tol, "ipopt.constr_viol_tol": FEAS_TOL, "ipopt.print_level": 0,
-                     "ipopt.sb": "yes", **IPOPT_WARM}
+                     "ipopt.sb": "yes"}
 
 
 def _sqp(so) -> tuple[str, dict]:
@@ -73,15 +68,17 @@ def _sqp(so) -> tuple[str, dict]:
     active-set QPs: from a feasible start with the epigraph's terms active it keeps them
     active instead of backing off into the interior; on the machine cycle's three birds 10
     iterations took the worst peak from 51.95 to 47.35 N re-simulated, where IPOPT's 15 reached
-    50.69 N (studies/problems/cycle_three_birds.toml, trust 0.05)."""
+    50.69 N (studies/problems/cycle_three_birds.toml, trust 0.05; both on the scaled NLP,
+    IPOPT with a warm start's barrier). The NLP scaled (``transcribe(scaled=True)``)."""
     return "sqpmethod", {"hessian_approximation": "limited-memory", "qpsol": "qpoases",
                          "qpsol_options": {"printLevel": "none", "error_on_fail": False},
                          "max_iter": so.max_iter, "tol_du": so.tol, "tol_pr": FEAS_TOL, "print_header": False,
                          "print_iteration": False, "print_status": False, "error_on_fail": False}
 
 
-#: The polish's NLP solvers by ``solver.nlp``: (CasADi plugin, options).
-NLP_SOLVERS = {"ipopt": _ipopt, "sqp": _sqp}
+#: The polish's NLP solvers by ``solver.nlp``: (options builder, whether the NLP is scaled),
+#: each as measured (their docstrings).
+NLP_SOLVERS = {"ipopt": (_ipopt, False), "sqp": (_sqp, True)}
 #: IPOPT's iterates re-simulated, best objective first, when its last point is not taken.
 MAX_ITERATE_TRIES = 2
 
@@ -412,9 +409,10 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         # several birds: their graphs evaluated side by side on the cores (bxopt.optimize.parallel)
         workers = workers_for(len(runs))
         joint = JointGraph(runs, workers) if workers > 1 else None
-        tr = transcribe(problem, runs, d, joint)
+        build, scaled = NLP_SOLVERS[so.nlp]
+        tr = transcribe(problem, runs, d, joint, scaled=scaled)
         its = _Iterates(tr.x0.size, tr.lbg.size)
-        plugin, opts = NLP_SOLVERS[so.nlp](so)
+        plugin, opts = build(so)
         label = {"ipopt": "IPOPT", "sqp": "SQP"}[so.nlp]
         with _quiet():                  # qpOASES prints its banner when it is built
             solver = ca.nlpsol("opt", plugin, tr.nlp, {**opts, "print_time": False, "iteration_callback": its})

@@ -1,10 +1,10 @@
 """The NLP of a problem along the mode sequences of the current design.
 
 Decision variables: the design u in [0, 1] (d = lower + (upper - lower) u), every bird's
-switching times tau (phase-local, held in ms) and the epigraph variable s of the peak (held
-in units of the start's largest term, as is the objective: ``Transcription.f_scale``; the
-scaling makes a unit step weigh alike in every variable, which the limited-memory Hessian's
-identity start assumes: unscaled, IPOPT moved s up to 10x the peak before coming back).
+switching times tau (phase-local, s) and the epigraph variable s of the peak (N); with
+``scaled`` (the SQP's NLP) tau is held in ms and s in units of the start's largest term, as
+is the objective (``Transcription.f_scale``, ``tau_unit``), so a unit step weighs alike in
+every variable, which the limited-memory Hessian's identity start assumes.
 Each bird's run is a ``bxopt.gradients.DifferentiableRun`` built at the current design:
 one IDAS interval per mode segment with the switching times as its ends (shooting in the
 segments, single shooting in the states: the state passes through the transition
@@ -78,6 +78,7 @@ class Transcription:
     term_labels: list = field(default_factory=list)          # per term: (bird, sample index or "impact j")
     percentile: float | None = None
     f_scale: float = 1.0            # the objective's (and s's, t's, v's) unit in the NLP, N
+    tau_unit: float = 1.0           # the switching times' unit in the NLP, s
 
     def bird_peaks(self, terms: np.ndarray) -> np.ndarray:
         """Each bird's peak (its largest term), from ``terms(x)``."""
@@ -94,7 +95,7 @@ class Transcription:
     def taus(self, x: np.ndarray) -> list[np.ndarray]:
         """Each bird's switching times, s (the NLP holds them in ms)."""
         x = np.asarray(x, dtype=float).ravel()
-        return [TAU_UNIT * x[s] for s in self.tau_slices]
+        return [self.tau_unit * x[s] for s in self.tau_slices]
 
     def objective_value(self, f: float) -> float:
         """The NLP's objective value in the objective's unit (the NLP holds it scaled)."""
@@ -142,10 +143,12 @@ def _gap_floor(run: DifferentiableRun) -> np.ndarray:
 
 
 def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndarray,
-               joint=None) -> Transcription:
+               joint=None, scaled: bool = True) -> Transcription:
     """The NLP at the runs' design (``d_start``, which they were built at). ``joint``: the
     runs as one ``bxopt.optimize.parallel.JointGraph`` (evaluated on several cores), else
-    each run's graph in this process."""
+    each run's graph in this process. ``scaled``: switching times in ms and the peak's
+    variables in units of the start's largest term (module doc); False: s and N as they are
+    (the NLP solver's registry entry says which it was measured with)."""
     obj = objective(problem.objective)
     lower = np.array([v.lower for v in problem.variables])
     upper = np.array([v.upper for v in problem.variables])
@@ -155,7 +158,8 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
     # the switching times are decision variables in ms (TAU_UNIT): a step in them then weighs
     # like a step in u or in the scaled peak, which L-BFGS's first (identity) Hessian assumes
     tau_n = [ca.MX.sym(f"tau{b}", r.tau0.size) for b, r in enumerate(runs)]
-    taus = [TAU_UNIT * t for t in tau_n]
+    tau_unit = TAU_UNIT if scaled else 1.0
+    taus = [tau_unit * t for t in tau_n]
     tail = problem.percentile is not None
     use_s = problem.smooth == "none" and not tail
     gs: dict[str, list] = {k: [] for k in ("events", "order", "peak", "guard_gap", "guard_N", "guard_pull",
@@ -226,14 +230,14 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
             gs["cycle_time"].append(ca.sum1(T) - problem.cycle_time)
     allt = ca.vertcat(*all_terms)
     u0 = (np.asarray(d_start) - lower) / (upper - lower)
-    tau0 = [r.tau0 / TAU_UNIT for r in runs]
+    tau0 = [r.tau0 / tau_unit for r in runs]
     xs = [u0] + tau0
     lbx = [np.zeros(nd)] + [np.zeros(t.size) for t in tau0]
     ubx = [np.ones(nd)] + [np.full(t.size, np.inf) for t in tau0]
     terms0 = np.asarray(ca.Function("terms0", [u, *tau_n], [allt])(u0, *tau0)).ravel()
     # the peak's variables (s, or the tail's t and v) and the objective in units of the
     # start's largest term, so the objective is ~1 and its gradient ~1 in them
-    scale = max(float(np.max(np.abs(terms0))), 1e-9)
+    scale = max(float(np.max(np.abs(terms0))), 1e-9) if scaled else 1.0
     if use_s:
         s_n = ca.MX.sym("s")
         gs["peak"] = [tv - scale * s_n for tv in all_terms]
@@ -278,4 +282,4 @@ def transcribe(problem: Problem, runs: list[DifferentiableRun], d_start: np.ndar
                          lbx=np.concatenate(lbx), ubx=np.concatenate(ubx), lbg=np.array(lbg), ubg=np.array(ubg),
                          groups=groups, n_design=nd, tau_slices=tau_slices, s_index=o if use_s else None,
                          lower=lower, upper=upper, terms=terms_fn, term_labels=labels,
-                         percentile=problem.percentile, f_scale=scale)
+                         percentile=problem.percentile, f_scale=scale, tau_unit=tau_unit)

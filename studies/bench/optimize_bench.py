@@ -27,10 +27,11 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 
-from bxopt.optimize import Problem, SolverOptions, evaluate_design, load_problem, optimize
+from bxopt.optimize import Problem, evaluate_design, load_problem, optimize
 from bxopt.optimize.solve import bird_runs
 
 PROBLEM = "studies/problems/table4-2_three_birds.toml"
@@ -43,8 +44,9 @@ def problem(birds, global_evals: int, seed: int, starts: int = 2, max_iter: int 
     pr = load_problem(path)
     if birds is not None:
         pr.birds, pr.population, pr.percentile = tuple(birds), None, None
-    pr.solver = SolverOptions(global_stage="cma", global_evals=global_evals, max_iter=max_iter, seed=seed,
-                              starts=starts, outer_rounds=3)
+    # the bench's settings; the file's NLP solver and trust box stay (they are the problem's)
+    pr.solver = replace(pr.solver, global_stage="cma", global_evals=global_evals, max_iter=max_iter, seed=seed,
+                        starts=starts, outer_rounds=3)
     return pr
 
 
