@@ -53,6 +53,8 @@ def main(out: str | Path = "results/design_optimization", short: bool = True, pr
         return ", ".join(f"{ph} {k}" for ph, k in b["sequence_opt"]) or "-"
 
     kept = [r for r in res.rounds if r.get("kept") == "start"]
+    why = [r["sequence_note"] for r in res.rounds if r.get("sequence_note")]
+    seq_why = f" ({why[-1]}: the re-simulated peak is the result)" if why and not res.sequence_agrees else ""
     nlp = {"ipopt": "IPOPT", "sqp": "SQP (CasADi's sqpmethod, qpOASES)"}[res.ipopt.get("nlp", "ipopt")]
     polish_note = (f"; it stopped short ({kept[0]['reason']}), so its start, the global stage's best, stands "
                    "(re-simulated)" if res.ipopt.get("kept_start") and kept else "")
@@ -104,7 +106,7 @@ Per bird (re-simulated; peak and its time on the run's clock):
 {per_bird}
 
 {tail}Polish: {nlp} {res.ipopt['status']} in {res.ipopt['iterations']} iterations{polish_note}.
-Sequence of events of the re-simulation agrees with the NLP's: {res.sequence_agrees}.
+Sequence of events of the re-simulation agrees with the NLP's: {res.sequence_agrees}{seq_why}.
 The NLP solver's status and iterations, the outer rounds (each with the point it took: its last,
 or its best iterate that meets every constraint), the constraint values and multipliers:
 `optimum.json`. Figures: ![requirement](requirement.png) ![convergence](convergence.png)

@@ -526,6 +526,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                "result": dict(zip(problem.names, map(float, d_new))), "status": st["return_status"],
                "success": bool(st["success"]), "iterations": int(st["iter_count"]), "peak_nlp": peak_nlp,
                "peak_sim": ev["peak"], "agreement_rel": agree, "same_sequence": same,
+               "sequence_note": seq_note.strip(" ()"),
                "integration_failures": len(fails), "taken": "last" if taken is None else f"iterate {taken}",
                "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         rounds.append(rec)
