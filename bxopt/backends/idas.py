@@ -71,23 +71,34 @@ def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, rel
 
 
 @contextmanager
-def quiet_stderr():
-    """Silence the C-level stderr (SUNDIALS's own messages) for a call that has a fallback."""
-    try:
-        fd = sys.stderr.fileno()
-    except (AttributeError, OSError, ValueError):   # no real stderr (e.g. captured): nothing to do
-        yield
-        return
-    saved = os.dup(fd)
+def quiet_streams(*streams):
+    """Silence the C-level file descriptors of ``streams`` (default stdout and stderr: the
+    solvers' own lines, CasADi's dump of a failing call's inputs) for a call whose failure is
+    reported otherwise; a stream without a real descriptor (e.g. captured) is left alone."""
+    saved = []
     null = os.open(os.devnull, os.O_WRONLY)
     try:
-        sys.stderr.flush()
-        os.dup2(null, fd)
+        for stream in streams or (sys.stdout, sys.stderr):
+            try:
+                fd = stream.fileno()
+            except (AttributeError, OSError, ValueError):
+                continue
+            stream.flush()
+            saved.append((fd, os.dup(fd)))
+            os.dup2(null, fd)
         yield
     finally:
-        os.dup2(saved, fd)
-        os.close(saved)
+        for fd, dup in saved:
+            os.dup2(dup, fd)
+            os.close(dup)
         os.close(null)
+
+
+@contextmanager
+def quiet_stderr():
+    """Silence the C-level stderr (SUNDIALS's own messages) for a call that has a fallback."""
+    with quiet_streams(sys.stderr):
+        yield
 
 
 def integrate_partial(integ, model, p, x0, grid, reltol, abstol, max_steps, n_seg=16):

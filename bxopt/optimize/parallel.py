@@ -14,51 +14,26 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-import sys
-from contextlib import contextmanager
 
 import numpy as np
 
+from ..backends.idas import quiet_streams
 from ..gradients import DenseCallback
 
 #: The runs a worker evaluates (set in the parent before the pool forks).
 _RUNS: list = []
 
 
-@contextmanager
-def _quiet():
-    """A worker's C-level stdout and stderr silenced: an IDAS failure's own lines and
-    CasADi's dump of the failing call's inputs (the failure reaches the parent as its
-    exception's message, which ``JointGraph`` records and the optimizer reports)."""
-    saved = []
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                fd = stream.fileno()
-            except (AttributeError, OSError, ValueError):
-                continue
-            stream.flush()
-            saved.append((fd, os.dup(fd)))
-            os.dup2(null, fd)
-        yield
-    finally:
-        for fd, dup in saved:
-            os.dup2(dup, fd)
-            os.close(dup)
-        os.close(null)
-
-
 def _value(args: tuple) -> list[np.ndarray]:
     b, d, tau = args
-    with _quiet():
-        return [np.asarray(v).ravel() for v in _RUNS[b].graph(d, tau)]
+    with quiet_streams():           # an IDAS failure's own lines and CasADi's input dump: the
+        return [np.asarray(v).ravel() for v in _RUNS[b].graph(d, tau)]   # message is recorded
 
 
 def _jacobian(args: tuple) -> list[np.ndarray]:
     """Bird b's outputs' Jacobians w.r.t. [d, tau_b]."""
     b, d, tau = args
-    with _quiet():
+    with quiet_streams():
         return _RUNS[b].graph_jacobian(d, tau)
 
 

@@ -28,11 +28,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..backends.idas import quiet_streams
 from ..errors import InputError, SolverError
 from ..gradients import DifferentiableRun, apply_design, design_value
 from ..simulate import simulate
 from .objectives import objective, over_birds, tail_level, trajectory_peak
-from .parallel import JointGraph, _quiet, workers_for
+from .parallel import JointGraph, workers_for
 from .problem import Problem
 from .transcription import run_channels, transcribe
 
@@ -414,7 +415,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         its = _Iterates(tr.x0.size, tr.lbg.size)
         plugin, opts = build(so)
         label = {"ipopt": "IPOPT", "sqp": "SQP"}[so.nlp]
-        with _quiet():                  # qpOASES prints its banner when it is built
+        with quiet_streams():                  # qpOASES prints its banner when it is built
             solver = ca.nlpsol("opt", plugin, tr.nlp, {**opts, "print_time": False, "iteration_callback": its})
         lbx, ubx = tr.lbx.copy(), tr.ubx.copy()
         if so.trust < 1.0:          # this round's box around its start (a fraction of each range)
@@ -422,7 +423,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             lbx[:tr.n_design] = np.maximum(0.0, u0 - so.trust)
             ubx[:tr.n_design] = np.minimum(1.0, u0 + so.trust)
         try:
-            with _quiet():              # qpOASES's banner, CasADi's warnings on a NaN evaluation
+            with quiet_streams():              # qpOASES's banner, CasADi's warnings on a NaN evaluation
                 sol = solver(x0=tr.x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
             st = solver.stats()
         except RuntimeError as e:
