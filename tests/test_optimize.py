@@ -158,6 +158,19 @@ def test_lse_variant_and_birds_side_by_side():
     assert np.max(terms) <= f <= np.max(terms) + math.log(terms.size) / 5.0
 
 
+def _short_sqp_polish(max_iter: int):
+    """The one-variable problem for a polish of ``max_iter`` SQP iterations from its base
+    design (no global stage, one round), and that start."""
+    problem = _old_readings(load_problem(PROBLEM))
+    problem.solver.global_stage = "none"
+    problem.solver.max_iter = max_iter
+    problem.solver.outer_rounds = 1
+    problem.solver.nlp = "sqp"
+    start = np.clip([design_value(problem.base, n) for n in problem.names], [v.lower for v in problem.variables],
+                    [v.upper for v in problem.variables])
+    return problem, start
+
+
 def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
     """The rule that a polish never returns a design worse than where it began: the SQP cut
     to one iteration from the base design (a feasible step down), with the re-simulation made
@@ -167,13 +180,7 @@ def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
     from bxopt.optimize import solve
     from bxopt.optimize.solve import bird_runs, evaluate_design
 
-    problem = _old_readings(load_problem(PROBLEM))
-    problem.solver.global_stage = "none"
-    problem.solver.max_iter = 1
-    problem.solver.outer_rounds = 1
-    problem.solver.nlp = "sqp"
-    start = np.clip([design_value(problem.base, n) for n in problem.names], [v.lower for v in problem.variables],
-                    [v.upper for v in problem.variables])
+    problem, start = _short_sqp_polish(1)
 
     def worse_elsewhere(pr, bases, d):
         ev = evaluate_design(pr, bases, d)
@@ -189,7 +196,7 @@ def test_a_polish_whose_result_resimulates_higher_keeps_its_start(monkeypatch):
 
 
 def test_a_rejected_last_point_falls_back_to_the_best_verified_iterate(monkeypatch):
-    """When IPOPT's last point is not taken (here: its re-simulation made to report 1 N
+    """When the solver's last point is not taken (here: its re-simulation made to report 1 N
     more), the round takes the best earlier iterate that meets every constraint and whose
     own re-simulation is below the start's: the design is one of the solver's iterates, its
     reported peak is its honest re-simulation, and it is below the start's. (The SQP: its
@@ -198,13 +205,7 @@ def test_a_rejected_last_point_falls_back_to_the_best_verified_iterate(monkeypat
     from bxopt.optimize import solve
     from bxopt.optimize.solve import bird_runs, evaluate_design
 
-    problem = _old_readings(load_problem(PROBLEM))
-    problem.solver.global_stage = "none"
-    problem.solver.max_iter = 3
-    problem.solver.outer_rounds = 1
-    problem.solver.nlp = "sqp"
-    start = np.clip([design_value(problem.base, n) for n in problem.names], [v.lower for v in problem.variables],
-                    [v.upper for v in problem.variables])
+    problem, start = _short_sqp_polish(3)
     state = {"after_start": False, "spoiled": None}
     iterates: list = []
     real_iterates = solve._Iterates

@@ -5,17 +5,19 @@
    objective of ``objectives.trajectory_peak`` (worst bird) plus a penalty on violated
    constraints. Its best ``solver.starts`` distinct points seed the polish.
 2. Polish, per start: the NLP of ``transcription`` along the mode sequences of a DAE
-   simulation at the start, solved by IPOPT (exact first derivatives by IDAS forward
-   sensitivities, limited-memory Hessian); then every bird is re-simulated at the
-   result. When a re-simulated sequence differs from the NLP's, or the re-simulated peak
+   simulation at the start, solved by the ``solver.nlp`` entry of ``NLP_SOLVERS`` (IPOPT,
+   or CasADi's SQP with qpOASES; exact first derivatives by IDAS forward sensitivities,
+   limited-memory Hessian); then every bird is re-simulated at the result (or, when that
+   is not taken, at the best earlier iterate that meets every constraint). When a
+   re-simulated sequence (events and their times) differs from the NLP's, or the re-simulated peak
    differs from the NLP's by more than ``solver.peak_rtol``, the NLP is rebuilt there
    and solved again (at most ``solver.outer_rounds`` rounds; each is reported).
 3. The best verified result (lowest re-simulated peak with every constraint holding)
-   is returned, with the constraint values and multipliers, IPOPT's status and
+   is returned, with the constraint values and multipliers, the solver's status and
    iterations, the outer rounds, the global stage and the counts of simulations.
 
-An infeasible problem raises ``InfeasibleError`` naming the constraint; a failing IPOPT
-raises ``OptimizeError`` saying what to try.
+An infeasible problem raises ``InfeasibleError`` naming the constraint; a failing NLP
+solver raises ``OptimizeError`` saying what to try.
 """
 
 from __future__ import annotations
@@ -80,12 +82,12 @@ def _sqp(so) -> tuple[str, dict]:
 #: The polish's NLP solvers by ``solver.nlp``: (options builder, whether the NLP is scaled),
 #: each as measured (their docstrings).
 NLP_SOLVERS = {"ipopt": (_ipopt, False), "sqp": (_sqp, True)}
-#: IPOPT's iterates re-simulated, best objective first, when its last point is not taken.
+#: The solver's iterates re-simulated, best objective first, when its last point is not taken.
 MAX_ITERATE_TRIES = 2
 
 
 class _Iterates(ca.Callback):
-    """IPOPT's iteration callback: keeps every iterate's x, objective and g (NLP units)."""
+    """The NLP solver's iteration callback: keeps every iterate's x, objective and g (NLP units)."""
 
     def __init__(self, nx: int, ng: int) -> None:
         ca.Callback.__init__(self)
@@ -122,7 +124,7 @@ class _Iterates(ca.Callback):
 
 
 def _best_iterate(problem: Problem, tr, rows, tried: np.ndarray, ev_start: dict, dae_bases, counter) -> tuple | None:
-    """The best of IPOPT's earlier iterates that meets every constraint (as its last point
+    """The best of the solver's earlier iterates that meets every constraint (as its last point
     must) and whose re-simulation is below the start's peak: (index, x, g, evaluation), or
     None. Tried best objective first, at most MAX_ITERATE_TRIES re-simulations."""
     if not rows or not ev_start["feasible"]:
@@ -441,7 +443,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                 joint.close()
         fails = list(joint.failures) if joint is not None else []
         if fails:
-            log(f"  round {rnd}: {len(fails)} evaluations of the birds' runs failed in IDAS (NaN to IPOPT); the "
+            log(f"  round {rnd}: {len(fails)} evaluations of the birds' runs failed in IDAS (NaN to the solver); the "
                 f"last: {fails[-1]}")
         if not st["success"] and st["iter_count"] == 0:
             raise OptimizeError(f"{label} stopped at the start ({st['return_status']}): the derivatives could not be "
@@ -476,9 +478,9 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         counter.sims["verify"] += len(dae_bases)
         taken, f_val = None, float(sol["f"])
         if violated or not ev["feasible"] or (ev_start["feasible"] and ev["peak"] > ev_start["peak"]):
-            # IPOPT's last point is not taken: the best earlier iterate that meets every
-            # constraint and re-simulates below the start (IPOPT's iterates stay feasible
-            # once they are; an IDAS failure or the iteration limit can end it past them)
+            # the solver's last point is not taken: the best earlier iterate that meets every
+            # constraint and re-simulates below the start (an IDAS failure or the iteration
+            # limit can end the solver past it)
             found = _best_iterate(problem, tr, its.rows, d_new, ev_start, dae_bases, counter)
             if found is not None:
                 taken, x, g, ev = found
@@ -493,7 +495,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                     f"start's {ev_start['peak']:.5g}: taken")
         if taken is None and (violated or not ev["feasible"]
                               or (ev_start["feasible"] and ev["peak"] > ev_start["peak"])):
-            # IPOPT stopped away from a feasible improvement (its iteration limit with a
+            # the solver stopped away from a feasible improvement (its iteration limit with a
             # switching condition or guard still violated, or a re-simulated peak above the
             # start's): the start stands, verified by its own re-simulation
             why = (f"constraint {worst[0]} still violated by {worst[1]['max_violation']:.2g}" if violated else

@@ -124,8 +124,8 @@ def _gap_floor(run: DifferentiableRun) -> np.ndarray:
     REARM_GAP, so those free samples are guarded by gap >= -REARM_GAP; 0 elsewhere. Where
     the arming falls is taken from the run at its design (the sequence the NLP follows)."""
     n = run.n_samples
-    gap = run.evaluate()["y"][run.channels.index("gap") * n:][:n]
     floor = np.zeros(n)
+    gap = None                                  # the run's samples, evaluated only after a release
     o, armed, prev = 0, True, None
     for sg in run.segs:
         m = len(sg.s_grid)
@@ -134,6 +134,8 @@ def _gap_floor(run: DifferentiableRun) -> np.ndarray:
         elif sg.mode == "free" and prev.mode != "free":
             armed = False                       # a release (an event or at a stop)
         if sg.mode == "free" and not armed:
+            if gap is None:
+                gap = run.evaluate()["y"][run.channels.index("gap") * n:][:n]
             k = armed_from(gap[o:o + m])
             floor[o:o + k] = -REARM_GAP
             armed = k < m
