@@ -79,9 +79,9 @@ def _sqp(so) -> tuple[str, dict]:
                          "print_iteration": False, "print_status": False, "error_on_fail": False}
 
 
-#: The polish's NLP solvers by ``solver.nlp``: (options builder, whether the NLP is scaled),
-#: each as measured (their docstrings).
-NLP_SOLVERS = {"ipopt": (_ipopt, False), "sqp": (_sqp, True)}
+#: The polish's NLP solvers by ``solver.nlp``: (options builder, whether the NLP is scaled,
+#: the name in messages), each as measured (their docstrings).
+NLP_SOLVERS = {"ipopt": (_ipopt, False, "IPOPT"), "sqp": (_sqp, True, "SQP")}
 #: The solver's iterates re-simulated, best objective first, when its last point is not taken.
 MAX_ITERATE_TRIES = 2
 
@@ -245,7 +245,7 @@ def _sequence_check(ev: dict, runs: list[DifferentiableRun], taus: list[np.ndarr
         names = [ph.name for ph in r.scenario.phases]
         want = [(names[k], kind) for k, kind in r.sequence]
         if b["sequence"] != want:
-            return False, f" ({b['bird']}: {len(b['sequence'])} events against the NLP's {len(want)})"
+            return False, f"{b['bird']}: {len(b['sequence'])} events against the NLP's {len(want)}"
         tr = b["trajectory"]
         start = {p.name: p.t_start for p in tr.phases}
         located = []
@@ -257,8 +257,8 @@ def _sequence_check(ev: dict, runs: list[DifferentiableRun], taus: list[np.ndarr
             located.append((e["phase"], e["t"]))
         for (ph, t), (_, kind, _), tk in zip(located, r.events, np.asarray(tau, dtype=float)):
             if abs((t - start[ph]) - tk) > EVENT_TIME_TOL:
-                return False, (f" ({b['bird']}: {ph} {kind} at {t - start[ph]:.4f} s, the NLP's at {tk:.4f} s "
-                               "phase-local)")
+                return False, (f"{b['bird']}: {ph} {kind} at {t - start[ph]:.4f} s, the NLP's at {tk:.4f} s "
+                               "phase-local")
     return True, ""
 
 
@@ -412,11 +412,10 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         # several birds: their graphs evaluated side by side on the cores (bxopt.optimize.parallel)
         workers = workers_for(len(runs))
         joint = JointGraph(runs, workers) if workers > 1 else None
-        build, scaled = NLP_SOLVERS[so.nlp]
+        build, scaled, label = NLP_SOLVERS[so.nlp]
         tr = transcribe(problem, runs, d, joint, scaled=scaled)
         its = _Iterates(tr.x0.size, tr.lbg.size)
         plugin, opts = build(so)
-        label = {"ipopt": "IPOPT", "sqp": "SQP"}[so.nlp]
         with quiet_streams():                  # qpOASES prints its banner when it is built
             solver = ca.nlpsol("opt", plugin, tr.nlp, {**opts, "print_time": False, "iteration_callback": its})
         lbx, ubx = tr.lbx.copy(), tr.ubx.copy()
@@ -430,7 +429,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             st = solver.stats()
         except RuntimeError as e:
             if len(its.rows) < 2:
-                raise OptimizeError(f"{so.nlp} stopped: an evaluation failed ({str(e).splitlines()[-1][:160]}); try "
+                raise OptimizeError(f"{label} stopped: an evaluation failed ({str(e).splitlines()[-1][:160]}); try "
                                     "a start closer to a feasible design, narrower bounds or looser solver "
                                     "tolerances in the base scenario") from None
             # an evaluation failed past the start: its last iterate stands for its result (and
@@ -477,7 +476,8 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
         ev = evaluate_design(problem, dae_bases, d_new)
         counter.sims["verify"] += len(dae_bases)
         taken, f_val = None, float(sol["f"])
-        if violated or not ev["feasible"] or (ev_start["feasible"] and ev["peak"] > ev_start["peak"]):
+        rejected = violated or not ev["feasible"] or (ev_start["feasible"] and ev["peak"] > ev_start["peak"])
+        if rejected:
             # the solver's last point is not taken: the best earlier iterate that meets every
             # constraint and re-simulates below the start (an IDAS failure or the iteration
             # limit can end the solver past it)
@@ -485,7 +485,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
             if found is not None:
                 taken, x, g, ev = found
                 f_val = its.rows[taken][1]
-                lam = 0 * g                 # an iterate's multipliers are not IPOPT's final ones
+                lam = 0 * g                 # an iterate's multipliers are not the solver's final ones
                 cons = _group_report(tr, g, lam)
                 d_new = tr.design(x)
                 terms = np.asarray(tr.terms(x)).ravel()
@@ -493,8 +493,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                 log(f"  round {rnd}: {label} {st['return_status']} in {st['iter_count']} iterations; its iterate "
                     f"{taken} (the best that meets every constraint) re-simulates at {ev['peak']:.5g}, below the "
                     f"start's {ev_start['peak']:.5g}: taken")
-        if taken is None and (violated or not ev["feasible"]
-                              or (ev_start["feasible"] and ev["peak"] > ev_start["peak"])):
+        if rejected and taken is None:
             # the solver stopped away from a feasible improvement (its iteration limit with a
             # switching condition or guard still violated, or a re-simulated peak above the
             # start's): the start stands, verified by its own re-simulation
@@ -529,12 +528,12 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
                "result": dict(zip(problem.names, map(float, d_new))), "status": st["return_status"],
                "success": bool(st["success"]), "iterations": int(st["iter_count"]), "peak_nlp": peak_nlp,
                "peak_sim": ev["peak"], "agreement_rel": agree, "same_sequence": same,
-               "sequence_note": seq_note.strip(" ()"),
+               "sequence_note": seq_note,
                "integration_failures": len(fails), "taken": "last" if taken is None else f"iterate {taken}",
                "nlp_evals": {k: int(v) for k, v in st.items() if k.startswith("n_call_")}}
         rounds.append(rec)
         log(f"  round {rnd}: {label} {st['return_status']} in {st['iter_count']} iterations, NLP {peak_nlp:.5g}, "
-            f"re-simulated {ev['peak']:.5g} (rel {agree:.1e}), sequence {'same' if same else 'changed' + seq_note}, "
+            f"re-simulated {ev['peak']:.5g} (rel {agree:.1e}), sequence {'same' if same else f'changed ({seq_note})'}, "
             f"{wall:.1f} s")
         kink = None
         active = [lab for lab, v in zip(tr.term_labels, terms) if v >= peak_nlp * (1 - KINK_RTOL)]
