@@ -35,12 +35,15 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from .backends import dae_library
+from .backends.compiled import EngineUnavailable
 from .config import read_toml, scenario_from_dict
 from .design import apply_design, design_value
 from .errors import InputError
@@ -99,7 +102,10 @@ class DifferentiableRun:
 
     base: the scenario's dict form (``load_raw``) or a file path; names: design
     variables; channels: the channels to sample (``bxopt.model.side.CHANNELS``, those of
-    the work integrals excluded); values: the design to build at (default: the base's).
+    the work integrals excluded); values: the design to build at (default: the base's);
+    compiled_dae: the integrators call each mode's DAE compiled to C
+    (``bxopt.backends.dae_library``: built once per model and cached on disk, ~5x faster
+    sensitivities; without a C compiler the run says so and keeps CasADi's virtual machine).
 
     Attributes: ``names``, ``channels``, ``d0`` (design), ``tau0`` (event times at d0,
     phase-local s), ``events`` (per event: phase index, kind, time), ``t0`` (global
@@ -113,7 +119,9 @@ class DifferentiableRun:
     """
 
     def __init__(self, base: dict | str | Path, names: list[str] | tuple[str, ...],
-                 channels: tuple[str, ...] = DEFAULT_CHANNELS, values: dict[str, float] | None = None) -> None:
+                 channels: tuple[str, ...] = DEFAULT_CHANNELS, values: dict[str, float] | None = None,
+                 compiled_dae: bool = False) -> None:
+        self.compiled_dae = compiled_dae
         raw = load_raw(base) if isinstance(base, (str, Path)) else copy.deepcopy(base)
         raw.setdefault("solver", {})["formulation"] = "dae"     # the DAE is the reference
         self.raw = raw
@@ -265,6 +273,14 @@ class DifferentiableRun:
     # ------------------------------------------------------------------ graph
     def _build(self) -> None:
         sc, sol = self.scenario, self.scenario.solver
+        if self.compiled_dae:
+            try:
+                dae_library.prepare([build_model(model_spec(sc, ph, m)).dae for ph in sc.phases
+                                     for m in phase_modes(ph)])
+            except EngineUnavailable as e:
+                print(f"bxopt: {e}; the NLP's integrators evaluate the DAE in CasADi's virtual machine",
+                      file=sys.stderr)
+                self.compiled_dae = False
         nd, ne = self.d0.size, self.tau0.size
         d = ca.MX.sym("d", nd)
         tau = ca.MX.sym("tau", ne)
@@ -502,7 +518,8 @@ class DifferentiableRun:
         fails at the base design (``bxopt.backends.idas.integrate`` retries the same way)."""
         x0, z0, p0 = start(self.d0, self.tau0)
         for calc_ic in (True, False):
-            F = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit, calc_ic=calc_ic)
+            F = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit, calc_ic=calc_ic,
+                                 dae=dae_library.library(model.dae) if self.compiled_dae else None)
             try:
                 F(x0=x0, z0=z0, p=p0)
                 return F

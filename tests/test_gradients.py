@@ -8,6 +8,8 @@ central difference is O(h^2) ~ 1e-8 relative; the tolerance is 1e-5 relative, as
 issue states for smooth quantities.
 """
 
+import tempfile
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -281,3 +283,61 @@ def test_release_at_once_pull_is_an_output():
     tr = transcribe(pb, [run], run.d0)
     groups = dict(tr.groups)
     assert "guard_pull" in groups and tr.ubg[groups["guard_pull"]].tolist() == [0.0]
+
+
+def test_compiled_dae_equals_the_virtual_machine():
+    """``compiled_dae``: the integrators call each mode's DAE compiled to C
+    (``bxopt.backends.dae_library``). The case of test_jacobian_through_touchdown_and_release
+    (a touch-down, a slide, a release): the graph's values and its forward sensitivities
+    equal those of CasADi's virtual machine to 1e-12 relative (the same operations in the
+    same order; measured bit-identical on this machine, the bound leaves room for a
+    compiler that contracts multiply-adds)."""
+    raw = _slide_raw()
+    names = ["shackle.D", "phase[0].omega"]
+    vm, cd = DifferentiableRun(raw, names), DifferentiableRun(raw, names, compiled_dae=True)
+    assert cd.compiled_dae
+    a, b = vm.graph_jacobian(vm.d0, vm.tau0), cd.graph_jacobian(cd.d0, cd.tau0)
+    assert sum(x.size for x in a) > 1000
+    for x, y in zip(a, b):
+        assert x.shape == y.shape
+        assert x.size == 0 or np.max(np.abs(x - y)) <= 1e-12 * max(1.0, np.max(np.abs(x)))
+    ya, yb = (np.asarray(r.graph(r.d0, r.tau0)[0]).ravel() for r in (vm, cd))
+    assert np.max(np.abs(ya - yb)) <= 1e-12 * np.max(np.abs(ya))
+
+
+def test_dae_library_rebuilds_a_damaged_entry(tmp_path, monkeypatch):
+    """A truncated library in the cache is never loaded: its checksum fails, it is rebuilt
+    and the loaded Function equals the DAE it stands for (value and forward derivative)."""
+    from bxopt.backends import dae_library
+    from bxopt.model.side import ModelSpec, build_model
+
+    monkeypatch.setenv("BXOPT_CACHE_DIR", str(tmp_path))
+    f = build_model(ModelSpec()).dae
+    k = dae_library.key(f)
+    dae_library.prepare([f])
+    so = tmp_path / f"bxdae_{k}.so"
+    so.write_bytes(so.read_bytes()[:1000])
+    g = dae_library.library(f)
+    assert so.stat().st_size > 1000
+    rng = np.random.default_rng(1)
+    args = [rng.uniform(0.1, 1.0, f.size1_in(i)) for i in range(f.n_in())]
+    for x, y in zip(f.call(args), g.call(args)):
+        np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-12, atol=1e-12)
+    seeds = [rng.normal(size=f.size1_in(i)) for i in range(f.n_in())]
+    fa, fb = f.forward(1), g.forward(1)
+    outs = f.call(args)
+    for x, y in zip(fa.call(args + outs + seeds), fb.call(args + outs + seeds)):
+        np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-10, atol=1e-10)
+
+
+def test_compiled_dae_without_a_compiler_keeps_the_virtual_machine(monkeypatch, capsys):
+    """No C compiler: the run says so in one line and evaluates the DAE in CasADi's virtual
+    machine (the same results)."""
+    from bxopt.backends import compiled
+
+    monkeypatch.setattr(compiled, "compiler", lambda: None)
+    monkeypatch.setenv("BXOPT_CACHE_DIR", tempfile.mkdtemp(prefix="bxopt-nocc-"))
+    run = DifferentiableRun(_slide_raw(), ["shackle.D"], compiled_dae=True)
+    assert not run.compiled_dae
+    err = capsys.readouterr().err
+    assert "needs a C compiler" in err and "virtual machine" in err

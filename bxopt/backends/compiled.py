@@ -227,14 +227,43 @@ def _build_all_in(specs: list[ModelSpec]) -> None:
             jobs.submit([cc, "-shared", "-o", str(work / "lib.so"), str(work / "hot.o"), str(work / "cold.o"), "-lm"])
         jobs.wait()
         for spec, work, meta in units:
-            path = _path(spec)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tag = f".{os.getpid()}.tmp"
-            tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
-            shutil.copyfile(work / "lib.so", tmp_so)
-            tmp_meta.write_text(_sidecar(meta, (work / "lib.so").read_bytes()))
-            os.replace(tmp_meta, path.with_suffix(".json"))
-            os.replace(tmp_so, path)
+            lib = (work / "lib.so").read_bytes()
+            _install(_path(spec), lib, _sidecar(meta, lib))
+
+
+def _install(path: Path, lib: bytes, sidecar: str) -> None:
+    """Put a library and its sidecar into the cache under ``path``: each written to a
+    temporary name and renamed (the sidecar first), so a concurrent reader sees either the
+    old entry, none, or the whole new one (``check_entry`` refuses a mixed pair)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tag = f".{os.getpid()}.tmp"
+    tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
+    tmp_so.write_bytes(lib)
+    tmp_meta.write_text(sidecar)
+    os.replace(tmp_meta, path.with_suffix(".json"))
+    os.replace(tmp_so, path)
+
+
+def build_libraries(units: list[tuple[Path, Path, dict]]) -> None:
+    """Compile C sources to shared libraries in the cache: per unit (C file, library path,
+    meta), one compiler job per CPU at a time (``HOT_FLAGS``), each library installed with
+    its sidecar (the meta and the checksums ``check_entry`` verifies). Raises
+    EngineUnavailable without a compiler, when one fails, or when the cache is unwritable."""
+    cc = compiler()
+    if cc is None:
+        raise EngineUnavailable("compiling needs a C compiler (cc or gcc on PATH, or $CC)")
+    try:
+        cache_dir().mkdir(parents=True, exist_ok=True)
+        jobs = _Jobs(max(1, os.cpu_count() or 1))
+        for src, _, _ in units:
+            jobs.submit([cc, *HOT_FLAGS, "-fPIC", "-shared", "-o", str(src.with_suffix(".so")), str(src), "-lm"])
+        jobs.wait()
+        for src, path, meta in units:
+            lib = src.with_suffix(".so").read_bytes()
+            _install(path, lib, _sidecar(meta, lib))
+    except OSError as e:
+        raise EngineUnavailable(f"cannot write the compiled cache in {cache_dir()} ({e.strerror or e}); "
+                                "set BXOPT_CACHE_DIR to a writable directory") from None
 
 
 class _Jobs:
@@ -545,13 +574,7 @@ def _shipped(spec: ModelSpec, name: str, lib: bytes, meta: str) -> CModel:
     (written to the cache under the sender's name: the sender's sources built it)."""
     path = cache_dir() / name
     if check_entry(path)[0] is None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tag = f".{os.getpid()}.tmp"
-        tmp_so, tmp_meta = path.with_suffix(tag + ".so"), path.with_suffix(tag + ".json")
-        tmp_so.write_bytes(lib)
-        tmp_meta.write_text(meta)
-        os.replace(tmp_meta, path.with_suffix(".json"))
-        os.replace(tmp_so, path)
+        _install(path, lib, meta)
     return compiled(spec) if name == _path(spec).name else _loaded(spec, path)
 
 

@@ -51,6 +51,9 @@ Problem file (paths relative to the file)::
     map_n = 9
     trust = 1.0                                 # each round's box: this fraction of every
                                                 #   variable's range around its start (1: all)
+    compiled_dae = true                         # the NLP's integrators call each mode's DAE
+                                                #   compiled to C (built once, cached on disk;
+                                                #   false: CasADi's virtual machine)
 """
 
 from __future__ import annotations
@@ -77,7 +80,7 @@ _POP = ("n", "sampling", "seed")
 SAMPLINGS = ("quantiles", "random")
 _CON = {"birds_per_minute", "other_time", "max_joint_torque", "end_theta_min_deg", "guards"}
 _SOL = {"max_iter", "tol", "outer_rounds", "global", "global_evals", "starts", "seed", "peak_rtol", "map", "map_n",
-        "trust", "nlp"}
+        "trust", "nlp", "compiled_dae"}
 GLOBAL_STAGES = ("cma", "scan", "none")
 NLP_SOLVERS = ("ipopt", "sqp")
 
@@ -104,6 +107,7 @@ class SolverOptions:
     map_n: int = 9
     trust: float = 1.0
     nlp: str = "ipopt"
+    compiled_dae: bool = True
 
 
 @dataclass
@@ -175,6 +179,8 @@ class Problem:
                 raise InputError(f"solver.{k}", "must be >= 1")
         if self.solver.nlp not in NLP_SOLVERS:
             raise InputError("solver.nlp", f"must be one of {', '.join(NLP_SOLVERS)}, got {self.solver.nlp!r}")
+        if not isinstance(self.solver.compiled_dae, bool):
+            raise InputError("solver.compiled_dae", f"must be true or false, got {self.solver.compiled_dae!r}")
         if not 0.0 < self.solver.trust <= 1.0:
             raise InputError("solver.trust", f"must be in (0, 1], got {self.solver.trust}")
         if self.solver.map is not None:

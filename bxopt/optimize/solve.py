@@ -395,7 +395,8 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
     for rnd in range(so.outer_rounds):
         t0 = time.perf_counter()
         try:
-            runs = [DifferentiableRun(raw, problem.names, channels=channels, values=dict(zip(problem.names, d)))
+            runs = [DifferentiableRun(raw, problem.names, channels=channels, values=dict(zip(problem.names, d)),
+                                      compiled_dae=so.compiled_dae)
                     for _, raw in dae_bases]
         except (InputError, RuntimeError) as e:
             if best is None:
