@@ -122,7 +122,9 @@ def _gap_floor(run: DifferentiableRun) -> np.ndarray:
     after a release the indicator is armed only once the gap has reached REARM_GAP at a
     sample point, and until then a touch-down fires only on a penetration deeper than
     REARM_GAP, so those free samples are guarded by gap >= -REARM_GAP; 0 elsewhere. Where
-    the arming falls is taken from the run at its design (the sequence the NLP follows)."""
+    the arming falls is taken from the run's graph at its design and event times (the
+    NLP's start; not ``evaluate``, whose Newton on the event times costs ~1 s a bird on
+    the machine cycle)."""
     n = run.n_samples
     floor = np.zeros(n)
     gap = None                                  # the run's samples, evaluated only after a release
@@ -135,7 +137,8 @@ def _gap_floor(run: DifferentiableRun) -> np.ndarray:
             armed = False                       # a release (an event or at a stop)
         if sg.mode == "free" and not armed:
             if gap is None:
-                gap = run.evaluate()["y"][run.channels.index("gap") * n:][:n]
+                y = np.asarray(run.graph(run.d0, run.tau0)[0]).ravel()     # the samples the NLP starts at
+                gap = y[run.channels.index("gap") * n:][:n]
             k = armed_from(gap[o:o + m])
             floor[o:o + k] = -REARM_GAP
             armed = k < m
