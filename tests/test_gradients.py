@@ -305,9 +305,10 @@ def test_compiled_dae_equals_the_virtual_machine():
     assert np.max(np.abs(ya - yb)) <= 1e-12 * np.max(np.abs(ya))
 
 
-def test_dae_library_rebuilds_a_damaged_entry(tmp_path, monkeypatch):
+def test_dae_library_rebuilds_a_damaged_entry(tmp_path, monkeypatch, capsys):
     """A truncated library in the cache is never loaded: its checksum fails, it is rebuilt
-    and the loaded Function equals the DAE it stands for (value and forward derivative)."""
+    (said in one line) and the loaded Function equals the DAE it stands for (value and
+    forward derivative)."""
     from bxopt.backends import dae_library
     from bxopt.model.side import ModelSpec, build_model
 
@@ -319,6 +320,7 @@ def test_dae_library_rebuilds_a_damaged_entry(tmp_path, monkeypatch):
     so.write_bytes(so.read_bytes()[:1000])
     g = dae_library.library(f)
     assert so.stat().st_size > 1000
+    assert "does not match its checksum" in capsys.readouterr().err
     rng = np.random.default_rng(1)
     args = [rng.uniform(0.1, 1.0, f.size1_in(i)) for i in range(f.n_in())]
     for x, y in zip(f.call(args), g.call(args)):

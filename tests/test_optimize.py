@@ -500,6 +500,9 @@ def test_unknown_nlp_solver_names_the_field(tmp_path):
     f.write_text(text.replace("[solver]", '[solver]\nnlp = "newton"'))
     with pytest.raises(InputError, match=r"solver\.nlp.*ipopt, sqp"):
         load_problem(f)
+    f.write_text(text.replace("[solver]", '[solver]\ncompiled_dae = "yes"'))
+    with pytest.raises(InputError, match=r"solver\.compiled_dae.*true or false"):
+        load_problem(f)
 
 
 def test_sequence_check_compares_event_times_not_only_kinds():

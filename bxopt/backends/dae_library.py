@@ -26,6 +26,7 @@ virtual machine; the Jacobian of fwd1 as well made no difference, so it is left 
 from __future__ import annotations
 
 import hashlib
+import sys
 import tempfile
 from pathlib import Path
 
@@ -61,8 +62,14 @@ def _path(k: str) -> Path:
 
 
 def _valid(k: str) -> bool:
-    meta, _ = check_entry(_path(k))
-    return meta is not None and meta.get("key") == k
+    """Whether k's cache entry is valid (``check_entry``); a damaged one is reported in one
+    line (it is then rebuilt), as the engine's are."""
+    meta, why = check_entry(_path(k))
+    if meta is not None and meta.get("key") != k:
+        meta, why = None, "holds another Function's library"
+    if meta is None and why != "missing":
+        print(f"bxopt: the compiled DAE's cache entry {_path(k)} {why}; rebuilding it", file=sys.stderr)
+    return meta is not None
 
 
 def _generate(f: ca.Function, k: str, work: Path) -> Path:
