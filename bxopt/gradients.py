@@ -278,7 +278,7 @@ class DifferentiableRun:
                 dae_library.prepare([build_model(model_spec(sc, ph, m)).dae for ph in sc.phases
                                      for m in phase_modes(ph)])
             except EngineUnavailable as e:
-                print(f"bxopt: {e}; the NLP's integrators evaluate the DAE in CasADi's virtual machine",
+                print(f"bxopt: {e}; the run's integrators evaluate the DAE in CasADi's virtual machine",
                       file=sys.stderr)
                 self.compiled_dae = False
         nd, ne = self.d0.size, self.tau0.size
