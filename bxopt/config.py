@@ -42,8 +42,8 @@ _CONTACT_KEYS = {"eps_v", "k_n", "c_n", "k_rot", "c_rot", "cap_moment", "w_c", "
                  "max_contacts"}
 _INITIAL_KEYS = {"phi_deg", "dphi", "phi_e_deg", "J5", "dq"}
 _FINGER_KEYS = {"profile", "peak", "start", "duration", "direction_deg", "direction", "lever", "times", "values"}
-_SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit", "formulation", "max_samples",
-                "max_run_steps", "max_wall_s"}
+_SOLVER_KEYS = {"reltol", "abstol", "output_dt", "baumgarte", "max_steps", "jit", "compiled_dae", "formulation",
+                "max_samples", "max_run_steps", "max_wall_s"}
 _TOP_KEYS = {"title", "g", "bird", "joints", "shackle", "phase", "solver", "head", "line"}
 _HEAD_KEYS = {"m_head", "l", "k", "b"}
 
@@ -352,7 +352,8 @@ def _phase(d: dict, i: int) -> Phase:
 def _solver(d: dict) -> Solver:
     d = _table(d, "solver")
     _check_keys(d, _SOLVER_KEYS, "solver")
-    kw = {k: (v if k == "jit" else _str(v, "solver.formulation") if k == "formulation" else _num(v, f"solver.{k}"))
+    kw = {k: (v if k in ("jit", "compiled_dae") else _str(v, "solver.formulation") if k == "formulation"
+              else _num(v, f"solver.{k}"))
           for k, v in d.items()}
     return Solver(**kw)
 

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import copy
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +42,6 @@ import casadi as ca
 import numpy as np
 
 from .backends import dae_library
-from .backends.compiled import EngineUnavailable
 from .config import read_toml, scenario_from_dict
 from .design import apply_design, design_value
 from .errors import InputError
@@ -103,9 +101,10 @@ class DifferentiableRun:
     base: the scenario's dict form (``load_raw``) or a file path; names: design
     variables; channels: the channels to sample (``bxopt.model.side.CHANNELS``, those of
     the work integrals excluded); values: the design to build at (default: the base's);
-    compiled_dae: the integrators call each mode's DAE compiled to C
+    compiled_dae: sets the scenario's solver.compiled_dae (None: the scenario's own): the
+    simulation and the graph's integrators call each mode's DAE compiled to C
     (``bxopt.backends.dae_library``: built once per model and cached on disk, ~5x faster
-    sensitivities; without a C compiler the run says so and keeps CasADi's virtual machine).
+    sensitivities, the same numbers; without a C compiler an InputError says so).
 
     Attributes: ``names``, ``channels``, ``d0`` (design), ``tau0`` (event times at d0,
     phase-local s), ``events`` (per event: phase index, kind, time), ``t0`` (global
@@ -120,10 +119,11 @@ class DifferentiableRun:
 
     def __init__(self, base: dict | str | Path, names: list[str] | tuple[str, ...],
                  channels: tuple[str, ...] = DEFAULT_CHANNELS, values: dict[str, float] | None = None,
-                 compiled_dae: bool = False) -> None:
-        self.compiled_dae = compiled_dae
+                 compiled_dae: bool | None = None) -> None:
         raw = load_raw(base) if isinstance(base, (str, Path)) else copy.deepcopy(base)
         raw.setdefault("solver", {})["formulation"] = "dae"     # the DAE is the reference
+        if compiled_dae is not None:
+            raw["solver"]["compiled_dae"] = compiled_dae
         self.raw = raw
         self.names = tuple(names)
         bad = [c for c in channels if c in _W_CHANNELS]
@@ -139,6 +139,7 @@ class DifferentiableRun:
             d0.update(values)
         self.d0 = np.array([d0[n] for n in self.names], dtype=float)
         self.scenario = apply_design(raw, dict(zip(self.names, self.d0)))
+        self.compiled_dae = self.scenario.solver.compiled_dae
         starts: list = []
         self.trajectory = simulate(self.scenario, on_phase_start=starts.append)
         self._starts = starts
@@ -273,14 +274,6 @@ class DifferentiableRun:
     # ------------------------------------------------------------------ graph
     def _build(self) -> None:
         sc, sol = self.scenario, self.scenario.solver
-        if self.compiled_dae:
-            try:
-                dae_library.prepare([build_model(model_spec(sc, ph, m)).dae for ph in sc.phases
-                                     for m in phase_modes(ph)])
-            except EngineUnavailable as e:
-                print(f"bxopt: {e}; the run's integrators evaluate the DAE in CasADi's virtual machine",
-                      file=sys.stderr)
-                self.compiled_dae = False
         nd, ne = self.d0.size, self.tau0.size
         d = ca.MX.sym("d", nd)
         tau = ca.MX.sym("tau", ne)

@@ -450,6 +450,10 @@ class Solver:
     baumgarte: alpha of the constraint stabilization C'' + 2 alpha C' + alpha^2 C = 0, 1/s.
     max_steps: IDAS step limit per output interval.
     jit: compile the main integrators with the C compiler (~1.3 s each, ~4x faster runs).
+    compiled_dae: the DAE backend's integrators call each mode's DAE compiled to C
+        (``bxopt.backends.dae_library``: built once per model, 3-6 s, and cached on disk for
+        every grid and process; the same numbers, ~1.5x faster DAE runs, ~5x faster forward
+        sensitivities; needs a C compiler).
     formulation: "dae" (the constrained Lagrange DAE, IDAS; every phase) or "joint-ode"
         (``bxopt.model.joint_ode``: the free chain as an ODE in the four joint angles, CVODES; used
         for F1/SF2b phases with contact "none", every other phase keeps the DAE) or
@@ -470,6 +474,7 @@ class Solver:
     baumgarte: float = 20.0
     max_steps: int = 20000
     jit: bool = False
+    compiled_dae: bool = False
     formulation: str = "dae"
     max_samples: int = 200_000
     max_run_steps: int = 200_000
@@ -482,6 +487,8 @@ class Solver:
             raise InputError("solver.formulation", f"must be one of {list(BACKENDS)}, got {self.formulation!r}")
         if not isinstance(self.jit, bool):
             raise InputError("solver.jit", f"must be true or false, got {self.jit!r}")
+        if not isinstance(self.compiled_dae, bool):
+            raise InputError("solver.compiled_dae", f"must be true or false, got {self.compiled_dae!r}")
         object.__setattr__(self, "reltol", check_range("solver.reltol", self.reltol, 1e-14, 1e-2))
         object.__setattr__(self, "abstol", check_range("solver.abstol", self.abstol, 1e-16, 1e-2))
         object.__setattr__(self, "output_dt", check_range("solver.output_dt", self.output_dt, 1e-6, 0.1))

@@ -180,8 +180,11 @@ def _simulate(scenario: Scenario, progress, acc: dict, on_phase_start=None) -> T
     from .config import scenario_to_dict
 
     sdict = scenario_to_dict(scenario)
-    for be in dict.fromkeys(backend_for(scenario, ph) for ph in scenario.phases):
-        be.prepare(scenario)
+    runs_on: dict = {}
+    for ph in scenario.phases:
+        runs_on.setdefault(backend_for(scenario, ph), []).append(ph)
+    for be, phs in runs_on.items():
+        be.prepare(scenario, phs)
     parts: list[Trajectory] = acc["parts"]       # shared with simulate(): kept on an interrupt
     events: list[dict] = acc["events"]
     carry = Carry(slope=scenario.shackle.theta)

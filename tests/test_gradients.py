@@ -303,6 +303,13 @@ def test_compiled_dae_equals_the_virtual_machine():
         assert x.size == 0 or np.max(np.abs(x - y)) <= 1e-12 * max(1.0, np.max(np.abs(x)))
     ya, yb = (np.asarray(r.graph(r.d0, r.tau0)[0]).ravel() for r in (vm, cd))
     assert np.max(np.abs(ya - yb)) <= 1e-12 * np.max(np.abs(ya))
+    # the simulation on the DAE backend with solver.compiled_dae (its trajectory): the same
+    assert cd.scenario.solver.compiled_dae and not vm.scenario.solver.compiled_dae
+    ta, tb = vm.trajectory, cd.trajectory
+    np.testing.assert_array_equal(ta.t, tb.t)
+    for c in ("F_toe_x", "F_toe_y", "gap", "N", "theta", "E_res"):
+        assert np.max(np.abs(ta[c] - tb[c])) <= 1e-12 * max(1.0, np.max(np.abs(ta[c]))), c
+    assert [e["t"] for e in ta.events] == pytest.approx([e["t"] for e in tb.events], abs=1e-13)
 
 
 def test_dae_library_rebuilds_a_damaged_entry(tmp_path, monkeypatch, capsys):
@@ -332,14 +339,33 @@ def test_dae_library_rebuilds_a_damaged_entry(tmp_path, monkeypatch, capsys):
         np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-10, atol=1e-10)
 
 
-def test_compiled_dae_without_a_compiler_keeps_the_virtual_machine(monkeypatch, capsys):
-    """No C compiler: the run says so in one line and evaluates the DAE in CasADi's virtual
-    machine (the same results)."""
+def test_compiled_dae_without_a_compiler(monkeypatch):
+    """No C compiler: a run that asks for solver.compiled_dae is refused with the field named
+    (as formulation "compiled" is); the optimizer, whose default asks for it, says so once
+    and runs the DAE in CasADi's virtual machine."""
     from bxopt.backends import compiled
+    from bxopt.optimize import load_problem, solve
 
     monkeypatch.setattr(compiled, "compiler", lambda: None)
+    monkeypatch.setattr(solve, "compiler", lambda: None)
     monkeypatch.setenv("BXOPT_CACHE_DIR", tempfile.mkdtemp(prefix="bxopt-nocc-"))
-    run = DifferentiableRun(_slide_raw(), ["shackle.D"], compiled_dae=True)
-    assert not run.compiled_dae
-    err = capsys.readouterr().err
-    assert "needs a C compiler" in err and "virtual machine" in err
+    with pytest.raises(InputError, match=r"solver\.compiled_dae.*C compiler"):
+        DifferentiableRun(_slide_raw(), ["shackle.D"], compiled_dae=True)
+    raw = _slide_raw()
+    raw["solver"]["compiled_dae"] = True
+    with pytest.raises(InputError, match=r"solver\.compiled_dae.*C compiler"):
+        bxopt.simulate(bxopt.scenario_from_dict(raw))
+    problem = load_problem("studies/problems/table4-2_three_birds.toml")
+    assert problem.solver.compiled_dae
+    lines: list[str] = []
+    plain = solve._without_compiler(problem, lines.append)
+    assert not plain.solver.compiled_dae and problem.solver.compiled_dae      # the caller's problem kept
+    assert len(lines) == 1 and "no C compiler" in lines[0]
+    assert all(raw["solver"]["compiled_dae"] is False for _, raw in solve.bird_runs(plain, "dae"))
+
+
+def test_compiled_dae_must_be_a_boolean():
+    raw = _slide_raw()
+    raw["solver"]["compiled_dae"] = "yes"
+    with pytest.raises(InputError, match=r"solver\.compiled_dae.*true or false"):
+        bxopt.scenario_from_dict(raw)

@@ -45,8 +45,9 @@ class Backend(Protocol):
     def supports(self, phase: Phase) -> bool:
         """Whether this backend runs the phase (else the DAE backend does)."""
 
-    def prepare(self, scenario: Scenario) -> None:
-        """Build what the scenario needs before its first phase (may be nothing)."""
+    def prepare(self, scenario: Scenario, phases: list[Phase]) -> None:
+        """Build what the scenario's ``phases`` that this backend runs need before the
+        first phase (may be nothing)."""
 
     def model_and_params(self, scenario: Scenario, phase: Phase, mode: str, theta0: float, T: float, yaw: float,
                          slope: float, plan) -> tuple:

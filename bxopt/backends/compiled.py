@@ -906,7 +906,7 @@ class CompiledBackend:
     def supports(self, phase) -> bool:
         return phase.contact.model != "compliant"
 
-    def prepare(self, scenario) -> None:
+    def prepare(self, scenario, phases) -> None:
         prepare_compiled(scenario)
 
     def model_and_params(self, scenario, phase, mode: str, theta0: float, T: float, yaw: float, slope: float,

@@ -22,18 +22,21 @@ import os
 import sys
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
-from ..errors import TransitionError, sundials_reason
+from ..errors import InputError, TransitionError, sundials_reason
 from ..hybrid.phases import model_spec, output_grid, pack_params, phase_modes, with_interval
 from ..hybrid.rules import EVENT_MAX_ITER, EVENT_T_TOL, REARM_GAP, Book, armed_from, indicator
 from ..model import joint_ode
 from ..model.channels import CHANNELS
 from ..model.lagrange import Model
 from ..model.side import build_model
+from . import dae_library
 from .base import CONTROL, PhaseFailure, Segment, Stopped
+from .compiled import EngineUnavailable
 
 __all__ = ["CHUNK_SAMPLES", "IdasBackend", "channels", "idas_reason", "integrate", "quiet_stderr"]
 
@@ -41,6 +44,23 @@ __all__ = ["CHUNK_SAMPLES", "IdasBackend", "channels", "idas_reason", "integrate
 #: the calls a run reports progress, checks solver.max_wall_s and can be stopped (Ctrl-C)
 #: keeping what it computed. Shorter phases are integrated in one call.
 CHUNK_SAMPLES = 2000
+
+
+def dae_model(scenario, phase, mode: str) -> Model:
+    """The phase's DAE model in ``mode``; with solver.compiled_dae the same model whose
+    ``dae`` is its compiled library (``bxopt.backends.dae_library``)."""
+    model = build_model(model_spec(scenario, phase, mode))
+    if not scenario.solver.compiled_dae:
+        return model
+    try:
+        return _with_library(model)
+    except EngineUnavailable as e:
+        raise InputError("solver.compiled_dae", f"{e}; set solver.compiled_dae = false") from None
+
+
+@lru_cache(maxsize=64)
+def _with_library(model: Model) -> Model:
+    return replace(model, dae=dae_library.library(model.dae))
 
 
 def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, reltol: float,
@@ -281,7 +301,7 @@ def run_phase(scenario, phase, theta0: float, T_end: float, x0: np.ndarray, mode
     book = Book(phase, t_global0)
     contact = phase.contact
     while True:
-        model = build_model(model_spec(scenario, phase, mode))
+        model = dae_model(scenario, phase, mode)
         later = out_t[out_t > t_cur + 1e-12]
         if later.size == 0:
             break
@@ -391,7 +411,7 @@ def run_phase(scenario, phase, theta0: float, T_end: float, x0: np.ndarray, mode
         segs.append(Segment(mode, np.concatenate([tt[:k_ev], [t_ev]]), seg_ch, x_ev, res["stats"], book.pending_loss))
         # ---- the transition
         def touch_model(target=target, t_ev=t_ev):
-            new = build_model(model_spec(scenario, phase, target))
+            new = dae_model(scenario, phase, target)
             return new, pack_params(new, scenario, phase, theta0, T_end - t_ev, t_off=t_ev, yaw=yaw, slope=slope,
                                     plan=plan), 0.0
 
@@ -420,12 +440,19 @@ class IdasBackend:
     def supports(self, phase) -> bool:
         return True
 
-    def prepare(self, scenario) -> None:
-        return None
+    def prepare(self, scenario, phases) -> None:
+        """With solver.compiled_dae: the DAE libraries of the phases' modes, built in
+        parallel where missing."""
+        if scenario.solver.compiled_dae:
+            try:
+                dae_library.prepare([build_model(model_spec(scenario, ph, m)).dae for ph in phases
+                                     for m in phase_modes(ph)])
+            except EngineUnavailable as e:
+                raise InputError("solver.compiled_dae", f"{e}; set solver.compiled_dae = false") from None
 
     def model_and_params(self, scenario, phase, mode: str, theta0: float, T: float, yaw: float, slope: float,
                          plan) -> tuple:
-        model = build_model(model_spec(scenario, phase, mode))
+        model = dae_model(scenario, phase, mode)
         return model, pack_params(model, scenario, phase, theta0, T, yaw=yaw, slope=slope, plan=plan)
 
     def run_phase(self, scenario, phase, theta0: float, T_end: float, x0: np.ndarray, mode: str, events: list,

@@ -51,9 +51,10 @@ Problem file (paths relative to the file)::
     map_n = 9
     trust = 1.0                                 # each round's box: this fraction of every
                                                 #   variable's range around its start (1: all)
-    compiled_dae = true                         # the NLP's integrators call each mode's DAE
-                                                #   compiled to C (built once, cached on disk;
-                                                #   false: CasADi's virtual machine)
+    compiled_dae = true                         # the DAE runs (the NLP's integrators, the
+                                                #   re-simulations) call each mode's DAE compiled
+                                                #   to C (built once, cached on disk; false:
+                                                #   CasADi's virtual machine)
 """
 
 from __future__ import annotations

@@ -25,11 +25,12 @@ from __future__ import annotations
 import copy
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
+from ..backends.compiled import compiler
 from ..backends.idas import quiet_streams
 from ..errors import InputError, SolverError
 from ..gradients import DifferentiableRun, apply_design, design_value
@@ -191,13 +192,29 @@ class _Counter:
 
 
 def bird_runs(problem: Problem, formulation: str | None) -> list[tuple[str, dict]]:
+    """The birds' scenario dicts on ``formulation`` (None: each file's own); on "dae" with
+    the problem's solver.compiled_dae (the re-simulations and the NLP's integrators call the
+    compiled DAE)."""
     out = []
     for label, raw in problem.bird_bases():
         raw = copy.deepcopy(raw)
         if formulation:
             raw.setdefault("solver", {})["formulation"] = formulation
+        if formulation == "dae":
+            raw["solver"]["compiled_dae"] = problem.solver.compiled_dae
         out.append((label, raw))
     return out
+
+
+def _without_compiler(problem: Problem, log) -> Problem:
+    """The problem to solve: solver.compiled_dae off, said once, where there is no C compiler."""
+    if not problem.solver.compiled_dae or compiler() is not None:
+        return problem
+    log("no C compiler (cc or gcc on PATH, or $CC): the DAE runs in CasADi's virtual machine "
+        "(solver.compiled_dae = false; slower Jacobians, the same numbers)")
+    problem = copy.copy(problem)
+    problem.solver = replace(problem.solver, compiled_dae=False)
+    return problem
 
 
 def _violations(problem: Problem, traj) -> dict[str, float]:
@@ -395,8 +412,7 @@ def _polish(problem: Problem, start: np.ndarray, dae_bases, counter: _Counter, l
     for rnd in range(so.outer_rounds):
         t0 = time.perf_counter()
         try:
-            runs = [DifferentiableRun(raw, problem.names, channels=channels, values=dict(zip(problem.names, d)),
-                                      compiled_dae=so.compiled_dae)
+            runs = [DifferentiableRun(raw, problem.names, channels=channels, values=dict(zip(problem.names, d)))
                     for _, raw in dae_bases]
         except (InputError, RuntimeError) as e:
             if best is None:
@@ -562,6 +578,7 @@ def optimize(problem: Problem, progress: Callable[[str], None] | None = None) ->
     """Solve ``problem`` (module doc). ``progress`` gets one line per stage and round."""
     log = progress or (lambda s: None)
     t_all = time.perf_counter()
+    problem = _without_compiler(problem, log)
     counter = _Counter()
     obj = objective(problem.objective)
     dae_bases = bird_runs(problem, "dae")
