@@ -52,15 +52,23 @@ def dae_model(scenario, phase, mode: str) -> Model:
     model = build_model(model_spec(scenario, phase, mode))
     if not scenario.solver.compiled_dae:
         return model
-    try:
+    with _no_compiler_refused():
         return _with_library(model)
-    except EngineUnavailable as e:
-        raise InputError("solver.compiled_dae", f"{e}; set solver.compiled_dae = false") from None
 
 
 @lru_cache(maxsize=64)
 def _with_library(model: Model) -> Model:
     return replace(model, dae=dae_library.library(model.dae))
+
+
+@contextmanager
+def _no_compiler_refused():
+    """A library that cannot be built (no C compiler, an unwritable cache) as the input
+    error of solver.compiled_dae."""
+    try:
+        yield
+    except EngineUnavailable as e:
+        raise InputError("solver.compiled_dae", f"{e}; set solver.compiled_dae = false") from None
 
 
 def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, reltol: float,
@@ -444,11 +452,9 @@ class IdasBackend:
         """With solver.compiled_dae: the DAE libraries of the phases' modes, built in
         parallel where missing."""
         if scenario.solver.compiled_dae:
-            try:
+            with _no_compiler_refused():
                 dae_library.prepare([build_model(model_spec(scenario, ph, m)).dae for ph in phases
                                      for m in phase_modes(ph)])
-            except EngineUnavailable as e:
-                raise InputError("solver.compiled_dae", f"{e}; set solver.compiled_dae = false") from None
 
     def model_and_params(self, scenario, phase, mode: str, theta0: float, T: float, yaw: float, slope: float,
                          plan) -> tuple:
