@@ -258,6 +258,31 @@ def test_no_compiler_message_has_one_prefix(cache, monkeypatch, capsys):
     assert line.count("solver.formulation") == 1 and "C compiler" in line
 
 
+def _asks_for_compiled_dae(tmp_path: Path) -> Path:
+    f = tmp_path / "cdae.toml"
+    text = F1_TOML.read_text()
+    assert "[solver]" in text
+    f.write_text(text.replace("[solver]", "[solver]\ncompiled_dae = true", 1))
+    return f
+
+
+def test_compiled_dae_failing_compiler_is_named(cache, monkeypatch, capsys, tmp_path):
+    """solver.compiled_dae with a compiler that fails: exit 2, one line naming the field, the
+    compiler's failure and the generated file (not a traceback)."""
+    monkeypatch.setenv("CC", "false")
+    assert _cli(_asks_for_compiled_dae(tmp_path), "--out", cache.parent / "o") == 2
+    line = _one_error(capsys.readouterr().err)
+    assert line.count("solver.compiled_dae") == 1 and "'false' exited with status 1" in line
+    assert "bxdae_" in line and "set it to false" in line
+
+
+def test_compiled_dae_without_compiler_is_named(cache, monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(engine, "compiler", lambda: None)
+    assert _cli(_asks_for_compiled_dae(tmp_path), "--out", cache.parent / "o") == 2
+    line = _one_error(capsys.readouterr().err)
+    assert line.count("solver.compiled_dae") == 1 and "C compiler" in line
+
+
 # --------------------------------------------------------------------------- interruption
 
 

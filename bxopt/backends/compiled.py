@@ -304,7 +304,8 @@ def _compile_failure(cmd: list[str], rc: int, err: str) -> str:
     """One line on a failed compiler run: its message, or what it did when it said nothing."""
     err = " ".join(err.split())[:400]
     what = err if err else f"{cmd[0]!r} exited with status {rc} and printed nothing (is it a C compiler? check $CC)"
-    return f"compiling the engine failed ({Path(cmd[-1]).name}): {what}"
+    src = next((a for a in reversed(cmd) if a.endswith((".c", ".o"))), cmd[-1])
+    return f"compiling failed ({Path(src).name}): {what}"
 
 
 def _sidecar(meta: dict, lib: bytes) -> str:

@@ -68,7 +68,7 @@ def _no_compiler_refused():
     try:
         yield
     except EngineUnavailable as e:
-        raise InputError("solver.compiled_dae", f"{e}; set solver.compiled_dae = false") from None
+        raise InputError("solver.compiled_dae", f"{e}; set it to false to integrate without the library") from None
 
 
 def integrate(model: Model, p: np.ndarray, x0: np.ndarray, grid: np.ndarray, reltol: float,
