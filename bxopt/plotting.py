@@ -20,7 +20,7 @@ diagram in :mod:`bxopt.model.plan_view`.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -603,7 +603,7 @@ def plot_head(ax_angle: Axes, ax_path: Axes, traj: Trajectory, n: int = 8) -> No
         if len(traj.phases) > 1 and len(k):
             ax_path.annotate(p.name, (hx[k[0]], hz[k[0]]), xytext=(-4, 4), textcoords="offset points",
                              ha="right", fontsize="small", color=phase_colour(traj, p.name))
-    l_neck = (traj.scenario or {}).get("head", {}).get("l") if isinstance(traj.scenario, dict) else None
+    l_neck = (traj.scenario or {}).get("head", {}).get("l") if isinstance(traj.scenario, Mapping) else None
     if l_neck:
         g = traj["head_gamma"]
         idx = snapshot_indices(traj, n)
@@ -676,7 +676,7 @@ def animate(traj: Trajectory, bird: Bird, path: str | Path, fps: int = 25, every
     neck, = ax.plot([], [], [], color=C_HEAD, linewidth=1.6)
     hd, = ax.plot([], [], [], "o", color=C_HEAD, markersize=5)
     label = ax.text2D(0.02, 0.97, "", transform=ax.transAxes, fontsize="medium", va="top", family="monospace")
-    title = (traj.scenario or {}).get("title") if isinstance(traj.scenario, dict) else None
+    title = (traj.scenario or {}).get("title") if isinstance(traj.scenario, Mapping) else None
     if title:
         fig.suptitle(title, fontsize="small")
     J5 = sc["joints"][:, 4]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import platform
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,7 +44,7 @@ class Trajectory:
     phases: list[PhaseInfo]
     status: Status = Status.OK
     message: str = "ok"
-    scenario: dict = field(default_factory=dict)
+    scenario: Mapping = field(default_factory=dict)
     events: list[dict] = field(default_factory=list)
     stacked: tuple | None = field(default=None, repr=False, compare=False)
 
@@ -209,7 +210,7 @@ class Trajectory:
             "events": self.events,
             "versions": {"bxopt": VERSION, "casadi": casadi.__version__,
                          "numpy": np.__version__, "python": platform.python_version()},
-            "scenario": self.scenario,
+            "scenario": dict(self.scenario),
         }
 
     def to_csv(self, path: str | Path) -> Path:

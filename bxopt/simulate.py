@@ -12,7 +12,7 @@ thesis's Fc1 readings are added at the end.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -77,7 +77,7 @@ def _run_stages(scenario: Scenario, phase: Phase, theta0: float, x0: np.ndarray,
 
 
 def _segments_to_trajectory(segs: list[Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
-                            e_off: float, stats: dict, sdict: dict, status: Status = Status.OK,
+                            e_off: float, stats: dict, sdict: Mapping, status: Status = Status.OK,
                             message: str = "ok") -> Trajectory:
     """Join a phase's segments: cumulative work, event losses and the energy residual."""
     names = list(segs[0].ch)
@@ -177,9 +177,9 @@ def _stopped_error(phase: str, t: float, reason: str, signal: bool, partial) -> 
 
 
 def _simulate(scenario: Scenario, progress, acc: dict, on_phase_start=None) -> Trajectory:
-    from .config import scenario_to_dict
+    from .config import ScenarioRecord
 
-    sdict = scenario_to_dict(scenario)
+    sdict = ScenarioRecord(scenario)        # its dict form, built if a reader asks (summary.json)
     runs_on: dict = {}
     for ph in scenario.phases:
         runs_on.setdefault(backend_for(scenario, ph), []).append(ph)

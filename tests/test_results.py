@@ -24,3 +24,22 @@ def test_peak_skips_nan_samples():
     tr = _traj([0.5, np.nan, -2.5, 1.0])
     assert tr.peak("tau2") == (2.5, 2.0 / 3.0)
     assert tr.peaks()["F_toe"]["value"] == 2.5
+
+
+def test_a_run_builds_its_scenario_dict_only_when_read():
+    """``Trajectory.scenario`` is a ``ScenarioRecord``: simulate does not build the scenario's
+    dict form (0.28 ms of a sweep's case); read, it is ``scenario_to_dict``'s, and
+    summary.json carries it as a plain dict."""
+    import json
+
+    from bxopt import load_scenario, simulate
+    from bxopt.config import ScenarioRecord, scenario_to_dict
+
+    sc = load_scenario("studies/scenarios/f1_table4-2.toml")
+    tr = simulate(sc)
+    assert isinstance(tr.scenario, ScenarioRecord) and tr.scenario._dict is None
+    ref = scenario_to_dict(sc)
+    assert dict(tr.scenario) == ref and tr.scenario["bird"]["m"] == ref["bird"]["m"]
+    s = tr.summary()
+    assert type(s["scenario"]) is dict and json.loads(json.dumps(s["scenario"], default=str)) is not None
+    assert s["scenario"] == ref
