@@ -510,9 +510,9 @@ class DifferentiableRun:
         """The segment's IDAS integrator: with IDACalcIC, or without it where IDACalcIC
         fails at the base design (``bxopt.backends.idas.integrate`` retries the same way)."""
         x0, z0, p0 = start(self.d0, self.tau0)
+        integ = dae_library.with_library(model) if self.compiled_dae else model
         for calc_ic in (True, False):
-            F = model.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit, calc_ic=calc_ic,
-                                 dae=dae_library.library(model.dae) if self.compiled_dae else None)
+            F = integ.integrator(tuple(sg.s_grid), sol.reltol, sol.abstol, sol.max_steps, sol.jit, calc_ic=calc_ic)
             try:
                 F(x0=x0, z0=z0, p=p0)
                 return F

@@ -28,6 +28,8 @@ from __future__ import annotations
 import hashlib
 import sys
 import tempfile
+from dataclasses import replace
+from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
@@ -107,7 +109,13 @@ def library(f: ca.Function) -> ca.Function:
     k = key(f)
     slot = (str(cache_dir()), k)
     if slot not in _LOADED:
-        if not _valid(k):
-            prepare([f])
+        prepare([f])                     # checks the entry once, builds it if it is not valid
         _LOADED[slot] = ca.external(_name(k), str(_path(k)))
     return _LOADED[slot]
+
+
+@lru_cache(maxsize=64)
+def with_library(model):
+    """``model`` (a ``bxopt.model.lagrange.Model``) with its ``dae`` from the compiled
+    library: the one way the DAE backend and the differentiable run integrate with it."""
+    return replace(model, dae=library(model.dae))

@@ -22,8 +22,7 @@ import os
 import sys
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
-from functools import lru_cache
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,12 +52,7 @@ def dae_model(scenario, phase, mode: str) -> Model:
     if not scenario.solver.compiled_dae:
         return model
     with _no_compiler_refused():
-        return _with_library(model)
-
-
-@lru_cache(maxsize=64)
-def _with_library(model: Model) -> Model:
-    return replace(model, dae=dae_library.library(model.dae))
+        return dae_library.with_library(model)
 
 
 @contextmanager

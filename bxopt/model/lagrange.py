@@ -108,22 +108,18 @@ class Model:
         return 2 * self.nq
 
     def integrator(self, grid: tuple[float, ...], reltol: float, abstol: float,
-                   max_steps: int = 20000, jit: bool = False, calc_ic: bool = True,
-                   dae: ca.Function | None = None) -> ca.Function:
+                   max_steps: int = 20000, jit: bool = False, calc_ic: bool = True) -> ca.Function:
         """An IDAS integrator over the normalized grid (cached per grid and tolerances).
 
         jit: compile the integrator's functions with the system C compiler (about 1.3 s
         per distinct grid, then ~4x faster runs; worth it for batches on one grid).
-        calc_ic: let IDACalcIC refine the initial z and x' (False trusts the given z0).
-        dae: a Function equal to ``self.dae`` to integrate instead (its compiled library,
-        ``bxopt.backends.dae_library``)."""
+        calc_ic: let IDACalcIC refine the initial z and x' (False trusts the given z0)."""
         return _integrator(self, tuple(grid), float(reltol), float(abstol), int(max_steps), bool(jit),
-                           bool(calc_ic), dae)
+                           bool(calc_ic))
 
 
 @lru_cache(maxsize=256)
-def _integrator(model: Model, grid, reltol, abstol, max_steps, jit=False, calc_ic=True, dae=None):
-    dae = model.dae if dae is None else dae
+def _integrator(model: Model, grid, reltol, abstol, max_steps, jit=False, calc_ic=True):
     opts = dict(reltol=reltol, abstol=abstol, max_num_steps=max_steps, calc_ic=calc_ic,
                 suppress_algebraic=True, linear_solver="csparse", ad_weight=0,
                 disable_internal_warnings=True)
@@ -131,8 +127,8 @@ def _integrator(model: Model, grid, reltol, abstol, max_steps, jit=False, calc_i
         opts.update(jit=True, compiler="shell", jit_options=dict(flags=["-O2"], verbose=False),
                     jit_cleanup=True)
         with in_jit_directory():
-            return ca.integrator("idas", "idas", dae, grid[0], list(grid[1:]), opts)
-    return ca.integrator("idas", "idas", dae, grid[0], list(grid[1:]), opts)
+            return ca.integrator("idas", "idas", model.dae, grid[0], list(grid[1:]), opts)
+    return ca.integrator("idas", "idas", model.dae, grid[0], list(grid[1:]), opts)
 
 
 @contextmanager
