@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import csv
 import platform
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import Status
+
+#: The channels ``Trajectory.peaks`` reports (F_toe: the resultant of F_toe_x, F_toe_y).
+PEAK_CHANNELS = ["F_toe", "F_toe_t", "F_toe_n", "F_body_x", "F_body_y", "M_body", "tau1", "tau2", "tau3", "tau4"]
 
 
 @dataclass
@@ -22,6 +25,47 @@ class PhaseInfo:
     t_start: float
     t_end: float
     stats: dict = field(default_factory=dict)
+
+
+class Channels(Mapping):
+    """A run's channels: the integrated ones (``base``) and groups derived from them,
+    each computed on the first read of any of its names (``groups``: (names, a function
+    returning name -> array)), so a caller that never reads the head swing or the Fc1
+    readings does not pay for them. Iterates the base names, then each group's; pickles
+    and copies as a plain dict of every channel."""
+
+    __slots__ = ("_base", "_groups", "_owner", "_done")
+
+    def __init__(self, base: Mapping[str, np.ndarray],
+                 groups: Sequence[tuple[Sequence[str], Callable[[], Mapping[str, np.ndarray]]]] = ()) -> None:
+        self._base = dict(base)
+        self._groups = [(tuple(n), f) for n, f in groups]
+        self._owner = {n: k for k, (names, _) in enumerate(self._groups) for n in names if n not in self._base}
+        self._done: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self._base[name]
+        except KeyError:
+            pass
+        if name not in self._done:
+            names, f = self._groups[self._owner[name]]         # KeyError: no such channel
+            vals = f()
+            self._done.update((n, vals[n]) for n in names)
+        return self._done[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._base or name in self._owner
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self._base
+        yield from self._owner
+
+    def __len__(self) -> int:
+        return len(self._base) + len(self._owner)
+
+    def __reduce__(self):
+        return (dict, (dict(self.items()),))
 
 
 @dataclass(frozen=True)
@@ -39,7 +83,7 @@ class Trajectory:
 
     t: np.ndarray
     phase: np.ndarray
-    channels: dict[str, np.ndarray]
+    channels: Mapping[str, np.ndarray]
     units: dict[str, str]
     phases: list[PhaseInfo]
     status: Status = Status.OK
@@ -79,17 +123,19 @@ class Trajectory:
             j = int(np.nanargmax(y))
         return float(y[j]), float(self.t[j])
 
-    def peaks(self) -> dict:
-        """Peak magnitudes of the force channels with their times, the phase of each and
-        whether it lies at that phase's first or last sample (``at_window_edge``)."""
+    def peaks(self, names: Iterable[str] | None = None) -> dict:
+        """Peak magnitudes of the force channels (``PEAK_CHANNELS``, or those of ``names``
+        among them) with their times, the phase of each and whether it lies at that
+        phase's first or last sample (``at_window_edge``)."""
         out = {}
-        mag = np.hypot(self["F_toe_x"], self["F_toe_y"])
-        j = int(np.argmax(mag))
-        if mag[j] != mag[j]:
-            j = int(np.nanargmax(mag))
-        out["F_toe"] = {"value": float(mag[j]), "t": float(self.t[j]), "unit": "N", **self._where(j)}
-        for n in ("F_toe_t", "F_toe_n", "F_body_x", "F_body_y", "M_body",
-                  "tau1", "tau2", "tau3", "tau4"):
+        want = PEAK_CHANNELS if names is None else [n for n in PEAK_CHANNELS if n in set(names)]
+        if "F_toe" in want:
+            mag = np.hypot(self["F_toe_x"], self["F_toe_y"])
+            j = int(np.argmax(mag))
+            if mag[j] != mag[j]:
+                j = int(np.nanargmax(mag))
+            out["F_toe"] = {"value": float(mag[j]), "t": float(self.t[j]), "unit": "N", **self._where(j)}
+        for n in want[1:] if want[:1] == ["F_toe"] else want:
             y = np.abs(self[n])
             j = int(np.argmax(y))
             if y[j] != y[j]:

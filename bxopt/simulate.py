@@ -11,6 +11,7 @@ thesis's Fc1 readings are added at the end.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
@@ -28,7 +29,7 @@ from .model import forces
 from .model.channels import CHANNELS
 from .model.head import head_point, response_recurrence
 from .params import Phase, Scenario
-from .results import PhaseInfo, Trajectory, concat
+from .results import Channels, PhaseInfo, Trajectory, concat
 
 __all__ = ["EXTRA_UNITS", "PhaseStart", "STOP_REQUESTS", "request_stop", "simulate"]
 
@@ -256,12 +257,18 @@ def _simulate(scenario: Scenario, progress, acc: dict, on_phase_start=None) -> T
             carry.x_side, carry.mode_side = segs[-1].x_end, mode_end
             carry.plan_lengths = (float(part["J1x"][-1] - part["J4x"][-1]), float(part["J4x"][-1] - part["J5x"][-1]))
     traj = concat(parts, events=events)
-    head, units = _head_channels(traj, scenario)
-    fc, fu = forces.channels(traj)          # the thesis's Fc1 beside the toe and body forces
-    return replace(traj, channels={**traj.channels, **head, **fc}, units={**traj.units, **units, **fu})
+    # the head swing and the thesis's Fc1 readings beside the toe and body forces, each
+    # computed when first read (a sweep that keeps the peaks never pays for them)
+    derived = Channels(traj.channels, [(HEAD_UNITS, functools.partial(_head_channels, traj, scenario)),
+                                       (forces.NAMES, lambda: forces.channels(traj)[0])])
+    return replace(traj, channels=derived, units={**traj.units, **HEAD_UNITS, **forces.UNITS})
 
 
-def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
+#: The head swing's channels and their units.
+HEAD_UNITS = dict(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m")
+
+
+def _head_channels(traj: Trajectory, scenario: Scenario) -> dict[str, np.ndarray]:
     """Head swing (§4.6.1, eq 4-2) driven by the body's orientation in plan: the pallet's
     turn in the XY phases, beta_e in SF-2a. The neck is attached at the body's front end,
     a from the centre on the side away from the hip; in plan the head sits at
@@ -298,5 +305,4 @@ def _head_channels(traj: Trajectory, scenario: Scenario) -> tuple[dict, dict]:
     H = head_point(np.column_stack([traj["J5X"], traj["J5Y"], traj["J5Z"]]), beta + np.pi, gamma + np.pi,
                    scenario.bird.a, neck.l)
     hx, hy, hz = H.T.copy()
-    return (dict(head_beta=beta, head_gamma=gamma, head_X=hx, head_Y=hy, head_Z=hz),
-            dict(head_beta="rad", head_gamma="rad", head_X="m", head_Y="m", head_Z="m"))
+    return dict(head_beta=beta, head_gamma=gamma, head_X=hx, head_Y=hy, head_Z=hz)

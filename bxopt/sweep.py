@@ -461,7 +461,7 @@ def extract(tr, outputs: tuple[str, ...]) -> dict:
         head, _, rest = name.partition(".")
         if head == "peak":
             if peaks is None:
-                peaks = tr.peaks()
+                peaks = tr.peaks(o.partition(".")[2] for o in outputs if o.startswith("peak."))
             v, t = (peaks[rest]["value"], peaks[rest]["t"]) if rest in peaks else tr.peak(rest)
             row[name], row[f"{name}.t"] = v, t
             if rest in peaks and "phase" in peaks[rest]:

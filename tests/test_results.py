@@ -18,6 +18,7 @@ def test_peak_is_the_largest_magnitude_and_its_time():
     tr = _traj([0.0, -3.0, 2.0, 1.0])
     assert tr.peak("tau2") == (3.0, 1.0 / 3.0)
     assert tr.peaks()["F_toe"]["value"] == 3.0
+    assert tr.peaks(["tau2", "nothing"]) == {"tau2": tr.peaks()["tau2"]} and tr.peaks([]) == {}
 
 
 def test_peak_skips_nan_samples():
@@ -43,3 +44,50 @@ def test_a_run_builds_its_scenario_dict_only_when_read():
     s = tr.summary()
     assert type(s["scenario"]) is dict and json.loads(json.dumps(s["scenario"], default=str)) is not None
     assert s["scenario"] == ref
+
+
+def test_derived_channels_are_computed_once_when_first_read():
+    """``results.Channels``: a derived group runs on the first read of any of its names,
+    once; iteration and membership list it without running it; a pickle is a plain dict
+    of every channel."""
+    import pickle
+
+    from bxopt.results import Channels
+
+    calls = []
+
+    def group():
+        calls.append(1)
+        return {"b": np.array([2.0]), "c": np.array([3.0])}
+
+    ch = Channels({"a": np.array([1.0])}, [(("b", "c"), group)])
+    assert list(ch) == ["a", "b", "c"] and len(ch) == 3 and "c" in ch and "d" not in ch and not calls
+    assert ch["c"][0] == 3.0 and ch["b"][0] == 2.0 and len(calls) == 1
+    back = pickle.loads(pickle.dumps(ch))
+    assert type(back) is dict and list(back) == ["a", "b", "c"] and back["b"][0] == 2.0
+    try:
+        ch["d"]
+    except KeyError:
+        pass
+    else:
+        raise AssertionError("an unknown channel must raise KeyError")
+
+
+def test_a_runs_head_swing_and_readings_equal_their_functions():
+    """simulate's lazily derived head and Fc1 channels are the ones the head model and
+    ``forces.channels`` give on the run (read after the fact, bit for bit), and a sweep's
+    peak of F_toe does not read them."""
+    from bxopt import load_scenario, simulate
+    from bxopt.model import forces
+    from bxopt.simulate import HEAD_UNITS
+
+    sc = load_scenario("studies/scenarios/f1_table4-2.toml")
+    tr = simulate(sc)
+    assert tr.channels._done == {}
+    tr.peaks(["F_toe"])
+    assert tr.channels._done == {}
+    fc, _ = forces.channels(tr)
+    for n, y in fc.items():
+        assert np.array_equal(tr[n], y), n
+    assert all(n in tr.channels and tr.units[n] == u for n, u in HEAD_UNITS.items())
+    assert np.all(np.isfinite(tr["head_X"])) and tr["head_X"].shape == tr.t.shape

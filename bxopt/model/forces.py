@@ -25,6 +25,11 @@ READINGS = {
 }
 
 
+#: The channels ``channels`` gives, all in N.
+NAMES = ("Fc1_x", "Fc1_y", "Fc1_t", "Fc1_n", "F_toe_mag", "Fc1_mag", "F_body_contact_mag")
+UNITS = dict.fromkeys(NAMES, "N")
+
+
 def channels(tr) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """The Fc1 components and the magnitudes of the three readings (N) of ``tr``, with
     their units (the caller builds the Trajectory that holds them)."""
@@ -34,7 +39,7 @@ def channels(tr) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     ch = dict(Fc1_x=fx, Fc1_y=fy, Fc1_t=fx * ct + fy * st, Fc1_n=-fx * st + fy * ct,
               F_toe_mag=np.hypot(tr["F_toe_x"], tr["F_toe_y"]), Fc1_mag=np.hypot(fx, fy),
               F_body_contact_mag=np.hypot(tr["N"], tr["F_fric"]))
-    return ch, dict.fromkeys(ch, "N")
+    return ch, dict(UNITS)
 
 
 def summary(tr, phase: str | None = None, window: tuple[float, float] | None = None) -> dict:
