@@ -359,33 +359,68 @@ def _solver(d: dict) -> Solver:
     return Solver(**kw)
 
 
-def scenario_from_dict(d: dict) -> Scenario:
+def scenario_from_dict(d: dict, reuse: TableMemo | None = None) -> Scenario:
     """Build a Scenario from the parsed TOML tables. Every error is an InputError in the
-    file's words (``user_error``)."""
+    file's words (``user_error``). ``reuse``: the parsed tables of a base dict that ``d``
+    shares by identity (``TableMemo``; a sweep's cases are copies of its base along the
+    changed paths only, ``names.set_value``), taken as they are instead of re-validated."""
     try:
-        return _scenario_from_dict(_table(d, "scenario"))
+        return _scenario_from_dict(_table(d, "scenario"), reuse)
     except InputError as e:
         raise user_error(e) from None
 
 
-def _scenario_from_dict(d: dict) -> Scenario:
-    _check_nesting(d)
+class TableMemo:
+    """The validated tables (bird, joints, shackle, solver, each phase) of one scenario
+    dict, keyed by the tables' identity: ``scenario_from_dict(case, reuse=memo)`` re-validates
+    only the tables a case replaced. The dict must not be changed in place afterwards (a
+    sweep's base is its own copy)."""
+
+    def __init__(self, d: dict) -> None:
+        self._memo: dict = {}
+        self._frozen = False
+        self._keep = d                      # the tables stay alive: their ids stay theirs
+        self.scenario = scenario_from_dict(d, self)
+        self._frozen = True                 # a case's own tables are not kept
+
+    def get(self, key: tuple, table: Any, parse):
+        """The parsed ``table`` (under ``key``: its kind and place), parsed now if new."""
+        hit = self._memo.get((key, id(table)))
+        if hit is not None and hit[0] is table:
+            return hit[1]
+        v = parse()
+        if not self._frozen:
+            self._memo[(key, id(table))] = (table, v)
+        return v
+
+
+def _memo_get(reuse: TableMemo | None, key: tuple, table: Any, parse):
+    if reuse is None:
+        return parse()
+    return reuse.get(key, table, parse)
+
+
+def _scenario_from_dict(d: dict, reuse: TableMemo | None = None) -> Scenario:
+    for k, v in d.items():                  # the nesting of the tables not taken from reuse
+        _memo_get(reuse, ("nesting", k), v, lambda v=v: _check_nesting(v, 1) or True)
     _check_keys(d, _TOP_KEYS, "")
     phases = d.get("phase", [])
     if not isinstance(phases, list) or not phases:
         raise InputError("phase", "missing: give at least one [[phase]] table")
-    ph = tuple(_phase(p, i) for i, p in enumerate(phases))
+    ph = tuple(_memo_get(reuse, ("phase", i), p, lambda p=p, i=i: _phase(p, i)) for i, p in enumerate(phases))
     names = [p.name for p in ph]
     if len(set(names)) != len(names):
         # keep names unique so phase columns are unambiguous
         ph = tuple(replace(p, name=f"{p.name}#{i}") if names.count(p.name) > 1 else p
                    for i, p in enumerate(ph))
+    bird = _require(d, "bird", "")
+    joints, shackle, solver = d.get("joints", {}), d.get("shackle", {}), d.get("solver", {})
     kw: dict[str, Any] = {
-        "bird": _bird(_require(d, "bird", "")),
-        "joints": _joints(d.get("joints", {})),
-        "shackle": _shackle(d.get("shackle", {})),
+        "bird": _memo_get(reuse, ("bird",), bird, lambda: _bird(bird)),
+        "joints": _memo_get(reuse, ("joints",), joints, lambda: _joints(joints)),
+        "shackle": _memo_get(reuse, ("shackle",), shackle, lambda: _shackle(shackle)),
         "phases": ph,
-        "solver": _solver(d.get("solver", {})),
+        "solver": _memo_get(reuse, ("solver",), solver, lambda: _solver(solver)),
         "title": _str(d.get("title", ""), "title"),
     }
     if "g" in d:
@@ -403,9 +438,9 @@ def _scenario_from_dict(d: dict) -> Scenario:
     return Scenario(**kw)
 
 
-def _check_nesting(d: Any) -> None:
-    """Refuse values nested deeper than MAX_NESTING (without recursion)."""
-    stack = [(d, 0)]
+def _check_nesting(d: Any, depth0: int = 0) -> None:
+    """Refuse values nested deeper than MAX_NESTING (without recursion; ``d`` at depth0)."""
+    stack = [(d, depth0)]
     while stack:
         v, depth = stack.pop()
         if depth > MAX_NESTING:

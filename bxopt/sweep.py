@@ -232,11 +232,13 @@ def parse_population(table: dict, where: str = "population", extra: tuple[str, .
     return Population(**kw)
 
 
-def _validate(d: dict, where: str):
-    from .config import scenario_from_dict
+def _validate(d: dict, where: str, memo: bool = False):
+    """The validated Scenario of ``d`` (or with ``memo`` its ``config.TableMemo``, whose
+    ``scenario`` it is); an InputError names ``where``."""
+    from .config import TableMemo, scenario_from_dict
 
     try:
-        return scenario_from_dict(d)
+        return TableMemo(d) if memo else scenario_from_dict(d)
     except InputError as e:
         raise InputError(f"{where}: {e.field}", e.message) from None
 
@@ -495,13 +497,15 @@ _CTX: dict[str, tuple] = {}
 
 
 def _context(ctx: dict) -> tuple:
-    """(spec, base dict, base Scenario) of a sweep, built once per process."""
+    """(spec, base dict, base Scenario, the base's TableMemo) of a sweep, built once per
+    process (the cases share the base's unchanged tables: only theirs are re-validated)."""
     key = ctx["key"]
     if key not in _CTX:
         spec = parse_spec(ctx["raw"], ctx["root"])
         d = spec.base_dict()
         _CTX.clear()
-        _CTX[key] = (spec, d, _validate(d, "base"))
+        memo = _validate(d, "base", memo=True)
+        _CTX[key] = (spec, d, memo.scenario, memo)
     return _CTX[key]
 
 
@@ -515,9 +519,9 @@ def evaluate(ctx: dict, task: tuple[int, tuple[float, ...]]) -> dict:
     i, values = task
     row: dict[str, Any] = {"case": i}
     try:
-        spec, d, base = _context(ctx)
+        spec, d, base, memo = _context(ctx)
         row.update(zip(spec.names, values))
-        sc = scenario_from_dict(case_dict(spec, values, d, base))
+        sc = scenario_from_dict(case_dict(spec, values, d, base), memo)
         with SIMULATE_LOCK, quiet_stderr():
             tr = simulate(sc)
             row.update(extract(tr, spec.outputs))
@@ -733,7 +737,7 @@ def _warm_up(ctx: dict, todo: list) -> None:
     so forked workers inherit them, and check that the outputs name channels that exist."""
     if not todo:
         return
-    spec, d, base = _context(ctx)
+    spec, d, base, _ = _context(ctx)
     from .backends.idas import quiet_stderr
     from .config import scenario_from_dict
     from .simulate import simulate

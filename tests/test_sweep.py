@@ -64,6 +64,32 @@ def test_design_names_set_the_file_keys_and_revalidate():
         scenario_from_dict(set_value(d, "shackle.Dx", 0.1, base))
 
 
+def test_a_cases_unchanged_tables_are_reused_and_its_changed_ones_validated():
+    """``config.TableMemo``: a case parsed with its base's memo equals the case parsed
+    alone; the tables it shares with the base (by identity) are the base's parsed objects;
+    a table it replaced is validated like any other (a bad value is refused naming it)."""
+    import tomllib
+
+    from bxopt.config import TableMemo
+
+    d = tomllib.loads(BASE.read_text())
+    memo = TableMemo(d)
+    base = memo.scenario
+    for name, v in (("shackle.D", 0.17), ("phase[2].omega", 7.5), ("bird.m[3]", 1.6), ("bird.size", 0.3)):
+        case = set_value(d, name, v, base)
+        s = scenario_from_dict(case, memo)
+        assert s == scenario_from_dict(case), name
+    s = scenario_from_dict(set_value(d, "phase[2].omega", 7.5, base), memo)
+    assert s.phases[0] is base.phases[0] and s.phases[2] is not base.phases[2] and s.bird is base.bird
+    with pytest.raises(InputError, match=r"phase\[2\].omega"):
+        scenario_from_dict(set_value(d, "phase[2].omega", -1.0, base), memo)
+    with pytest.raises(InputError, match=r"shackle.D"):
+        scenario_from_dict(set_value(d, "shackle.D", "wide", base), memo)
+    d2 = dict(d, phase=[*d["phase"][:2], {**d["phase"][2], "kind": "SF9"}])
+    with pytest.raises(InputError, match=r"phase\[2\].kind"):
+        scenario_from_dict(d2, memo)
+
+
 def test_bird_size_passes_through_table_4_1():
     from bxopt.presets import PRESETS
 
