@@ -35,6 +35,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -744,40 +745,69 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     arr = _mode_table(tuple(models))
     keep = [_arr(p) for p in ps]
     for md, pa in zip(arr, keep):
-        md.p = _p(pa)
-    nch = models[0].nch
+        md.p = pa.ctypes.data
     s_grid = _arr(s_grid)
-    max_seg = 2 * max_contacts + 4
-    max_ev = 2 * max_contacts + 4
-    max_rows = s_grid.size + 2 * max_seg + 2
-    work = np.empty(max_rows * _MAXX)
-    S, Y = np.empty(max_rows), np.empty((max_rows, nch))
-    seg_start = np.empty(max_seg + 1, dtype=np.intc)
-    seg_mode = np.empty(max_seg, dtype=np.intc)
-    seg_loss = np.empty(max_seg)
-    seg_stats = np.empty(4 * max_seg, dtype=np.int_)
-    ev_kind, ev_from, ev_to = (np.empty(max_ev, dtype=np.intc) for _ in range(3))
-    ev_s, ev_data = np.empty(max_ev), np.empty((max_ev, _EVD))
-    x_end = np.empty(_MAXX)
     x0 = _arr(x0)
-    job = _PhaseJob(modes=ctypes.addressof(arr), x0=_p(x0), s_grid=_p(s_grid), s_tol=s_tol, rtol=rtol, atol=atol, T=T,
-                    min_dwell=min_dwell, rearm_gap=rearm_gap, proj_tol=proj_tol, max_steps=int(max_steps), mode0=mode0,
-                    n_grid=s_grid.size, max_contacts=int(max_contacts), proj_maxit=int(proj_maxit), max_rows=max_rows,
-                    max_seg=max_seg, max_ev=max_ev, ystride=nch, work=_p(work), S=_p(S), Y=_p(Y),
-                    seg_start=_p(seg_start), seg_mode=_p(seg_mode), seg_loss=_p(seg_loss), seg_stats=_p(seg_stats),
-                    ev_kind=_p(ev_kind), ev_from=_p(ev_from), ev_to=_p(ev_to), ev_s=_p(ev_s), ev_data=_p(ev_data),
-                    x_end=_p(x_end))
-    rc = lib._lib.bx_phase(ctypes.byref(job))
+    b = _buffers(arr, models[0].nch, s_grid.size, int(max_contacts))
+    job = b.job
+    job.x0, job.s_grid, job.s_tol, job.rtol, job.atol, job.T = x0.ctypes.data, s_grid.ctypes.data, s_tol, rtol, atol, T
+    job.min_dwell, job.rearm_gap, job.proj_tol, job.max_steps, job.mode0 = (min_dwell, rearm_gap, proj_tol,
+                                                                             int(max_steps), mode0)
+    job.proj_maxit = int(proj_maxit)
+    rc = lib._lib.bx_phase(b.job_ref)
     nr, ns, ne = (int(c) for c in job.counts)
     m_end = models[job.mode_end]
-    return {"rc": rc, "message": compiled_reason(rc), "S": S[:nr],
-            "Y": np.ascontiguousarray(Y[:nr].T),
-            "seg_start": seg_start[:ns + 1].copy(), "seg_mode": seg_mode[:ns].copy(), "seg_loss": seg_loss[:ns].copy(),
-            "seg_stats": seg_stats[:4 * ns].reshape(ns, 4).copy(), "ev_kind": ev_kind[:ne].copy(),
-            "ev_from": ev_from[:ne].copy(), "ev_to": ev_to[:ne].copy(), "ev_s": ev_s[:ne].copy(),
+    ev_kind, ev_to, ev_data = b.ev_kind[:ne].copy(), b.ev_to[:ne].copy(), b.ev_data[:ne]
+    return {"rc": rc, "message": compiled_reason(rc), "S": b.S[:nr].copy(),
+            "Y": np.ascontiguousarray(b.Y[:nr].T),
+            "seg_start": b.seg_start[:ns + 1].copy(), "seg_mode": b.seg_mode[:ns].copy(),
+            "seg_loss": b.seg_loss[:ns].copy(), "seg_stats": b.seg_stats[:4 * ns].reshape(ns, 4).copy(),
+            "ev_kind": ev_kind, "ev_from": b.ev_from[:ne].copy(), "ev_to": ev_to, "ev_s": b.ev_s[:ne].copy(),
             "ev_records": [_event_record(models[int(to)], d) if k == 0 else None
-                           for k, to, d in zip(ev_kind[:ne], ev_to[:ne], ev_data[:ne])],
-            "x_end": x_end[:m_end.nx].copy(), "mode_end": job.mode_end, "s_fail": job.s_fail}
+                           for k, to, d in zip(ev_kind, ev_to, ev_data)],
+            "x_end": b.x_end[:m_end.nx].copy(), "mode_end": job.mode_end, "s_fail": job.s_fail}
+
+
+class _PhaseBuffers:
+    """A phase loop's output buffers and its job with their addresses set (one set per
+    thread, mode table, channel count, grid size and contact limit: a sweep's cases reuse
+    them; ``run_phase`` copies what it returns out of them)."""
+
+    def __init__(self, arr: ctypes.Array, nch: int, n_grid: int, max_contacts: int) -> None:
+        max_seg = max_ev = 2 * max_contacts + 4
+        max_rows = n_grid + 2 * max_seg + 2
+        self.arr = arr                                  # kept alive with the addresses below
+        self.work = np.empty(max_rows * _MAXX)
+        self.S, self.Y = np.empty(max_rows), np.empty((max_rows, nch))
+        self.seg_start = np.empty(max_seg + 1, dtype=np.intc)
+        self.seg_mode = np.empty(max_seg, dtype=np.intc)
+        self.seg_loss = np.empty(max_seg)
+        self.seg_stats = np.empty(4 * max_seg, dtype=np.int_)
+        self.ev_kind, self.ev_from, self.ev_to = (np.empty(max_ev, dtype=np.intc) for _ in range(3))
+        self.ev_s, self.ev_data = np.empty(max_ev), np.empty((max_ev, _EVD))
+        self.x_end = np.empty(_MAXX)
+        self.job = _PhaseJob(modes=ctypes.addressof(arr), n_grid=n_grid, max_contacts=max_contacts, max_rows=max_rows,
+                             max_seg=max_seg, max_ev=max_ev, ystride=nch,
+                             **{n: getattr(self, n).ctypes.data for n in
+                                ("work", "S", "Y", "seg_start", "seg_mode", "seg_loss", "seg_stats", "ev_kind",
+                                 "ev_from", "ev_to", "ev_s", "ev_data", "x_end")})
+        self.job_ref = ctypes.byref(self.job)
+
+
+_BUFFERS = threading.local()
+
+
+def _buffers(arr: ctypes.Array, nch: int, n_grid: int, max_contacts: int) -> _PhaseBuffers:
+    cache = getattr(_BUFFERS, "cache", None)
+    if cache is None:
+        cache = _BUFFERS.cache = {}
+    key = (id(arr), nch, n_grid, max_contacts)
+    b = cache.get(key)
+    if b is None or b.arr is not arr:
+        if len(cache) >= 32:
+            cache.clear()
+        b = cache[key] = _PhaseBuffers(arr, nch, n_grid, max_contacts)
+    return b
 
 
 def _event_record(new: CModel, d: np.ndarray) -> dict:

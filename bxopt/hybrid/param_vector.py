@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 __all__ = ["Entry", "PARAMS", "StartValues", "param_values", "declared", "register"]
 
@@ -204,13 +205,19 @@ def declared(spec) -> dict[str, Entry]:
     return out
 
 
+def _layout(spec) -> tuple[tuple[str, Callable, int], ...]:
+    """(name, value function, n) of every declared entry of ``spec``'s plane, in PARAMS
+    order (cached per spec and the declaration's length: ``register`` adds entries)."""
+    return _layout_of(spec, len(PARAMS))
+
+
+@lru_cache(maxsize=256)
+def _layout_of(spec, _n_declared: int) -> tuple[tuple[str, Callable, int], ...]:
+    return tuple((name, e.value, n) for e in PARAMS if spec.plane in e.planes for n, name in enumerate(e.names(spec)))
+
+
 def param_values(spec, scenario, phase, theta0: float, T: float, t_off: float = 0.0, yaw: float = 0.0,
                  slope: float | None = None, plan: tuple[float, float] | None = None) -> dict[str, float]:
     """The value of every declared entry of ``spec``'s plane (SI) for a phase and its start."""
     st = StartValues(theta0=theta0, T=T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
-    vals: dict[str, float] = {}
-    for e in PARAMS:
-        if spec.plane in e.planes:
-            for n, name in enumerate(e.names(spec)):
-                vals[name] = float(e.value(scenario, phase, st, n))
-    return vals
+    return {name: float(f(scenario, phase, st, n)) for name, f, n in _layout(spec)}
