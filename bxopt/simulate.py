@@ -89,16 +89,13 @@ def _segments_to_trajectory(segs: list[Segment], phase: Phase, t_global0: float,
     np.concatenate(mats, axis=1, out=M[:nc])
     Y = M[:nc]
     iw = [names.index("W_diss"), names.index("W_in")]
-    offs = np.empty((2, len(segs)))
-    w_ev = np.empty(len(segs))
-    acc = np.asarray(w_off, dtype=float).copy()
-    W_events = e_off
-    for j, m in enumerate(mats):                         # each segment's works start at 0
-        offs[:, j] = acc
-        if j > 0:
-            W_events += segs[j].loss_before
-        w_ev[j] = W_events
-        acc = acc + m[iw, -1]
+    # each segment's works start at 0: offset them by w_off and the earlier segments' ends
+    # (running sums in the order of a loop over the segments)
+    steps = np.empty((2, len(segs)))
+    steps[:, 0] = w_off
+    steps[:, 1:] = Y[iw][:, np.cumsum(lens[:-1], dtype=np.intp) - 1]
+    offs = np.cumsum(steps, axis=1)
+    w_ev = np.cumsum([e_off] + [sg.loss_before for sg in segs[1:]])
     Y[iw] += np.repeat(offs, lens, axis=1)
     ch = dict(zip(names, Y))
     M[nc] = np.repeat(w_ev, lens)
