@@ -834,9 +834,15 @@ def phase_setup(scenario: Scenario, phase: Phase, theta0: float, T_end: float, y
             pk = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
             pk.flags.writeable = False
             packed[cm.names] = pk
-    grid = output_grid(T_end, scenario.solver.output_dt)
+    return cms, [packed[cm.names] for cm in cms], _grid(T_end, scenario.solver.output_dt)
+
+
+@lru_cache(maxsize=256)
+def _grid(T: float, dt: float) -> np.ndarray:
+    """``output_grid``, read-only and cached (a sweep's phases repeat their durations)."""
+    grid = output_grid(T, dt)
     grid.flags.writeable = False
-    return cms, [packed[cm.names] for cm in cms], grid
+    return grid
 
 
 def run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
