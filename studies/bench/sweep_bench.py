@@ -11,13 +11,16 @@ peak.F_toe (value, time, phase), touchdown.count and touchdown[0].avg_force_toe_
 
 Measured, in one process, interleaved over rounds (medians):
 
-* single: one ``simulate`` of the base scenario (warm: engines loaded), ms;
+* single: one ``simulate`` of the base scenario (warm: engines loaded), ms of wall and of CPU;
 * ``bxopt.sweep.sweep`` with workers = 1 (this process), workers = all cores (the
   local fork pool, its start-up included) and on a Dask ``LocalCluster`` (processes,
   one thread each, as many workers as cores; the cluster is started once before the
   rounds, as ``--scheduler`` uses an existing one; the client's connection is included):
   cases/s of the whole call including writing the rows (rows.csv, flushed per chunk,
-  the final sorted rewrite), and the time per case against the single simulation;
+  the final sorted rewrite), the time per case against the single simulation and, in
+  this process and the pool, the CPU time per case (this process's and its finished
+  children's, the pool's workers: a shared machine's stolen time is not in it, so it
+  varies less than the wall time; the cases/s 2 busy cores would give follow from it);
 * the command line ``bxopt sweep FILE --out DIR`` as a subprocess on all cores (its
   interpreter start-up and imports included), once.
 
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -66,13 +70,28 @@ def single_ms(reps: int = 200) -> float:
         t0 = time.perf_counter()
         simulate(sc)
         ts.append(time.perf_counter() - t0)
+    c0 = time.process_time()
+    for _ in range(reps):
+        simulate(sc)
+    SINGLE_CPU.append(1e3 * (time.process_time() - c0) / reps)
     return 1e3 * statistics.median(ts)
 
 
-def run_sweep(spec, out: Path, **kw) -> tuple[float, dict]:
-    t0 = time.perf_counter()
+#: CPU ms of one simulate (the mean of each round's repetitions).
+SINGLE_CPU: list[float] = []
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (a local pool's workers)."""
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+def run_sweep(spec, out: Path, **kw) -> tuple[float, dict, float]:
+    """(wall s, row counts, CPU s of this process and the pool's workers) of one sweep."""
+    t0, c0 = time.perf_counter(), _cpu()
     r = sweep(spec, out, force=True, progress=False, **kw)
-    return time.perf_counter() - t0, r.counts
+    return time.perf_counter() - t0, r.counts, _cpu() - c0
 
 
 def main() -> None:
@@ -97,6 +116,7 @@ def main() -> None:
     if cluster is not None:
         res[f"Dask LocalCluster, {a.workers} workers"] = []
     counts = {}
+    cpu: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="bxopt-sweep-bench-") as tmp:
         tmp = Path(tmp)
         run_sweep(spec, tmp / "warm", workers=1)                 # engines built, caches warm
@@ -106,12 +126,14 @@ def main() -> None:
             order = order[k % len(order):] + order[:k % len(order)]
             for key in order:
                 if key == "one core":
-                    w, c = run_sweep(spec, tmp / "one", workers=1)
+                    w, c, u = run_sweep(spec, tmp / "one", workers=1)
                 elif key.startswith("Dask"):
-                    w, c = run_sweep(spec, tmp / "dask", scheduler=cluster.scheduler_address)
+                    w, c, u = run_sweep(spec, tmp / "dask", scheduler=cluster.scheduler_address)
+                    u = float("nan")                    # the cluster's workers are not our children
                 else:
-                    w, c = run_sweep(spec, tmp / "pool", workers=a.workers)
+                    w, c, u = run_sweep(spec, tmp / "pool", workers=a.workers)
                 res[key].append(w)
+                cpu.setdefault(key, []).append(u)
                 counts[key] = c
                 print(f"  round {k + 1}: {key}: {a.n / w:.0f} cases/s", flush=True)
         p = tmp / "s.toml"
@@ -127,23 +149,30 @@ def main() -> None:
     if cluster is not None:
         cluster.close()
     single = statistics.median(res.pop("single_ms"))
-    print(f"\nsingle simulate() of the cycle (warm): {single:.2f} ms  (median of {a.rounds} x 200)")
-    print("| where | cases/s (incl. writing rows) | time per case / single simulate | rows |")
-    print("| --- | --- | --- | --- |")
+    single_cpu = statistics.median(SINGLE_CPU)
+    print(f"\nsingle simulate() of the cycle (warm): {single:.2f} ms wall, {single_cpu:.2f} ms CPU  (median of "
+          f"{a.rounds} x 200)")
+    print("| where | cases/s (incl. writing rows) | time per case / single simulate | CPU ms per case | rows |")
+    print("| --- | --- | --- | --- | --- |")
     rate = {}
     for key, ws in res.items():
         w = statistics.median(ws)
         rate[key] = a.n / w
         per = 1e3 * w / a.n
-        print(f"| {key} | {rate[key]:.0f} | {per / single:.2f} (wall per case {per:.3f} ms) | "
+        u = statistics.median(cpu[key])
+        u_ms = "-" if u != u else f"{1e3 * u / a.n:.3f}"
+        print(f"| {key} | {rate[key]:.0f} | {per / single:.2f} (wall per case {per:.3f} ms) | {u_ms} | "
               f"{', '.join(f'{v} {s}' for s, v in counts[key].items())} |")
     print(f"| command line `bxopt sweep`, {a.workers} cores, start-up and imports included | {a.n / cli:.0f} | "
-          f"{1e3 * cli / a.n / single:.2f} | - |")
+          f"{1e3 * cli / a.n / single:.2f} | - | - |")
     pool = rate[f"{a.workers} cores (local pool)"]
     print(f"\nlocal pool / one core: {pool / rate['one core']:.2f}x")
     for key in rate:
         if key.startswith("Dask"):
             print(f"Dask / local pool: {rate[key] / pool:.2f} (target >= 0.75)")
+    u_pool = statistics.median(cpu[f"{a.workers} cores (local pool)"]) / a.n
+    print(f"CPU per case on the pool (its workers and this process): {1e3 * u_pool:.3f} ms, so {a.workers} cores "
+          f"kept busy would give {a.workers / u_pool:.0f} cases/s (a shared machine's stolen time is not CPU time)")
     print(f"load average at the end: {os.getloadavg()[0]:.2f} (the machine is shared: timings vary)")
 
 
