@@ -128,19 +128,14 @@ class Trajectory:
         among them) with their times, the phase of each and whether it lies at that
         phase's first or last sample (``at_window_edge``)."""
         out = {}
-        want = PEAK_CHANNELS if names is None else [n for n in PEAK_CHANNELS if n in set(names)]
-        if "F_toe" in want:
-            mag = np.hypot(self["F_toe_x"], self["F_toe_y"])
-            j = int(np.argmax(mag))
-            if mag[j] != mag[j]:
-                j = int(np.nanargmax(mag))
-            out["F_toe"] = {"value": float(mag[j]), "t": float(self.t[j]), "unit": "N", **self._where(j)}
-        for n in want[1:] if want[:1] == ["F_toe"] else want:
-            y = np.abs(self[n])
+        asked = None if names is None else set(names)
+        for n in PEAK_CHANNELS if asked is None else [n for n in PEAK_CHANNELS if n in asked]:
+            y = np.hypot(self["F_toe_x"], self["F_toe_y"]) if n == "F_toe" else np.abs(self[n])
             j = int(np.argmax(y))
             if y[j] != y[j]:
                 j = int(np.nanargmax(y))
-            out[n] = {"value": float(y[j]), "t": float(self.t[j]), "unit": self.units[n], **self._where(j)}
+            out[n] = {"value": float(y[j]), "t": float(self.t[j]), "unit": "N" if n == "F_toe" else self.units[n],
+                      **self._where(j)}
         return out
 
     def _where(self, j: int) -> dict:

@@ -59,7 +59,7 @@ import os
 import re
 import time
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
@@ -232,13 +232,13 @@ def parse_population(table: dict, where: str = "population", extra: tuple[str, .
     return Population(**kw)
 
 
-def _validate(d: dict, where: str, memo: bool = False):
-    """The validated Scenario of ``d`` (or with ``memo`` its ``config.TableMemo``, whose
-    ``scenario`` it is); an InputError names ``where``."""
-    from .config import TableMemo, scenario_from_dict
+def _validate(d: dict, where: str, build: Callable | None = None):
+    """``build(d)`` (default ``scenario_from_dict``: the validated Scenario), its InputError
+    naming ``where``."""
+    from .config import scenario_from_dict
 
     try:
-        return TableMemo(d) if memo else scenario_from_dict(d)
+        return (build or scenario_from_dict)(d)
     except InputError as e:
         raise InputError(f"{where}: {e.field}", e.message) from None
 
@@ -499,12 +499,14 @@ _CTX: dict[str, tuple] = {}
 def _context(ctx: dict) -> tuple:
     """(spec, base dict, base Scenario, the base's TableMemo) of a sweep, built once per
     process (the cases share the base's unchanged tables: only theirs are re-validated)."""
+    from .config import TableMemo
+
     key = ctx["key"]
     if key not in _CTX:
         spec = parse_spec(ctx["raw"], ctx["root"])
         d = spec.base_dict()
         _CTX.clear()
-        memo = _validate(d, "base", memo=True)
+        memo = _validate(d, "base", TableMemo)
         _CTX[key] = (spec, d, memo.scenario, memo)
     return _CTX[key]
 

@@ -19,6 +19,8 @@ def test_peak_is_the_largest_magnitude_and_its_time():
     assert tr.peak("tau2") == (3.0, 1.0 / 3.0)
     assert tr.peaks()["F_toe"]["value"] == 3.0
     assert tr.peaks(["tau2", "nothing"]) == {"tau2": tr.peaks()["tau2"]} and tr.peaks([]) == {}
+    both = tr.peaks(n for n in ("tau2", "F_toe"))                        # any iterable, read once
+    assert both == {"F_toe": tr.peaks()["F_toe"], "tau2": tr.peaks()["tau2"]}
 
 
 def test_peak_skips_nan_samples():
