@@ -6,6 +6,7 @@ import csv
 import platform
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,38 @@ class PhaseInfo:
     stats: dict = field(default_factory=dict)
 
 
+class Rows(Mapping):
+    """Channels that are the rows of one matrix (channels x samples): ``names`` -> row
+    (a view), built without a dict of views (a phase's and a run's trajectory)."""
+
+    __slots__ = ("_names", "_index", "_m")
+
+    def __init__(self, names: Sequence[str], m: np.ndarray) -> None:
+        self._names = tuple(names)
+        self._index = _row_index(self._names)
+        self._m = m
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self._m[self._index[name]]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._index
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __reduce__(self):
+        return (dict, (dict(self.items()),))
+
+
+@lru_cache(maxsize=64)
+def _row_index(names: tuple[str, ...]) -> dict[str, int]:
+    return {n: i for i, n in enumerate(names)}
+
+
 class Channels(Mapping):
     """A run's channels: the integrated ones (``base``) and groups derived from them,
     each computed on the first read of any of its names (``groups``: (names, a function
@@ -38,7 +71,7 @@ class Channels(Mapping):
 
     def __init__(self, base: Mapping[str, np.ndarray],
                  groups: Sequence[tuple[Sequence[str], Callable[[], Mapping[str, np.ndarray]]]] = ()) -> None:
-        self._base = dict(base)
+        self._base = base if isinstance(base, (dict, Rows)) else dict(base)
         self._groups = [(tuple(n), f) for n, f in groups]
         self._owner = {n: k for k, (names, _) in enumerate(self._groups) for n in names if n not in self._base}
         self._done: dict[str, np.ndarray] = {}
@@ -312,7 +345,7 @@ def concat(parts: list[Trajectory], events: list[dict] | None = None) -> Traject
         stacked = first.stacked
     elif all(r is not None and r[0] == names for r in rows):
         M = np.hstack([r[1] for r in rows])
-        channels = dict(zip(names, M))
+        channels = Rows(names, M)
         stacked = (names, M)
     elif all(list(p.channels) == names for p in parts):      # one stacked copy, channels as its rows
         M = np.hstack([np.array([p.channels[n] for n in names], dtype=float) for p in parts])

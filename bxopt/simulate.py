@@ -29,7 +29,7 @@ from .model import forces
 from .model.channels import CHANNELS
 from .model.head import head_point, response_recurrence
 from .params import Phase, Scenario
-from .results import Channels, PhaseInfo, Trajectory, concat
+from .results import Channels, PhaseInfo, Rows, Trajectory, concat
 
 __all__ = ["EXTRA_UNITS", "PhaseStart", "STOP_REQUESTS", "request_stop", "simulate"]
 
@@ -97,17 +97,16 @@ def _segments_to_trajectory(segs: list[Segment], phase: Phase, t_global0: float,
     offs = np.cumsum(steps, axis=1)
     w_ev = np.cumsum([e_off] + [sg.loss_before for sg in segs[1:]])
     Y[iw] += np.repeat(offs, lens, axis=1)
-    ch = dict(zip(names, Y))
+    cols = names + ["W_events", "E_res"]
+    ch = Rows(cols, M)
     M[nc] = np.repeat(w_ev, lens)
-    ch["W_events"] = M[nc]
     E = ch["T"] + ch["V"]
     M[nc + 1] = E - E[0] + (ch["W_diss"] - ch["W_diss"][0]) - (ch["W_in"] - ch["W_in"][0]) \
         + (ch["W_events"] - ch["W_events"][0])
-    ch["E_res"] = M[nc + 1]
     t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
     return Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], status=status, message=message,
-                      scenario=sdict, stacked=(names + ["W_events", "E_res"], M))   # concat stacks in one copy
+                      scenario=sdict, stacked=(cols, M))   # concat stacks in one copy
 
 
 @dataclass(frozen=True)

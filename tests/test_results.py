@@ -93,3 +93,19 @@ def test_a_runs_head_swing_and_readings_equal_their_functions():
         assert np.array_equal(tr[n], y), n
     assert all(n in tr.channels and tr.units[n] == u for n, u in HEAD_UNITS.items())
     assert np.all(np.isfinite(tr["head_X"])) and tr["head_X"].shape == tr.t.shape
+
+
+def test_rows_are_the_matrix_rows_by_name():
+    """``results.Rows``: a channel is its row of the matrix (a view, so the phase loop's
+    in-place offsets show), in the names' order; a pickle is a plain dict."""
+    import pickle
+
+    from bxopt.results import Rows
+
+    m = np.arange(6.0).reshape(3, 2)
+    r = Rows(["a", "b", "c"], m)
+    assert list(r) == ["a", "b", "c"] and len(r) == 3 and "b" in r and "d" not in r
+    m[1] += 10.0
+    assert np.array_equal(r["b"], [12.0, 13.0])
+    back = pickle.loads(pickle.dumps(r))
+    assert type(back) is dict and np.array_equal(back["c"], [4.0, 5.0])

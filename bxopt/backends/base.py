@@ -4,7 +4,7 @@ failure, and the run's control (progress, wall-clock limit, stop requests)."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from contextvars import ContextVar
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
@@ -29,7 +29,7 @@ class Segment:
 
     mode: str
     t: np.ndarray                 # phase-local times
-    ch: dict
+    ch: Mapping                   # channel name -> samples
     x_end: np.ndarray
     stats: dict = field(default_factory=dict)
     loss_before: float = 0.0      # energy removed by the event that starts this segment, J

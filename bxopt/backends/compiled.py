@@ -55,6 +55,7 @@ from ..hybrid.rules import (
     zeno_record,
 )
 from ..model.side import ModelSpec
+from ..results import Rows
 from .base import PhaseFailure, Segment
 
 if TYPE_CHECKING:
@@ -877,7 +878,7 @@ def run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: f
                  "nfevals": int(r["seg_stats"][k, 2]), "nind": int(r["seg_stats"][k, 3]), "formulation": "compiled"}
         if k == ns - 1 and r["rc"] < 0:
             stats["error"] = r["message"]
-        segs.append(Segment(modes[int(r["seg_mode"][k])], T_end * S[a:b], dict(zip(names, Yk)), r["x_end"], stats,
+        segs.append(Segment(modes[int(r["seg_mode"][k])], T_end * S[a:b], Rows(names, Yk), r["x_end"], stats,
                              float(r["seg_loss"][k]), Yk))
     for kind, to, s_ev, rec in zip(r["ev_kind"], r["ev_to"], r["ev_s"], r["ev_records"]):
         tg = t_global0 + T_end * float(s_ev)
