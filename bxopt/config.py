@@ -9,7 +9,7 @@ import math
 import re
 import tomllib
 from collections.abc import Iterator, Mapping
-from dataclasses import asdict, replace
+from dataclasses import asdict, fields, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -143,8 +143,7 @@ def _bird(d: dict) -> Bird:
     _check_keys(d, _BIRD_KEYS, "bird")
     if "preset" in d:
         base = preset(_str(d["preset"], "bird.preset"))
-        kw = asdict(base)
-        kw["source"] = base.source
+        kw = {f.name: getattr(base, f.name) for f in fields(base)}     # immutable values: no deep copy
     else:
         for k in ("m", "L", "a", "b", "c", "phi5_deg"):
             _require(d, k, "bird")

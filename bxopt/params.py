@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING
 
 from .checks import check_int, check_range, check_vec
@@ -515,6 +515,19 @@ class Scenario:
     title: str = ""
     head: Neck = None  # type: ignore[assignment]
     line: Line = field(default_factory=Line)
+
+    def __hash__(self) -> int:
+        # the fields' hash (as the dataclass's own), kept on the frozen object: a run looks
+        # its scenario up in several caches; never pickled (other processes hash strings
+        # with another seed)
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = hash(tuple(getattr(self, f.name) for f in fields(self)))
+            object.__setattr__(self, "_hash", h)
+        return h
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_hash"}
 
     def __post_init__(self) -> None:
         if self.head is None:

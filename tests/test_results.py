@@ -109,3 +109,22 @@ def test_rows_are_the_matrix_rows_by_name():
     assert np.array_equal(r["b"], [12.0, 13.0])
     back = pickle.loads(pickle.dumps(r))
     assert type(back) is dict and np.array_equal(back["c"], [4.0, 5.0])
+
+
+def test_a_scenarios_cached_hash_is_its_fields_and_never_pickled():
+    """``Scenario.__hash__`` keeps the fields' hash on the object (the caches a run looks it
+    up in); equal scenarios hash equal, a pickle carries no hash (another process seeds
+    string hashes differently), and a changed copy hashes by its own fields."""
+    import dataclasses
+    import pickle
+
+    from bxopt import load_scenario
+
+    sc = load_scenario("studies/scenarios/f1_table4-2.toml")
+    h = hash(sc)
+    assert h == hash(tuple(getattr(sc, f.name) for f in dataclasses.fields(sc))) and hash(sc) == h
+    back = pickle.loads(pickle.dumps(sc))
+    assert "_hash" not in back.__dict__ and back == sc and hash(back) == h
+    other = dataclasses.replace(sc, g=9.7)
+    assert "_hash" not in other.__dict__ and other != sc
+    assert hash(other) == hash(tuple(getattr(other, f.name) for f in dataclasses.fields(other)))
