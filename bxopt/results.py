@@ -71,7 +71,7 @@ class Channels(Mapping):
 
     def __init__(self, base: Mapping[str, np.ndarray],
                  groups: Sequence[tuple[Sequence[str], Callable[[], Mapping[str, np.ndarray]]]] = ()) -> None:
-        self._base = base if isinstance(base, (dict, Rows)) else dict(base)
+        self._base = base                   # kept as given (a run's Rows), not copied
         self._groups = [(tuple(n), f) for n, f in groups]
         self._owner = {n: k for k, (names, _) in enumerate(self._groups) for n in names if n not in self._base}
         self._done: dict[str, np.ndarray] = {}
