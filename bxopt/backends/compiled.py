@@ -359,6 +359,8 @@ class CModel:
         self.spec = spec
         self.path = path
         self.meta = meta
+        self._key = (spec, str(path))        # identity: the mode table's cache looks models up per phase
+        self._hash = hash(self._key)
         self.names = tuple(meta["names"])
         self.channel_names = tuple(meta["channel_names"])
         self.nxr, self.nind, self.nch = meta["nxr"], meta["nind"], meta["nch"]
@@ -389,10 +391,10 @@ class CModel:
         lib.bx_impact.argtypes = [_D] * 5
 
     def __eq__(self, other) -> bool:
-        return isinstance(other, CModel) and (self.spec, str(self.path)) == (other.spec, str(other.path))
+        return isinstance(other, CModel) and self._key == other._key
 
     def __hash__(self) -> int:
-        return hash((self.spec, str(self.path)))
+        return self._hash
 
     def __reduce__(self):
         # the library travels with the object: a worker without it (another machine, an
