@@ -748,12 +748,12 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     arr = _mode_table(tuple(models))
     keep = [_arr(p) for p in ps]
     for md, pa in zip(arr, keep):
-        md.p = pa.ctypes.data
+        md.p = _p(pa)
     s_grid = _arr(s_grid)
     x0 = _arr(x0)
     b = _buffers(arr, models[0].nch, s_grid.size, int(max_contacts))
     job = b.job
-    job.x0, job.s_grid, job.s_tol, job.rtol, job.atol, job.T = x0.ctypes.data, s_grid.ctypes.data, s_tol, rtol, atol, T
+    job.x0, job.s_grid, job.s_tol, job.rtol, job.atol, job.T = _p(x0), _p(s_grid), s_tol, rtol, atol, T
     job.min_dwell, job.rearm_gap, job.proj_tol, job.max_steps, job.mode0 = (min_dwell, rearm_gap, proj_tol,
                                                                              int(max_steps), mode0)
     job.proj_maxit = int(proj_maxit)
@@ -791,7 +791,7 @@ class _PhaseBuffers:
         self.x_end = np.empty(_MAXX)
         self.job = _PhaseJob(modes=ctypes.addressof(arr), n_grid=n_grid, max_contacts=max_contacts, max_rows=max_rows,
                              max_seg=max_seg, max_ev=max_ev, ystride=nch,
-                             **{n: getattr(self, n).ctypes.data for n in
+                             **{n: _p(getattr(self, n)) for n in
                                 ("work", "S", "Y", "seg_start", "seg_mode", "seg_loss", "seg_stats", "ev_kind",
                                  "ev_from", "ev_to", "ev_s", "ev_data", "x_end")})
         self.job_ref = ctypes.byref(self.job)

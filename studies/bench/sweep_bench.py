@@ -11,7 +11,8 @@ peak.F_toe (value, time, phase), touchdown.count and touchdown[0].avg_force_toe_
 
 Measured, in one process, interleaved over rounds (medians):
 
-* single: one ``simulate`` of the base scenario (warm: engines loaded), ms of wall and of CPU;
+* single: one ``simulate`` of the base scenario (warm: engines loaded), ms of wall and of
+  this process's CPU (all its threads: with the Dask LocalCluster up, its scheduler's too);
 * ``bxopt.sweep.sweep`` with workers = 1 (this process), workers = all cores (the
   local fork pool, its start-up included) and on a Dask ``LocalCluster`` (processes,
   one thread each, as many workers as cores; the cluster is started once before the
