@@ -9,6 +9,14 @@ touch-downs and a release) on the compiled engine, a Latin hypercube over shackl
 phase[2].omega and bird.m[3] in narrow ranges (every case runs; fixed seed), outputs
 peak.F_toe (value, time, phase), touchdown.count and touchdown[0].avg_force_toe_N.
 
+Tolerance (``--tol``): by default the benchmark's accuracy pick for this cycle on the compiled
+engine, the loosest reltol whose trajectory stays within 1e-6 rad of the independent reference
+(``results/bench/bench.json``, hybrid row ``cx_sim``: reltol 1e-6, abstol = reltol x 0.01; the
+tolerance of the issue's measured 804 hybrid runs/s); ``--tol file`` keeps the file's
+reltol 1e-8 / abstol 1e-10 (2.1x the right-hand sides). Either way the benchmark prints how far
+the chosen tolerance's rows are from the file's on the first cases (peak toe force, its time,
+the touch-down count).
+
 Measured, in one process, interleaved over rounds (medians):
 
 * single: one ``simulate`` of the base scenario (warm: engines loaded), ms of wall and of
@@ -33,6 +41,7 @@ varies by 30 % and more between runs: run it when it is quiet).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import statistics
@@ -53,17 +62,66 @@ BASE = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
 SEED = 20090601
 
 
-def spec_dict(n: int) -> dict:
+BENCH_JSON = ROOT / "results" / "bench" / "bench.json"
+ATOL_FACTOR = 1e-2                   # abstol = reltol x 0.01, as the benchmark's scans (studies/bench/bench.py)
+
+
+def bench_reltol() -> tuple[float, str]:
+    """(reltol, where it comes from): the benchmark's accuracy pick of the compiled hybrid run
+    (results/bench/bench.json), 1e-6 if that file is missing."""
+    try:
+        rows = json.loads(BENCH_JSON.read_text())["hybrid"]["rows"]
+        return float(next(r for r in rows if r["key"] == "cx_sim")["setting"]), "results/bench/bench.json"
+    except (OSError, KeyError, StopIteration, ValueError):
+        return 1e-6, "default (results/bench/bench.json not found)"
+
+
+def spec_dict(n: int, reltol: float | None = None) -> dict:
+    """The sweep's file as a dict; reltol None keeps the base file's tolerances."""
+    fixed: dict = {"solver.formulation": "compiled"}
+    if reltol is not None:
+        fixed.update({"solver.reltol": reltol, "solver.abstol": reltol * ATOL_FACTOR})
     return {"base": str(BASE), "method": "lhs", "n": n, "seed": SEED,
             "outputs": ["peak.F_toe", "touchdown.count", "touchdown[0].avg_force_toe_N"],
-            "fixed": {"solver.formulation": "compiled"},
+            "fixed": fixed,
             "parameters": {"shackle.D": {"low": 0.17, "high": 0.186}, "phase[2].omega": {"low": 8.2, "high": 9.2},
                            "bird.m[3]": {"low": 1.5, "high": 1.7}}}
 
 
-def single_ms(reps: int = 200) -> float:
+def spec_toml(d: dict) -> str:
+    """``spec_dict``'s dict as a sweep file (for the command line run)."""
+    def val(v):
+        return f'"{v}"' if isinstance(v, str) else repr(v)
+
+    lines = [f'base = "{d["base"]}"', f'method = "{d["method"]}"', f"n = {d['n']}", f"seed = {d['seed']}",
+             "outputs = [" + ", ".join(f'"{o}"' for o in d["outputs"]) + "]", "[fixed]"]
+    lines += [f'"{k}" = {val(v)}' for k, v in d["fixed"].items()]
+    lines.append("[parameters]")
+    lines += [f'"{k}" = {{low = {r["low"]!r}, high = {r["high"]!r}}}' for k, r in d["parameters"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def accuracy(reltol: float, n: int, workers: int, tmp: Path) -> str:
+    """How far the rows at ``reltol`` are from the file's tolerance on the first n cases."""
+    got = {}
+    for key, rt in (("bench", reltol), ("file", None)):
+        got[key] = sweep(parse_spec(spec_dict(n, rt)), tmp / f"acc-{key}", force=True, progress=False,
+                         workers=workers).rows()
+    dv = max(abs(float(a["peak.F_toe"]) - float(b["peak.F_toe"])) for a, b in zip(got["bench"], got["file"]))
+    vmax = max(abs(float(b["peak.F_toe"])) for b in got["file"])
+    dt = max(abs(float(a["peak.F_toe.t"]) - float(b["peak.F_toe.t"])) for a, b in zip(got["bench"], got["file"]))
+    same = sum(a["touchdown.count"] == b["touchdown.count"] for a, b in zip(got["bench"], got["file"]))
+    return (f"rows at reltol {reltol:g} against the file's reltol 1e-8 on the first {n} cases: peak toe force within "
+            f"{dv:.2e} N ({dv / vmax:.1e} of the largest), its time within {dt:.2e} s, the same touch-down count in "
+            f"{same} of {n}")
+
+
+def single_ms(reltol: float | None = None, reps: int = 200) -> float:
+    """Wall ms of one warm ``simulate`` of the base scenario at the sweep's tolerance (median)."""
     d = tomllib.loads(BASE.read_text())
     d["solver"]["formulation"] = "compiled"
+    if reltol is not None:
+        d["solver"].update(reltol=reltol, abstol=reltol * ATOL_FACTOR)
     sc = scenario_from_dict(d)
     simulate(sc)
     ts = []
@@ -101,8 +159,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--workers", type=int, default=default_workers())
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--tol", choices=("bench", "file"), default="bench",
+                    help="the benchmark's accuracy pick (default) or the base file's tolerances")
     a = ap.parse_args()
-    spec = parse_spec(spec_dict(a.n))
+    reltol, origin = bench_reltol() if a.tol == "bench" else (None, "the base file")
+    raw = spec_dict(a.n, reltol)
+    spec = parse_spec(raw)
     cluster = None
     if not a.no_dask:
         import logging
@@ -111,8 +173,10 @@ def main() -> None:
 
         cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.CRITICAL)
-    print(f"bxopt sweep benchmark: {a.n} cases of the Table 4-2 cycle (compiled engine), {a.workers} workers, "
-          f"{a.rounds} rounds; load average {os.getloadavg()[0]:.2f} at the start", flush=True)
+    tol = (f"reltol {reltol:g}, abstol {reltol * ATOL_FACTOR:g} (the benchmark's accuracy pick, from {origin})"
+           if reltol is not None else "the base file's reltol 1e-8, abstol 1e-10")
+    print(f"bxopt sweep benchmark: {a.n} cases of the Table 4-2 cycle (compiled engine, {tol}), {a.workers} "
+          f"workers, {a.rounds} rounds; load average {os.getloadavg()[0]:.2f} at the start", flush=True)
     res: dict[str, list[float]] = {"single_ms": [], "one core": [], f"{a.workers} cores (local pool)": []}
     if cluster is not None:
         res[f"Dask LocalCluster, {a.workers} workers"] = []
@@ -122,7 +186,7 @@ def main() -> None:
         tmp = Path(tmp)
         run_sweep(spec, tmp / "warm", workers=1)                 # engines built, caches warm
         for k in range(a.rounds):
-            res["single_ms"].append(single_ms())
+            res["single_ms"].append(single_ms(reltol))
             order = list(res)[1:]
             order = order[k % len(order):] + order[:k % len(order)]
             for key in order:
@@ -138,15 +202,12 @@ def main() -> None:
                 counts[key] = c
                 print(f"  round {k + 1}: {key}: {a.n / w:.0f} cases/s", flush=True)
         p = tmp / "s.toml"
-        p.write_text(f'base = "{BASE}"\nmethod = "lhs"\nn = {a.n}\nseed = {SEED}\n'
-                     'outputs = ["peak.F_toe", "touchdown.count", "touchdown[0].avg_force_toe_N"]\n'
-                     '[fixed]\n"solver.formulation" = "compiled"\n[parameters]\n'
-                     '"shackle.D" = {low = 0.17, high = 0.186}\n"phase[2].omega" = {low = 8.2, high = 9.2}\n'
-                     '"bird.m[3]" = {low = 1.5, high = 1.7}\n')
+        p.write_text(spec_toml(raw))
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(p), "--out", str(tmp / "cli"), "--quiet",
                         "--workers", str(a.workers)], check=True, capture_output=True)
         cli = time.perf_counter() - t0
+        acc = accuracy(reltol, min(a.n, 200), a.workers, tmp) if reltol is not None else None
     if cluster is not None:
         cluster.close()
     single = statistics.median(res.pop("single_ms"))
@@ -174,6 +235,8 @@ def main() -> None:
     u_pool = statistics.median(cpu[f"{a.workers} cores (local pool)"]) / a.n
     print(f"CPU per case on the pool (its workers and this process): {1e3 * u_pool:.3f} ms, so {a.workers} cores "
           f"kept busy would give {a.workers / u_pool:.0f} cases/s (a shared machine's stolen time is not CPU time)")
+    if acc:
+        print(acc)
     print(f"load average at the end: {os.getloadavg()[0]:.2f} (the machine is shared: timings vary)")
 
 

@@ -2,10 +2,11 @@
 
 Command (from the repository root)::
 
-    python -m studies.bench.sweep_profile [--n 400] [--rounds 3]
+    python -m studies.bench.sweep_profile [--n 400] [--rounds 3] [--tol bench|file]
 
 The cases are ``sweep_bench``'s (the Table 4-2 three-function run on the compiled engine, a
-Latin hypercube over shackle.D, phase[2].omega and bird.m[3]), each run in this process by
+Latin hypercube over shackle.D, phase[2].omega and bird.m[3], at its tolerance: the
+benchmark's accuracy pick by default, ``--tol file`` the base file's), each run in this process by
 ``bxopt.sweep.evaluate`` as a sweep's worker runs it. The stages are timed by wrapping the
 functions that do them (in this process only; each stage's time is its own, without the
 stages it calls), the compiled phase loop's C call (``bx_phase``) among them, so the table
@@ -33,7 +34,7 @@ import bxopt.config as config
 import bxopt.sweep as sweep_mod
 from bxopt.sweep import cases, evaluate, parse_spec
 
-from .sweep_bench import spec_dict
+from .sweep_bench import bench_reltol, spec_dict
 
 SIM = sys.modules["bxopt.simulate"]     # the module (``bxopt.simulate`` the name is the function)
 
@@ -89,8 +90,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description="where a sweep case's time goes")
     ap.add_argument("--n", type=int, default=400, help="cases per round (default 400)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--tol", choices=("bench", "file"), default="bench")
     a = ap.parse_args()
-    raw = spec_dict(a.n)
+    reltol = bench_reltol()[0] if a.tol == "bench" else None
+    raw = spec_dict(a.n, reltol)
     cs = cases(parse_spec(raw))
     ctx = {"key": "profile", "raw": raw, "root": "."}
     for i, c in enumerate(cs[:50]):                      # engines loaded, caches warm
@@ -121,7 +124,8 @@ def main() -> None:
         rest = wall - sum(clock.total.values())
         for k, v in list(clock.total.items()) + [("evaluate's own (stderr guard, row)", rest)]:
             per.setdefault(k, []).append(1e3 * v / len(cs))
-    print(f"sweep case profile: {a.n} cases of the Table 4-2 cycle (compiled engine), {a.rounds} rounds")
+    tol = f"reltol {reltol:g}" if reltol is not None else "the file's reltol 1e-8"
+    print(f"sweep case profile: {a.n} cases of the Table 4-2 cycle (compiled engine, {tol}), {a.rounds} rounds")
     print(f"evaluate: {statistics.median(plain):.3f} ms a case unwrapped, {statistics.median(walls):.3f} ms wrapped\n")
     print("| stage | ms per case | share |")
     print("| --- | --- | --- |")
