@@ -87,19 +87,22 @@ def _segments_to_trajectory(segs: list[Segment], phase: Phase, t_global0: float,
     nc = len(names)
     M = np.empty((nc + 2, sum(lens)))                    # the channels, then W_events and E_res
     np.concatenate(mats, axis=1, out=M[:nc])
-    Y = M[:nc]
-    iw = [names.index("W_diss"), names.index("W_in")]
-    # each segment's works start at 0: offset them by w_off and the earlier segments' ends
-    # (running sums in the order of a loop over the segments)
-    steps = np.empty((2, len(segs)))
-    steps[:, 0] = w_off
-    steps[:, 1:] = Y[iw][:, np.cumsum(lens[:-1], dtype=np.intp) - 1]
-    offs = np.cumsum(steps, axis=1)
-    w_ev = np.cumsum([e_off] + [sg.loss_before for sg in segs[1:]])
-    Y[iw] += np.repeat(offs, lens, axis=1)
+    # each segment's works start at 0: offset them by w_off and the earlier segments' ends;
+    # the energy that the events removed, summed likewise (a phase has a few segments)
+    wd, wi = M[names.index("W_diss")], M[names.index("W_in")]
+    od, oi, ev = float(w_off[0]), float(w_off[1]), e_off
+    a = 0
+    for k, (sg, n) in enumerate(zip(segs, lens)):
+        b = a + n
+        if k:
+            ev += sg.loss_before
+        wd[a:b] += od
+        wi[a:b] += oi
+        M[nc, a:b] = ev
+        od, oi = float(wd[b - 1]), float(wi[b - 1])
+        a = b
     cols = names + ["W_events", "E_res"]
     ch = Rows(cols, M)
-    M[nc] = np.repeat(w_ev, lens)
     E = ch["T"] + ch["V"]
     M[nc + 1] = E - E[0] + (ch["W_diss"] - ch["W_diss"][0]) - (ch["W_in"] - ch["W_in"][0]) \
         + (ch["W_events"] - ch["W_events"][0])

@@ -542,6 +542,13 @@ def _arr(a) -> np.ndarray:
 
 
 def _p(a: np.ndarray) -> int:
+    """The address of a contiguous array's data (a writable one's through the buffer
+    protocol: a third of ``a.ctypes.data``'s cost; a read-only or empty one that way)."""
+    if a.flags.writeable:
+        try:
+            return ctypes.addressof(ctypes.c_char.from_buffer(a))
+        except (TypeError, ValueError):
+            pass
     return a.ctypes.data
 
 

@@ -23,6 +23,7 @@ import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -98,7 +99,7 @@ def quiet_streams(*streams):
     solvers' own lines, CasADi's dump of a failing call's inputs) for a call whose failure is
     reported otherwise; a stream without a real descriptor (e.g. captured) is left alone."""
     saved = []
-    null = os.open(os.devnull, os.O_WRONLY)
+    null = _devnull()
     try:
         for stream in streams or (sys.stdout, sys.stderr):
             try:
@@ -113,7 +114,12 @@ def quiet_streams(*streams):
         for fd, dup in saved:
             os.dup2(dup, fd)
             os.close(dup)
-        os.close(null)
+
+
+@lru_cache(maxsize=1)
+def _devnull() -> int:
+    """A descriptor of the null device, opened once per process (a sweep quiets every case)."""
+    return os.open(os.devnull, os.O_WRONLY)
 
 
 @contextmanager
