@@ -687,13 +687,13 @@ def sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int | None 
     fresh = not (resume and rows_path.exists() and rows_path.stat().st_size > 0)
     ctx = {"key": sha, "raw": dict(spec.raw, base=spec.base), "root": "."}   # the base inline: workers read no files
     todo = [(i, c) for i, c in enumerate(cs) if i not in done]
-    _warm_up(ctx, todo)
+    case_s = _warm_up(ctx, todo)
     scheduler = scheduler if scheduler is not None else spec.scheduler
     if workers is None:
         workers = spec.workers if spec.workers is not None else default_workers()
-    nw = workers if executor is None and scheduler is None else 4
+    remote = executor is not None or scheduler is not None
     if chunksize is None:
-        chunksize = spec.chunksize or max(1, min(32, len(todo) // (8 * max(1, nw)) or 1))
+        chunksize = spec.chunksize or default_chunksize(len(todo), workers if not remote else 4, case_s, remote)
     prog = Progress(len(todo), "cases", enabled=progress, stream=stream)
     counts: dict[str, int] = {}
     for r in read_rows(rows_path) if not fresh else []:
@@ -734,11 +734,28 @@ def _died_row(names, task, msg: str) -> dict:
     return {"case": i, **dict(zip(names, values)), "status": "died", "error": msg}
 
 
-def _warm_up(ctx: dict, todo: list) -> None:
+#: Work per chunk of cases the default chunk size aims at, s: on the local pool (a chunk
+#: costs its worker ~0.1 ms) and on an executor (a Dask task costs a few ms of scheduling
+#: and transfer; measured: 2000 Table 4-2 cases on a 2-worker LocalCluster ran ~15 % faster
+#: in chunks of 125 than of 32).
+CHUNK_S = {"local": 0.08, "remote": 0.3}
+
+
+def default_chunksize(n: int, workers: int, case_s: float | None, remote: bool) -> int:
+    """Cases per chunk: about ``CHUNK_S`` of work at ``case_s`` seconds a case (the first
+    case's second run; None: 32), at least 4 chunks per worker (the load stays balanced),
+    within 1..256."""
+    per = CHUNK_S["remote" if remote else "local"] / case_s if case_s else 32
+    return max(1, min(256, round(per), n // (4 * max(1, workers))))
+
+
+def _warm_up(ctx: dict, todo: list) -> float | None:
     """Build the models (and load the compiled engines) of the first case in this process,
-    so forked workers inherit them, and check that the outputs name channels that exist."""
+    so forked workers inherit them, and check that the outputs name channels that exist.
+    Returns the seconds of a second run of that case (what a warm worker spends on one),
+    None if it fails."""
     if not todo:
-        return
+        return None
     spec, d, base, _ = _context(ctx)
     from .backends.idas import quiet_stderr
     from .config import scenario_from_dict
@@ -748,12 +765,16 @@ def _warm_up(ctx: dict, todo: list) -> None:
         sc = scenario_from_dict(case_dict(spec, todo[0][1], d, base))
         with quiet_stderr():
             tr = simulate(sc)
+            t0 = time.perf_counter()
+            simulate(sc)
+            case_s = time.perf_counter() - t0
     except Exception:  # noqa: BLE001 - the case itself records what is wrong with it
-        return
+        return None
     for i, o in enumerate(spec.outputs):
         head, _, rest = o.partition(".")
         if head in ("peak", "end") and rest not in tr.channels and not (head == "peak" and rest == "F_toe"):
             raise InputError(f"outputs[{i}]", f"no channel {rest!r}; channels: {', '.join(tr.channels)}")
+    return case_s
 
 
 def _finish(out: Path, spec: SweepSpec, cols: list[str], man: dict, counts: dict, wall: float, ran: int) -> None:

@@ -14,7 +14,17 @@ from problems import ROOT
 from bxopt.batch import map_tasks
 from bxopt.config import scenario_from_dict
 from bxopt.errors import InputError
-from bxopt.sweep import bird_of_size, cases, load_spec, parse_spec, read_rows, set_value, sweep
+from bxopt.sweep import (
+    CHUNK_S,
+    bird_of_size,
+    cases,
+    default_chunksize,
+    load_spec,
+    parse_spec,
+    read_rows,
+    set_value,
+    sweep,
+)
 
 BASE = ROOT / "studies" / "scenarios" / "three_functions_table4-2.toml"
 
@@ -158,6 +168,17 @@ def test_any_exception_is_recorded_and_the_others_finish(tmp_path, monkeypatch):
     boom = by[(0.2, 20000, 0.22)]
     assert boom["status"] == "error" and boom["error"].startswith("ZeroDivisionError: planted")
     assert r.counts == {s: sum(x["status"] == s for x in rows) for s in {x["status"] for x in rows}}
+
+
+def test_default_chunks_hold_a_set_amount_of_work_and_keep_every_worker_fed():
+    # 2.5 ms cases: the local pool's 0.08 s is 32 cases, a Dask task's 0.3 s is 120
+    assert default_chunksize(2000, 2, 2.5e-3, remote=False) == round(CHUNK_S["local"] / 2.5e-3)
+    assert default_chunksize(2000, 4, 2.5e-3, remote=True) == round(CHUNK_S["remote"] / 2.5e-3)
+    assert default_chunksize(2000, 2, 2.0, remote=True) == 1                 # slow cases: one a chunk
+    assert default_chunksize(100, 2, 1e-4, remote=False) == 100 // 8        # 4 chunks a worker at least
+    assert default_chunksize(10 ** 6, 2, 1e-6, remote=True) == 256           # the cap
+    assert default_chunksize(3, 4, 1e-3, remote=False) == 1
+    assert default_chunksize(2000, 2, None, remote=False) == 32              # no timing: 32
 
 
 def test_pool_and_in_process_rows_identical_and_refuse_overwrite(tmp_path):
