@@ -31,7 +31,9 @@ Measured, in one process, interleaved over rounds (medians):
   children's, the pool's workers: a shared machine's stolen time is not in it, so it
   varies less than the wall time; the cases/s 2 busy cores would give follow from it);
 * the command line ``bxopt sweep FILE --out DIR`` as a subprocess on all cores (its
-  interpreter start-up and imports included), once.
+  interpreter start-up and imports included), once, and once with 16 cases: the difference
+  of the two calls is its rate after the fixed start-up (interpreter, imports, warm-up,
+  the pool's fork).
 
 The targets of issue 14: >= 700 cases/s on 2 cores, Dask within 25 % of the local pool.
 Nothing here asserts a timing; the numbers are what the machine gave (a shared machine
@@ -63,6 +65,7 @@ SEED = 20090601
 
 
 BENCH_JSON = ROOT / "results" / "bench" / "bench.json"
+N_SMALL = 16                         # cases of the command line's short call (its start-up)
 ATOL_FACTOR = 1e-2                   # abstol = reltol x 0.01, as the benchmark's scans (studies/bench/bench.py)
 
 
@@ -201,12 +204,15 @@ def main() -> None:
                 cpu.setdefault(key, []).append(u)
                 counts[key] = c
                 print(f"  round {k + 1}: {key}: {a.n / w:.0f} cases/s", flush=True)
-        p = tmp / "s.toml"
-        p.write_text(spec_toml(raw))
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(p), "--out", str(tmp / "cli"), "--quiet",
-                        "--workers", str(a.workers)], check=True, capture_output=True)
-        cli = time.perf_counter() - t0
+        clis = []
+        for m in (a.n, N_SMALL):
+            p = tmp / f"s{m}.toml"
+            p.write_text(spec_toml(dict(raw, n=m)))
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(p), "--out", str(tmp / f"cli{m}"), "--quiet",
+                            "--workers", str(a.workers)], check=True, capture_output=True)
+            clis.append(time.perf_counter() - t0)
+        cli, cli_small = clis
         acc = accuracy(reltol, min(a.n, 200), a.workers, tmp) if reltol is not None else None
     if cluster is not None:
         cluster.close()
@@ -227,6 +233,10 @@ def main() -> None:
               f"{', '.join(f'{v} {s}' for s, v in counts[key].items())} |")
     print(f"| command line `bxopt sweep`, {a.workers} cores, start-up and imports included | {a.n / cli:.0f} | "
           f"{1e3 * cli / a.n / single:.2f} | - | - |")
+    if cli > cli_small:
+        marg = (a.n - N_SMALL) / (cli - cli_small)
+        print(f"| command line after its start-up ({cli_small:.2f} s for {N_SMALL} cases) | {marg:.0f} | "
+              f"{1e3 / marg / single:.2f} | - | - |")
     pool = rate[f"{a.workers} cores (local pool)"]
     print(f"\nlocal pool / one core: {pool / rate['one core']:.2f}x")
     for key in rate:
