@@ -20,11 +20,16 @@ the touch-down count).
 Measured, in one process, interleaved over rounds (medians):
 
 * single: one ``simulate`` of the base scenario (warm: engines loaded), ms of wall and of
-  this process's CPU (all its threads: with the Dask LocalCluster up, its scheduler's too);
+  this process's CPU;
 * ``bxopt.sweep.sweep`` with workers = 1 (this process), workers = all cores (the
   local fork pool, its start-up included) and on a Dask ``LocalCluster`` (processes,
-  one thread each, as many workers as cores; the cluster is started once before the
-  rounds, as ``--scheduler`` uses an existing one; the client's connection is included):
+  one thread each, as many workers as cores; the client's connection is included). The
+  cluster stands for one a user already has (``--scheduler``): it is started and warmed by
+  a 16-case sweep before its timed round, not timed, and closed after it, so its idle
+  processes (their profilers tick 100 times a second) do not share the cores with the
+  other rows' rounds (measured on 2026-12-23: with the cluster idle beside them the pool's
+  CPU per case was 3.07-3.70 ms against one core's 2.83-3.0 in the same runs; without it
+  2.61 against 2.57):
   cases/s of the whole call including writing the rows (rows.csv, flushed per chunk,
   the final sorted rewrite), the time per case against the single simulation and, in
   this process and the pool, the CPU time per case (this process's and its finished
@@ -52,6 +57,8 @@ import sys
 import tempfile
 import time
 import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from bxopt.batch import default_workers
@@ -149,6 +156,21 @@ def _cpu() -> float:
     return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
+@contextmanager
+def local_cluster(workers: int, raw: dict, tmp: Path) -> Iterator[str]:
+    """A started Dask LocalCluster (processes, one thread each) whose workers have run a
+    16-case sweep of ``raw`` (imports done, engines loaded); yields its scheduler's address."""
+    import logging
+
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.CRITICAL) as cluster:
+        sweep(parse_spec(dict(raw, n=N_SMALL)), tmp / "dask-warm", force=True, progress=False,
+              scheduler=cluster.scheduler_address)
+        yield cluster.scheduler_address
+
+
 def run_sweep(spec, out: Path, **kw) -> tuple[float, dict, float]:
     """(wall s, row counts, CPU s of this process and the pool's workers) of one sweep."""
     t0, c0 = time.perf_counter(), _cpu()
@@ -168,20 +190,12 @@ def main() -> None:
     reltol, origin = bench_reltol() if a.tol == "bench" else (None, "the base file")
     raw = spec_dict(a.n, reltol)
     spec = parse_spec(raw)
-    cluster = None
-    if not a.no_dask:
-        import logging
-
-        from distributed import LocalCluster
-
-        cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.CRITICAL)
     tol = (f"reltol {reltol:g}, abstol {reltol * ATOL_FACTOR:g} (the benchmark's accuracy pick, from {origin})"
            if reltol is not None else "the base file's reltol 1e-8, abstol 1e-10")
     print(f"bxopt sweep benchmark: {a.n} cases of the Table 4-2 cycle (compiled engine, {tol}), {a.workers} "
           f"workers, {a.rounds} rounds; load average {os.getloadavg()[0]:.2f} at the start", flush=True)
     res: dict[str, list[float]] = {"single_ms": [], "one core": [], f"{a.workers} cores (local pool)": []}
-    if cluster is not None:
+    if not a.no_dask:
         res[f"Dask LocalCluster, {a.workers} workers"] = []
     counts = {}
     cpu: dict[str, list[float]] = {}
@@ -196,7 +210,8 @@ def main() -> None:
                 if key == "one core":
                     w, c, u = run_sweep(spec, tmp / "one", workers=1)
                 elif key.startswith("Dask"):
-                    w, c, u = run_sweep(spec, tmp / "dask", scheduler=cluster.scheduler_address)
+                    with local_cluster(a.workers, raw, tmp) as address:
+                        w, c, u = run_sweep(spec, tmp / "dask", scheduler=address)
                     u = float("nan")                    # the cluster's workers are not our children
                 else:
                     w, c, u = run_sweep(spec, tmp / "pool", workers=a.workers)
@@ -214,8 +229,6 @@ def main() -> None:
             clis.append(time.perf_counter() - t0)
         cli, cli_small = clis
         acc = accuracy(reltol, min(a.n, 200), a.workers, tmp) if reltol is not None else None
-    if cluster is not None:
-        cluster.close()
     single = statistics.median(res.pop("single_ms"))
     single_cpu = statistics.median(SINGLE_CPU)
     print(f"\nsingle simulate() of the cycle (warm): {single:.2f} ms wall, {single_cpu:.2f} ms CPU  (median of "
