@@ -9,7 +9,8 @@ A sweep file (TOML)::
     seed = 1
     outputs = ["peak.F_toe", "touchdown[0].t", "touchdown.count", "summary.residuals.C_max_m"]
     format = "csv"                           # or "parquet" (pyarrow; the CSV is kept too)
-    # workers = 2, scheduler = "tcp://host:8786", chunksize = 16   (optional)
+    # workers = 2, scheduler = "tcp://host:8786", chunksize = 16   (optional; chunksize: cases
+    #                                        # a task, default ~0.08 s of work, ~0.3 s on Dask)
 
     [fixed]                                  # set on the base for every case (any value)
     "solver.formulation" = "compiled"
