@@ -688,7 +688,7 @@ def sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int | None 
     fresh = not (resume and rows_path.exists() and rows_path.stat().st_size > 0)
     ctx = {"key": sha, "raw": dict(spec.raw, base=spec.base), "root": "."}   # the base inline: workers read no files
     todo = [(i, c) for i, c in enumerate(cs) if i not in done]
-    case_s = _warm_up(ctx, todo)
+    case_s = _warm_up(ctx, todo, timed=chunksize is None and not spec.chunksize)
     scheduler = scheduler if scheduler is not None else spec.scheduler
     if workers is None:
         workers = spec.workers if spec.workers is not None else default_workers()
@@ -750,11 +750,11 @@ def default_chunksize(n: int, workers: int, case_s: float | None, remote: bool) 
     return max(1, min(256, round(per), n // (4 * max(1, workers))))
 
 
-def _warm_up(ctx: dict, todo: list) -> float | None:
+def _warm_up(ctx: dict, todo: list, timed: bool = True) -> float | None:
     """Build the models (and load the compiled engines) of the first case in this process,
     so forked workers inherit them, and check that the outputs name channels that exist.
-    Returns the seconds of a second run of that case (what a warm worker spends on one),
-    None if it fails."""
+    Returns the seconds of a second run of that case if ``timed`` (what a warm worker
+    spends on one: the default chunk size), else None; None too if it fails."""
     if not todo:
         return None
     spec, d, base, _ = _context(ctx)
@@ -767,8 +767,9 @@ def _warm_up(ctx: dict, todo: list) -> float | None:
         with quiet_stderr():
             tr = simulate(sc)
             t0 = time.perf_counter()
-            simulate(sc)
-            case_s = time.perf_counter() - t0
+            if timed:
+                simulate(sc)
+            case_s = time.perf_counter() - t0 if timed else None
     except Exception:  # noqa: BLE001 - the case itself records what is wrong with it
         return None
     for i, o in enumerate(spec.outputs):

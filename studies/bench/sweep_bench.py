@@ -121,9 +121,10 @@ def accuracy(reltol: float, n: int, workers: int, tmp: Path) -> str:
     vmax = max(abs(float(b["peak.F_toe"])) for b in got["file"])
     dt = max(abs(float(a["peak.F_toe.t"]) - float(b["peak.F_toe.t"])) for a, b in zip(got["bench"], got["file"]))
     same = sum(a["touchdown.count"] == b["touchdown.count"] for a, b in zip(got["bench"], got["file"]))
-    return (f"rows at reltol {reltol:g} against the file's reltol 1e-8 on the first {n} cases: peak toe force within "
-            f"{dv:.2e} N ({dv / vmax:.1e} of the largest), its time within {dt:.2e} s, the same touch-down count in "
-            f"{same} of {n}")
+    file_rt = tomllib.loads(BASE.read_text())["solver"]["reltol"]
+    return (f"rows at reltol {reltol:g} against the file's reltol {file_rt:g} on the first {n} cases: peak toe force "
+            f"within {dv:.2e} N ({dv / vmax:.1e} of the largest), its time within {dt:.2e} s, the same touch-down "
+            f"count in {same} of {n}")
 
 
 def single_ms(reltol: float | None = None, reps: int = 200) -> float:
@@ -190,8 +191,9 @@ def main() -> None:
     reltol, origin = bench_reltol() if a.tol == "bench" else (None, "the base file")
     raw = spec_dict(a.n, reltol)
     spec = parse_spec(raw)
+    file_sol = tomllib.loads(BASE.read_text())["solver"]
     tol = (f"reltol {reltol:g}, abstol {reltol * ATOL_FACTOR:g} (the benchmark's accuracy pick, from {origin})"
-           if reltol is not None else "the base file's reltol 1e-8, abstol 1e-10")
+           if reltol is not None else f"the base file's reltol {file_sol['reltol']:g}, abstol {file_sol['abstol']:g}")
     print(f"bxopt sweep benchmark: {a.n} cases of the Table 4-2 cycle (compiled engine, {tol}), {a.workers} "
           f"workers, {a.rounds} rounds; load average {os.getloadavg()[0]:.2f} at the start", flush=True)
     res: dict[str, list[float]] = {"single_ms": [], "one core": [], f"{a.workers} cores (local pool)": []}
