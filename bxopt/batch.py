@@ -27,6 +27,7 @@ too becomes the record ``died(task, message)``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import multiprocessing as mp
@@ -95,6 +96,34 @@ def run_one(job: tuple[int, Scenario], reduce: Callable = summarize) -> dict:
     rec["index"] = i
     rec["wall_s"] = time.perf_counter() - t0
     return rec
+
+
+#: In a worker whose environment set a lower trim threshold (``MALLOC_TRIM_THRESHOLD_``:
+#: Dask's nanny sets 65536): the free heap glibc keeps at its top, and the size from which it
+#: maps blocks of their own, bytes (that variable also fixes the latter at 128 KB).
+WORKER_TRIM_BYTES = 16 << 20
+WORKER_MMAP_BYTES = 4 << 20
+
+
+@functools.lru_cache(maxsize=1)
+def keep_worker_heap() -> bool:
+    """Keep a worker's heap between cases where its environment set a low glibc trim
+    threshold (once per process; True if changed): the trim threshold raised to
+    WORKER_TRIM_BYTES, blocks below WORKER_MMAP_BYTES from the heap. Under Dask's 64 KB a
+    case's arrays went back to the system after each case and came back as fresh pages
+    (~108 page faults a case on the Table 4-2 cycle, measured; none after this). Without
+    that variable, or off Linux, nothing is changed."""
+    import ctypes
+    import os
+
+    v = os.environ.get("MALLOC_TRIM_THRESHOLD_")
+    try:
+        if v is None or int(v) >= WORKER_TRIM_BYTES or not sys.platform.startswith("linux"):
+            return False
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(-1, WORKER_TRIM_BYTES)) and bool(libc.mallopt(-3, WORKER_MMAP_BYTES))
+    except (ValueError, OSError, AttributeError):        # M_TRIM_THRESHOLD -1, M_MMAP_THRESHOLD -3
+        return False
 
 
 def run_chunk(fn: Callable, chunk: list) -> list:

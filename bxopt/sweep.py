@@ -500,10 +500,12 @@ _CTX: dict[str, tuple] = {}
 def _context(ctx: dict) -> tuple:
     """(spec, base dict, base Scenario, the base's TableMemo) of a sweep, built once per
     process (the cases share the base's unchanged tables: only theirs are re-validated)."""
+    from .batch import keep_worker_heap
     from .config import TableMemo
 
     key = ctx["key"]
     if key not in _CTX:
+        keep_worker_heap()                  # a Dask worker's heap kept between cases
         spec = parse_spec(ctx["raw"], ctx["root"])
         d = spec.base_dict()
         _CTX.clear()
