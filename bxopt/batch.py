@@ -127,7 +127,9 @@ def keep_worker_heap() -> bool:
 
 
 def run_chunk(fn: Callable, chunk: list) -> list:
-    """``fn`` over a chunk of tasks (the unit sent to a worker)."""
+    """``fn`` over a chunk of tasks (the unit sent to a worker; its heap kept between them,
+    ``keep_worker_heap``)."""
+    keep_worker_heap()
     return [fn(t) for t in chunk]
 
 

@@ -500,12 +500,10 @@ _CTX: dict[str, tuple] = {}
 def _context(ctx: dict) -> tuple:
     """(spec, base dict, base Scenario, the base's TableMemo) of a sweep, built once per
     process (the cases share the base's unchanged tables: only theirs are re-validated)."""
-    from .batch import keep_worker_heap
     from .config import TableMemo
 
     key = ctx["key"]
     if key not in _CTX:
-        keep_worker_heap()                  # a Dask worker's heap kept between cases
         spec = parse_spec(ctx["raw"], ctx["root"])
         d = spec.base_dict()
         _CTX.clear()
@@ -768,10 +766,11 @@ def _warm_up(ctx: dict, todo: list, timed: bool = True) -> float | None:
         sc = scenario_from_dict(case_dict(spec, todo[0][1], d, base))
         with quiet_stderr():
             tr = simulate(sc)
-            t0 = time.perf_counter()
+            case_s = None
             if timed:
+                t0 = time.perf_counter()
                 simulate(sc)
-            case_s = time.perf_counter() - t0 if timed else None
+                case_s = time.perf_counter() - t0
     except Exception:  # noqa: BLE001 - the case itself records what is wrong with it
         return None
     for i, o in enumerate(spec.outputs):

@@ -184,23 +184,27 @@ def test_default_chunks_hold_a_set_amount_of_work_and_keep_every_worker_fed():
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
 def test_a_worker_under_dasks_trim_threshold_keeps_its_heap_between_cases(tmp_path):
     # Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536: glibc then gave a case's
-    # arrays back after each case and faulted them in again (~100 page faults a case); the
-    # sweep's worker context raises the threshold. Page faults of a fixed allocation pattern
+    # arrays back after each case and faulted them in again (~100 page faults a case); a
+    # worker's chunk (batch.run_chunk) raises the threshold. Page faults of a fixed allocation pattern
     # are near deterministic: the bounds leave a factor of 2-4 to the measured 76 and 5.
     script = textwrap.dedent("""
         import resource, sys
+        from functools import partial
         import bxopt.batch as batch
         from studies.bench.sweep_bench import spec_dict
         from bxopt.sweep import parse_spec, cases, evaluate
         real, batch.keep_worker_heap = batch.keep_worker_heap, lambda: False
         raw = spec_dict(70, 1e-6); cs = cases(parse_spec(raw)); ctx = {"key": "k", "raw": raw, "root": "."}
-        for i, c in enumerate(cs[:10]): evaluate(ctx, (i, c))
+        tasks = list(enumerate(cs))
+        batch.run_chunk(partial(evaluate, ctx), tasks[:10])
         def faults(part):
             f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-            for i, c in enumerate(part): evaluate(ctx, (i, c))
+            batch.run_chunk(partial(evaluate, ctx), part)
             return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / len(part)
-        before = faults(cs[10:30]); changed = real(); after = faults(cs[40:70])
-        print(before, changed, after)
+        before = faults(tasks[10:30])
+        batch.keep_worker_heap = real           # the worker's chunk calls it
+        after = faults(tasks[40:70])
+        print(before, real(), after)
     """)
     env = dict(os.environ, MALLOC_TRIM_THRESHOLD_="65536", PYTHONPATH=str(ROOT))
     out = subprocess.run([sys.executable, "-c", script], env=env, cwd=ROOT, capture_output=True, text=True, timeout=300)
