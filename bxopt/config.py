@@ -285,7 +285,14 @@ def _motion(d: dict, where: str) -> Motion:
         raise _relabel(e, "phase.motion", where) from None
 
 
-def _phase(d: dict, i: int) -> Phase:
+@lru_cache(maxsize=256)
+def _contact(items: tuple) -> Contact:
+    """A phase's Contact from its (name, value) pairs (one object per setting: a sweep's
+    phases share it)."""
+    return Contact(**dict(items))
+
+
+def _phase(d: dict, i: int, reuse: TableMemo | None = None) -> Phase:
     where = f"phase[{i}]"
     d = _table(d, where)
     _check_keys(d, _PHASE_KEYS, where)
@@ -295,7 +302,8 @@ def _phase(d: dict, i: int) -> Phase:
                           "duration": 1.0 if "motion" in d else _num(_require(d, "duration", where),
                                                                       f"{where}.duration")}
     if "motion" in d:                 # duration = motion.time + dwell, resolved by the Scenario
-        kw["motion"] = _motion(d["motion"], f"{where}.motion")
+        kw["motion"] = _memo_get(reuse, ("phase", i, "motion"), d["motion"],
+                                 lambda: _motion(d["motion"], f"{where}.motion"))
     if "dwell" in d:
         kw["dwell"] = _num(d["dwell"], f"{where}.dwell")
     if "omega" in d:
@@ -303,9 +311,11 @@ def _phase(d: dict, i: int) -> Phase:
     if "name" in d:
         kw["name"] = _str(d["name"], f"{where}.name")
     if "initial" in d:
-        kw["initial"] = d["initial"] if d["initial"] == "rest" else _initial(d["initial"], f"{where}.initial")
+        kw["initial"] = d["initial"] if d["initial"] == "rest" else _memo_get(
+            reuse, ("phase", i, "initial"), d["initial"], lambda: _initial(d["initial"], f"{where}.initial"))
     if "finger" in d:
-        kw["finger"] = _finger(d["finger"], f"{where}.finger")
+        kw["finger"] = _memo_get(reuse, ("phase", i, "finger"), d["finger"],
+                                 lambda: _finger(d["finger"], f"{where}.finger"))
     pkw: dict[str, Any] = {}
     if "gravity" in d:
         if not isinstance(d["gravity"], bool):
@@ -340,7 +350,7 @@ def _phase(d: dict, i: int) -> Phase:
                 ckw[k] = _num(v, f"{where}.contact_params.{k}")
     if ckw:
         try:
-            kw["contact"] = Contact(**ckw)
+            kw["contact"] = _contact(tuple(ckw.items()))
         except InputError as e:
             raise _relabel(e, "phase", where) from None
     try:
@@ -401,12 +411,16 @@ def _memo_get(reuse: TableMemo | None, key: tuple, table: Any, parse):
 
 def _scenario_from_dict(d: dict, reuse: TableMemo | None = None) -> Scenario:
     for k, v in d.items():                  # the nesting of the tables not taken from reuse
-        _memo_get(reuse, ("nesting", k), v, lambda v=v: _check_nesting(v, 1) or True)
+        if isinstance(v, list) and reuse is not None:      # [[phase]]: a case replaces one phase, not all
+            for i, x in enumerate(v):
+                _memo_get(reuse, ("nesting", k, i), x, lambda x=x: _check_nesting(x, 2) or True)
+        else:
+            _memo_get(reuse, ("nesting", k), v, lambda v=v: _check_nesting(v, 1) or True)
     _check_keys(d, _TOP_KEYS, "")
     phases = d.get("phase", [])
     if not isinstance(phases, list) or not phases:
         raise InputError("phase", "missing: give at least one [[phase]] table")
-    ph = tuple(_memo_get(reuse, ("phase", i), p, lambda p=p, i=i: _phase(p, i)) for i, p in enumerate(phases))
+    ph = tuple(_memo_get(reuse, ("phase", i), p, lambda p=p, i=i: _phase(p, i, reuse)) for i, p in enumerate(phases))
     names = [p.name for p in ph]
     if len(set(names)) != len(names):
         # keep names unique so phase columns are unambiguous

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 from .checks import check_int, check_range, check_vec
@@ -367,6 +368,19 @@ MIN_PLAN_LEG = 1e-6
 MIN_DURATION = 1e-6
 
 
+def _shared(cls):
+    """A ``default_factory`` giving one instance of the frozen dataclass ``cls`` (its
+    defaults validated once, not per scenario; frozen, so the instance can be shared)."""
+    box: list = []
+
+    def default():
+        if not box:
+            box.append(cls())
+        return box[0]
+
+    return default
+
+
 @dataclass(frozen=True)
 class Phase:
     """One function of the machine.
@@ -392,10 +406,10 @@ class Phase:
     duration: float
     omega: float = 0.0
     initial: Initial | str | None = None
-    finger: Finger = field(default_factory=Finger)
+    finger: Finger = field(default_factory=_shared(Finger))
     name: str = ""
-    contact: Contact = field(default_factory=Contact)
-    pallet: Pallet = field(default_factory=Pallet)
+    contact: Contact = field(default_factory=_shared(Contact))
+    pallet: Pallet = field(default_factory=_shared(Pallet))
     motion: Motion | None = None
     dwell: float | None = None
 
@@ -434,7 +448,7 @@ class Phase:
             raise InputError("phase.omega", "an F1 phase has a fixed shackle; omega must be 0")
         if self.kind == "SF2b" and self.finger.profile != "none":
             raise InputError("phase.finger", "an SF2b phase has no finger load (the thesis's SF-2b)")
-        if self.kind != "SF2a" and self.pallet != Pallet():
+        if self.kind != "SF2a" and self.pallet is not _DEFAULT_PALLET() and self.pallet != _DEFAULT_PALLET():
             raise InputError("phase.walls", "gravity, walls, L_t, L_b and rest_deg are SF2a settings")
         if not self.name:
             object.__setattr__(self, "name", self.kind)
@@ -510,11 +524,11 @@ class Scenario:
     joints: Joints
     shackle: Shackle
     phases: tuple[Phase, ...]
-    solver: Solver = field(default_factory=Solver)
+    solver: Solver = field(default_factory=_shared(Solver))
     g: float = G_STANDARD
     title: str = ""
     head: Neck = None  # type: ignore[assignment]
-    line: Line = field(default_factory=Line)
+    line: Line = field(default_factory=_shared(Line))
 
     def __hash__(self) -> int:
         # the fields' hash (as the dataclass's own), kept on the frozen object: a run looks
@@ -531,9 +545,7 @@ class Scenario:
 
     def __post_init__(self) -> None:
         if self.head is None:
-            from .model.head import Neck
-
-            object.__setattr__(self, "head", Neck())
+            object.__setattr__(self, "head", _default_neck())
         if not self.phases:
             raise InputError("phase", "a scenario needs at least one [[phase]]")
         if self.phases[0].initial is None:
@@ -544,7 +556,25 @@ class Scenario:
             ini = self.phases[0].initial
             start = ini.phi if ini is not None and ini != "rest" else None
             rest = rest_angles(self.joints.rest_reading, start, DEFAULT_REST)
-            object.__setattr__(self, "joints", replace(self.joints, rest=rest))
+            object.__setattr__(self, "joints", _with_rest(self.joints, rest))
         from .hybrid.cycle import resolve_motions
 
         object.__setattr__(self, "phases", resolve_motions(self.phases, self.shackle.theta))
+
+
+#: The default pallet (Phase compares its pallet with it).
+_DEFAULT_PALLET = _shared(Pallet)
+
+
+@lru_cache(maxsize=1)
+def _default_neck():
+    from .model.head import Neck
+
+    return Neck()
+
+
+@lru_cache(maxsize=64)
+def _with_rest(joints: Joints, rest: tuple) -> Joints:
+    """``joints`` with its resolved rest angles (one object per joints and rest: a
+    sweep's scenarios share them)."""
+    return replace(joints, rest=rest)
