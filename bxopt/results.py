@@ -344,7 +344,7 @@ def concat(parts: list[Trajectory], events: list[dict] | None = None) -> Traject
         channels = dict(first.channels)
         stacked = first.stacked
     elif all(r is not None and r[0] == names for r in rows):
-        M = np.hstack([r[1] for r in rows])
+        M = np.concatenate([r[1] for r in rows], axis=1)
         channels = Rows(names, M)
         stacked = (names, M)
     elif all(list(p.channels) == names for p in parts):      # one stacked copy, channels as its rows

@@ -80,20 +80,23 @@ def _run_stages(scenario: Scenario, phase: Phase, theta0: float, x0: np.ndarray,
 def _segments_to_trajectory(segs: list[Segment], phase: Phase, t_global0: float, w_off: np.ndarray,
                             e_off: float, stats: dict, sdict: Mapping, status: Status = Status.OK,
                             message: str = "ok") -> Trajectory:
-    """Join a phase's segments: cumulative work, event losses and the energy residual."""
+    """Join a phase's segments: cumulative work, event losses and the energy residual
+    (in the phase's matrix that the segments' channels tile, if they do: the compiled
+    loop's, whose works are then offset in place)."""
     names = list(segs[0].ch)
-    mats = [sg.mat if sg.mat is not None else np.array([sg.ch[n] for n in names]) for sg in segs]
-    lens = [m.shape[1] for m in mats]
     nc = len(names)
-    M = np.empty((nc + 2, sum(lens)))                    # the channels, then W_events and E_res
-    np.concatenate(mats, axis=1, out=M[:nc])
+    M = _tiled(segs, nc)
+    if M is None:
+        mats = [sg.mat if sg.mat is not None else np.array([sg.ch[n] for n in names]) for sg in segs]
+        M = np.empty((nc + 2, sum(m.shape[1] for m in mats)))     # the channels, then W_events and E_res
+        np.concatenate(mats, axis=1, out=M[:nc])
     # each segment's works start at 0: offset them by w_off and the earlier segments' ends;
     # the energy that the events removed, summed likewise (a phase has a few segments)
     wd, wi = M[names.index("W_diss")], M[names.index("W_in")]
     od, oi, ev = float(w_off[0]), float(w_off[1]), e_off
     a = 0
-    for k, (sg, n) in enumerate(zip(segs, lens)):
-        b = a + n
+    for k, sg in enumerate(segs):
+        b = a + sg.t.size
         if k:
             ev += sg.loss_before
         wd[a:b] += od
@@ -103,13 +106,33 @@ def _segments_to_trajectory(segs: list[Segment], phase: Phase, t_global0: float,
         a = b
     cols = names + ["W_events", "E_res"]
     ch = Rows(cols, M)
-    E = ch["T"] + ch["V"]
-    M[nc + 1] = E - E[0] + (ch["W_diss"] - ch["W_diss"][0]) - (ch["W_in"] - ch["W_in"][0]) \
-        + (ch["W_events"] - ch["W_events"][0])
+    # E_res = (E - E0) + (W_diss - W_diss0) - (W_in - W_in0) + (W_events - W_events0), in place
+    res, tmp = M[nc + 1], np.empty(a)
+    T, V, we = ch["T"], ch["V"], M[nc]
+    np.add(T, V, out=res)
+    res -= T[0] + V[0]
+    res += np.subtract(wd, wd[0], out=tmp)
+    res -= np.subtract(wi, wi[0], out=tmp)
+    res += np.subtract(we, we[0], out=tmp)
     t = t_global0 + np.concatenate([sg.t for sg in segs])
     info = PhaseInfo(phase.name, phase.kind, float(t[0]), float(t[-1]), stats)
     return Trajectory(t, np.full(len(t), phase.name), ch, dict(_UNITS), [info], status=status, message=message,
                       scenario=sdict, stacked=(cols, M))   # concat stacks in one copy
+
+
+def _tiled(segs: list[Segment], nc: int) -> np.ndarray | None:
+    """The matrix (nc + 2 rows) whose first nc rows the segments' channels tile in order
+    (``Segment.block``), or None."""
+    first = segs[0].block
+    if first is None or first[0].shape[0] != nc + 2:
+        return None
+    M, a = first[0], 0
+    for sg in segs:
+        blk = sg.block
+        if blk is None or blk[0] is not M or blk[1] != a:
+            return None
+        a = blk[2]
+    return M if a == M.shape[1] else None
 
 
 @dataclass(frozen=True)

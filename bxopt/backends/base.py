@@ -34,6 +34,7 @@ class Segment:
     stats: dict = field(default_factory=dict)
     loss_before: float = 0.0      # energy removed by the event that starts this segment, J
     mat: np.ndarray | None = None  # the channels as rows (ch's order), when computed that way
+    block: tuple | None = None     # (M, a, b): mat is M[:-2, a:b] of its phase's matrix (2 rows spare)
 
 
 class Backend(Protocol):

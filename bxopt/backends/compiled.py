@@ -420,7 +420,7 @@ class CModel:
         nq, nc = self.nq, self.nc
         buf = np.empty(self._mech_size)
         buf[-1] = s
-        a = buf.ctypes.data
+        a = _p(buf)
         o = self._mech_off
         self._lib.bx_mech(_p(_arr(x)), _p(_arr(p)), a + o[7], a, a + o[1], a + o[2], a + o[3], a + o[4], a + o[5],
                           a + o[6])
@@ -537,19 +537,32 @@ def _transition_rc(rc: int, maxit: int) -> None:
 
 def _arr(a) -> np.ndarray:
     if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a.reshape(-1)
+        return a if a.ndim == 1 else a.reshape(-1)
     return np.ascontiguousarray(np.asarray(a, dtype=float).ravel())
 
 
 def _p(a: np.ndarray) -> int:
-    """The address of a contiguous array's data (a writable one's through the buffer
-    protocol: a third of ``a.ctypes.data``'s cost; a read-only or empty one that way)."""
+    """The address of a contiguous array's data: a writable one's through the buffer
+    protocol (a third of ``a.ctypes.data``'s cost), a read-only one (the cached parameter
+    vectors and grids) remembered with the array itself, which keeps its address."""
     if a.flags.writeable:
         try:
             return ctypes.addressof(ctypes.c_char.from_buffer(a))
         except (TypeError, ValueError):
             pass
-    return a.ctypes.data
+    hit = _RO_ADDRESS.get(id(a))
+    if hit is not None and hit[0] is a:
+        return hit[1]
+    addr = a.ctypes.data
+    if not a.flags.writeable:
+        if len(_RO_ADDRESS) >= 1024:
+            _RO_ADDRESS.clear()
+        _RO_ADDRESS[id(a)] = (a, addr)
+    return addr
+
+
+#: id -> (read-only array, its data's address); the array is kept, so its id stays its own.
+_RO_ADDRESS: dict[int, tuple[np.ndarray, int]] = {}
 
 
 def _path(spec: ModelSpec) -> Path:
@@ -747,8 +760,10 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
     ``models`` are the phase's modes in ``phase_modes`` order, ``ps`` their parameter
     vectors (t_off = 0, T = the phase's duration), s_grid the normalized output grid;
     ``rearm_gap`` (m): after a release, the gap the touch-down back must see first.
-    Returns the samples (S; Y, channels x samples), the segments, the events and the end
-    state."""
+    Returns the samples (S; Y, channels x samples, the first rows of M, which has two
+    more for ``simulate``'s join of the phase), the segments (starts in the samples,
+    modes, energy losses; statistics flat, 4 a segment), the events and the end state (the
+    small tables as lists)."""
     lib = util()
     if lib is None:
         raise EngineUnavailable(f"the compiled phase loop cannot be built: {UTIL_FAILURE[0] if UTIL_FAILURE else '?'}")
@@ -765,16 +780,18 @@ def run_phase(models: list[CModel], ps: list[np.ndarray], mode0: int, x0, T: flo
                                                                              int(max_steps), mode0)
     job.proj_maxit = int(proj_maxit)
     rc = lib._lib.bx_phase(b.job_ref)
-    nr, ns, ne = (int(c) for c in job.counts)
+    nr, ns, ne = job.counts[0], job.counts[1], job.counts[2]
     m_end = models[job.mode_end]
-    ev_kind, ev_to, ev_data = b.ev_kind[:ne].copy(), b.ev_to[:ne].copy(), b.ev_data[:ne]
-    return {"rc": rc, "message": compiled_reason(rc), "S": b.S[:nr].copy(),
-            "Y": np.ascontiguousarray(b.Y[:nr].T),
-            "seg_start": b.seg_start[:ns + 1].copy(), "seg_mode": b.seg_mode[:ns].copy(),
-            "seg_loss": b.seg_loss[:ns].copy(), "seg_stats": b.seg_stats[:4 * ns].reshape(ns, 4).copy(),
-            "ev_kind": ev_kind, "ev_from": b.ev_from[:ne].copy(), "ev_to": ev_to, "ev_s": b.ev_s[:ne].copy(),
-            "ev_records": [_event_record(models[int(to)], d) if k == 0 else None
-                           for k, to, d in zip(ev_kind, ev_to, ev_data)],
+    ev_kind, ev_to = b.ev_kind[:ne].tolist(), b.ev_to[:ne].tolist()
+    ev_data = b.ev_data
+    M = np.empty((models[0].nch + 2, nr))          # the channels, and two rows for the phase's join
+    M[:-2] = b.Y[:nr].T
+    return {"rc": rc, "message": compiled_reason(rc), "S": b.S[:nr].copy(), "M": M, "Y": M[:-2],
+            "seg_start": b.seg_start[:ns + 1].tolist(), "seg_mode": b.seg_mode[:ns].tolist(),
+            "seg_loss": b.seg_loss[:ns].tolist(), "seg_stats": b.seg_stats[:4 * ns].tolist(),
+            "ev_kind": ev_kind, "ev_from": b.ev_from[:ne].tolist(), "ev_to": ev_to, "ev_s": b.ev_s[:ne].tolist(),
+            "ev_records": [_event_record(models[to], ev_data[k]) if kind == 0 else None
+                           for k, (kind, to) in enumerate(zip(ev_kind, ev_to))],
             "x_end": b.x_end[:m_end.nx].copy(), "mode_end": job.mode_end, "s_fail": job.s_fail}
 
 
@@ -880,28 +897,29 @@ def run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: f
     S, Y = r["S"], r["Y"]
     segs: list[Segment] = []
     ns = len(r["seg_mode"])
+    st, starts, seg_mode, seg_loss = r["seg_stats"], r["seg_start"], r["seg_mode"], r["seg_loss"]
     for k in range(ns):
-        a, b = int(r["seg_start"][k]), int(r["seg_start"][k + 1])
+        a, b = starts[k], starts[k + 1]
         Yk = Y[:, a:b]                                          # channels x samples (rows contiguous)
-        stats = {"nsteps": int(r["seg_stats"][k, 0]), "netfails": int(r["seg_stats"][k, 1]),
-                 "nfevals": int(r["seg_stats"][k, 2]), "nind": int(r["seg_stats"][k, 3]), "formulation": "compiled"}
+        stats = {"nsteps": st[4 * k], "netfails": st[4 * k + 1], "nfevals": st[4 * k + 2], "nind": st[4 * k + 3],
+                 "formulation": "compiled"}
         if k == ns - 1 and r["rc"] < 0:
             stats["error"] = r["message"]
-        segs.append(Segment(modes[int(r["seg_mode"][k])], T_end * S[a:b], Rows(names, Yk), r["x_end"], stats,
-                             float(r["seg_loss"][k]), Yk))
+        segs.append(Segment(modes[seg_mode[k]], T_end * S[a:b], Rows(names, Yk), r["x_end"], stats, seg_loss[k], Yk,
+                            (r["M"], a, b)))
     for kind, to, s_ev, rec in zip(r["ev_kind"], r["ev_to"], r["ev_s"], r["ev_records"]):
-        tg = t_global0 + T_end * float(s_ev)
+        tg = t_global0 + T_end * s_ev
         if kind == 2:
             events.append(zeno_record(phase, tg, phase.contact.max_contacts))
         elif kind == 1:
-            events.append(release_record(phase, modes[int(to)], tg))
+            events.append(release_record(phase, modes[to], tg))
         else:
-            events.append(touchdown_record(cms[int(to)], rec["x_ev"], rec["x_flat"], rec["x_after"], rec["lam"],
-                                            rec["pre"], rec["post"], phase, modes[int(to)], tg, rec["gap"]))
+            events.append(touchdown_record(cms[to], rec["x_ev"], rec["x_flat"], rec["x_after"], rec["lam"],
+                                            rec["pre"], rec["post"], phase, modes[to], tg, rec["gap"]))
     if r["rc"] < 0:
         t_fail = t_global0 + T_end * r["s_fail"]
         raise PhaseFailure(segs, t_fail, t_fail, "compiled Dormand-Prince: " + r["message"],
-                            modes[int(r["seg_mode"][-1])],
+                            modes[r["seg_mode"][-1]],
                             Status.EVENT_LIMIT if r["rc"] == COMPILED_EVENT_LIMIT else Status.SOLVER_FAILURE)
     return segs, modes[r["mode_end"]]
 
@@ -917,7 +935,7 @@ def prepare_compiled(scenario: Scenario) -> None:
     """Build the scenario's missing engine libraries up front, in parallel (once per
     scenario structure and cache directory in a process)."""
     specs = _specs_of(scenario)
-    key = (specs, str(cache_dir()))
+    key = (specs, os.environ.get("BXOPT_CACHE_DIR"), os.environ.get("HOME"))     # what cache_dir() reads
     if key in _PREPARED:
         return
     try:
@@ -927,7 +945,7 @@ def prepare_compiled(scenario: Scenario) -> None:
     _PREPARED.add(key)
 
 
-#: (specs, cache directory) already prepared in this process.
+#: (specs, the variables cache_dir() reads) already prepared in this process.
 _PREPARED: set = set()
 
 

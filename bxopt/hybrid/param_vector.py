@@ -94,9 +94,15 @@ def _pulse(spec) -> bool:
 
 def _motion(ph, st: StartValues) -> dict:
     """The p entries of the phase's motion law in its stage (``bxopt.hybrid.cycle.motion_params``)."""
-    from .cycle import motion_params
+    f = _MOTION_PARAMS
+    if not f:                                # cycle imports this module: imported at the first use
+        from .cycle import motion_params
 
-    return motion_params(ph, st.theta0)
+        f.append(motion_params)
+    return f[0](ph, st.theta0)
+
+
+_MOTION_PARAMS: list = []
 
 
 def _law(spec) -> bool:
