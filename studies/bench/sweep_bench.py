@@ -36,9 +36,13 @@ Measured, in one process, interleaved over rounds (medians):
   children's, the pool's workers: a shared machine's stolen time is not in it, so it
   varies less than the wall time; the cases/s 2 busy cores would give follow from it);
 * the command line ``bxopt sweep FILE --out DIR`` as a subprocess on all cores (its
-  interpreter start-up and imports included), once, and once with 16 cases: the difference
-  of the two calls is its rate after the fixed start-up (interpreter, imports, warm-up,
-  the pool's fork).
+  interpreter start-up and imports included), in each round, and with 16 cases: the
+  difference of the two calls is its rate after the fixed start-up (interpreter, imports,
+  warm-up, the pool's fork). Where this environment forbids bytecode files
+  (``PYTHONDONTWRITEBYTECODE``, as this machine's sandbox sets; every call then compiles
+  bxopt's sources again, ~0.2 s), it is timed both as it is and with a bytecode cache
+  (``PYTHONPYCACHEPREFIX`` in the run's temporary directory, filled by an untimed call),
+  as an installed package has one.
 
 The targets of issue 14: >= 700 cases/s on 2 cores, Dask within 25 % of the local pool.
 Nothing here asserts a timing; the numbers are what the machine gave (a shared machine
@@ -172,6 +176,27 @@ def local_cluster(workers: int, raw: dict, tmp: Path) -> Iterator[str]:
         yield cluster.scheduler_address
 
 
+def cli_envs(tmp: Path) -> dict[str, dict]:
+    """The environments the command line is timed in (label -> environment): this one, and
+    where it forbids bytecode files, one with a bytecode cache in ``tmp``."""
+    here = dict(os.environ)
+    if not here.get("PYTHONDONTWRITEBYTECODE"):
+        return {"command line `bxopt sweep`": here}
+    cached = {k: v for k, v in here.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cached["PYTHONPYCACHEPREFIX"] = str(tmp / "pycache")
+    return {"command line `bxopt sweep`, this environment (PYTHONDONTWRITEBYTECODE=1: each call compiles "
+            "bxopt's sources)": here,
+            "command line `bxopt sweep`, with a bytecode cache (as an installed package)": cached}
+
+
+def run_cli(path: Path, out: Path, workers: int, env: dict) -> float:
+    """Wall s of one ``python -m bxopt sweep`` call (a subprocess)."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(path), "--out", str(out), "--quiet", "--force",
+                    "--workers", str(workers)], check=True, capture_output=True, env=env)
+    return time.perf_counter() - t0
+
+
 def run_sweep(spec, out: Path, **kw) -> tuple[float, dict, float]:
     """(wall s, row counts, CPU s of this process and the pool's workers) of one sweep."""
     t0, c0 = time.perf_counter(), _cpu()
@@ -203,12 +228,25 @@ def main() -> None:
     cpu: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="bxopt-sweep-bench-") as tmp:
         tmp = Path(tmp)
+        envs = cli_envs(tmp)
+        files = {}
+        for m in (a.n, N_SMALL):
+            files[m] = tmp / f"s{m}.toml"
+            files[m].write_text(spec_toml(dict(raw, n=m)))
+        cli: dict[str, dict[int, list[float]]] = {label: {a.n: [], N_SMALL: []} for label in envs}
         run_sweep(spec, tmp / "warm", workers=1)                 # engines built, caches warm
+        for env in envs.values():                                # imports warm; the bytecode cache filled
+            run_cli(files[N_SMALL], tmp / "cli-warm", a.workers, env)
         for k in range(a.rounds):
             res["single_ms"].append(single_ms(reltol))
-            order = list(res)[1:]
+            order = list(res)[1:] + list(envs)
             order = order[k % len(order):] + order[:k % len(order)]
             for key in order:
+                if key in envs:
+                    for m in (a.n, N_SMALL):
+                        cli[key][m].append(run_cli(files[m], tmp / f"cli{m}", a.workers, envs[key]))
+                    print(f"  round {k + 1}: {key}: {a.n / cli[key][a.n][-1]:.0f} cases/s", flush=True)
+                    continue
                 if key == "one core":
                     w, c, u = run_sweep(spec, tmp / "one", workers=1)
                 elif key.startswith("Dask"):
@@ -221,15 +259,6 @@ def main() -> None:
                 cpu.setdefault(key, []).append(u)
                 counts[key] = c
                 print(f"  round {k + 1}: {key}: {a.n / w:.0f} cases/s", flush=True)
-        clis = []
-        for m in (a.n, N_SMALL):
-            p = tmp / f"s{m}.toml"
-            p.write_text(spec_toml(dict(raw, n=m)))
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(p), "--out", str(tmp / f"cli{m}"), "--quiet",
-                            "--workers", str(a.workers)], check=True, capture_output=True)
-            clis.append(time.perf_counter() - t0)
-        cli, cli_small = clis
         acc = accuracy(reltol, min(a.n, 200), a.workers, tmp) if reltol is not None else None
     single = statistics.median(res.pop("single_ms"))
     single_cpu = statistics.median(SINGLE_CPU)
@@ -246,12 +275,14 @@ def main() -> None:
         u_ms = "-" if u != u else f"{1e3 * u / a.n:.3f}"
         print(f"| {key} | {rate[key]:.0f} | {per / single:.2f} (wall per case {per:.3f} ms) | {u_ms} | "
               f"{', '.join(f'{v} {s}' for s, v in counts[key].items())} |")
-    print(f"| command line `bxopt sweep`, {a.workers} cores, start-up and imports included | {a.n / cli:.0f} | "
-          f"{1e3 * cli / a.n / single:.2f} | - | - |")
-    if cli > cli_small:
-        marg = (a.n - N_SMALL) / (cli - cli_small)
-        print(f"| command line after its start-up ({cli_small:.2f} s for {N_SMALL} cases) | {marg:.0f} | "
-              f"{1e3 / marg / single:.2f} | - | - |")
+    for label, ts in cli.items():
+        whole, small = statistics.median(ts[a.n]), statistics.median(ts[N_SMALL])
+        print(f"| {label}, {a.workers} cores, start-up and imports included | {a.n / whole:.0f} | "
+              f"{1e3 * whole / a.n / single:.2f} | - | - |")
+        if whole > small:
+            marg = (a.n - N_SMALL) / (whole - small)
+            print(f"| ... after its start-up ({small:.2f} s for {N_SMALL} cases) | {marg:.0f} | "
+                  f"{1e3 / marg / single:.2f} | - | - |")
     pool = rate[f"{a.workers} cores (local pool)"]
     print(f"\nlocal pool / one core: {pool / rate['one core']:.2f}x")
     for key in rate:
