@@ -21,8 +21,10 @@ engines), so a model is built once per worker and reused for every task it gets.
 
 A chunk whose future fails (a worker died: ``BrokenProcessPool``, Dask's ``KilledWorker``)
 does not lose its tasks: once the chunks in flight have drained, each of its tasks is
-retried once, alone (so a task that kills its worker is known); a task whose retry fails
-too becomes the record ``died(task, message)``.
+run again alone (so a task that kills its worker is known), twice at most: a task that was
+only lost with another's worker has its own first run alone, and one that kills its
+worker alone is retried once; a task whose worker dies in both alone runs becomes the
+record ``died(task, message)``.
 """
 
 from __future__ import annotations
@@ -212,7 +214,8 @@ def map_tasks(fn: Callable, tasks: Iterable, *, workers: int = 1, executor=None,
               initargs: tuple = ()) -> Iterator[list]:
     """Yield the records of ``fn`` over ``tasks``, one list per finished chunk, in
     completion order. ``fn`` must not raise (see ``guarded``); a chunk lost with its
-    worker is retried task by task once, then each lost task gives ``died(task, msg)``."""
+    worker is run again task by task, each alone (twice at most), then each task whose
+    worker died both times gives ``died(task, msg)``."""
     chunksize = max(1, int(chunksize))
     it = iter(tasks)
     if executor is None and workers <= 1:
@@ -224,6 +227,7 @@ def map_tasks(fn: Callable, tasks: Iterable, *, workers: int = 1, executor=None,
     inflight = 2 * (workers if own else max(1, _n_workers(executor)))
     pending: dict = {}
     suspects: deque = deque()
+    alone_once: dict[int, object] = {}      # suspects whose worker died once with them alone (kept: ids stay theirs)
     exhausted = False
     try:
         while True:
@@ -239,10 +243,14 @@ def map_tasks(fn: Callable, tasks: Iterable, *, workers: int = 1, executor=None,
                 task = suspects.popleft()        # alone, so a task that kills its worker is known
                 try:
                     yield pool.submit(run_chunk, fn, [task]).result()
-                except Exception as e:  # noqa: BLE001 - the worker died again
+                except Exception as e:  # noqa: BLE001 - the worker died with the task alone in it
                     if own:
                         pool.restart()
-                    yield [_died(died, task, e)]
+                    if alone_once.get(id(task)) is task:
+                        yield [_died(died, task, e)]
+                    else:
+                        alone_once[id(task)] = task
+                        suspects.appendleft(task)
                 continue
             done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
             broken = False
@@ -271,7 +279,7 @@ def map_tasks(fn: Callable, tasks: Iterable, *, workers: int = 1, executor=None,
 
 
 def _died(died, task, e: BaseException) -> dict:
-    msg = one_line(f"worker died twice running this task ({type(e).__name__}: {e})")
+    msg = one_line(f"worker died twice running this task alone ({type(e).__name__}: {e})")
     if died is None:
         return {"status": "died", "message": msg}
     return died(task, msg)

@@ -341,6 +341,32 @@ def test_a_dying_worker_is_retried_once_then_recorded(tmp_path):
     assert "died" not in by[5] and all("died" not in by[i] for i in range(10) if i != 3)
 
 
+def _die_or_die_once_late(task):
+    """Task 0 kills its worker at once, always; task 1 waits, then kills its worker on its
+    first run only (it is in flight when task 0's death breaks the pool)."""
+    i, flag = task
+    if i == 0:
+        os._exit(1)
+    time.sleep(1.0)
+    if not Path(flag).exists():
+        Path(flag).write_text("died once")
+        os._exit(1)
+    return {"i": i}
+
+
+def test_a_task_lost_with_another_tasks_worker_is_not_blamed_for_it(tmp_path):
+    """Task 1 is lost when task 0 breaks the pool, before its own first (fatal) run: it is
+    then run alone, dies once, and its retry gives its record; task 0 is recorded dead."""
+    flag = str(tmp_path / "flag")
+    recs = [r for chunk in map_tasks(_die_or_die_once_late, [(0, flag), (1, flag)], workers=2, chunksize=1,
+                                     died=lambda task, msg: {"i": task[0], "died": msg})
+            for r in chunk]
+    by = {r["i"]: r for r in recs}
+    assert sorted(by) == [0, 1] and len(recs) == 2
+    assert "worker died twice" in by[0]["died"]
+    assert by[1] == {"i": 1} and Path(flag).exists()
+
+
 def test_a_dying_dask_worker_is_retried_then_recorded(tmp_path):
     """The same on a Dask LocalCluster of worker processes (the path of ``--scheduler``): a
     task that kills its worker every time comes back as a recorded death (after Dask's own
