@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+from functools import lru_cache
 from typing import Any
 
 from .errors import InputError
@@ -27,6 +28,11 @@ def parse_name(name: str, where: str = "parameters") -> list[tuple[str, int | No
     """``"phase[0].finger.peak"`` -> [("phase", 0), ("finger", None), ("peak", None)]."""
     if not isinstance(name, str) or not name:
         raise InputError(where, f"a design name must be a non-empty string, got {name!r}")
+    return list(_parsed(name, where))
+
+
+@lru_cache(maxsize=1024)
+def _parsed(name: str, where: str) -> tuple[tuple[str, int | None], ...]:
     out = []
     for part in name.split("."):
         m = _TOKEN.match(part)
@@ -35,7 +41,7 @@ def parse_name(name: str, where: str = "parameters") -> list[tuple[str, int | No
                              "not a design name: keys separated by '.', list entries as key[i] (e.g. "
                              "phase[0].omega, bird.L[2])")
         out.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
-    return out
+    return tuple(out)
 
 
 def name_path(name: str) -> list:

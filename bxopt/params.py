@@ -413,6 +413,18 @@ class Phase:
     motion: Motion | None = None
     dwell: float | None = None
 
+    def __hash__(self) -> int:
+        # the fields' hash, kept on the frozen object (as Scenario's: the phase keys several
+        # caches a run looks up); never pickled
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = hash(tuple(getattr(self, f.name) for f in fields(self)))
+            object.__setattr__(self, "_hash", h)
+        return h
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_hash"}
+
     def __post_init__(self) -> None:
         if self.dwell is not None:
             object.__setattr__(self, "dwell", check_range("phase.dwell", self.dwell, 0.0, 100.0))

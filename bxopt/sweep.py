@@ -418,6 +418,10 @@ def population_bird(pop: Population, d: dict, s: float, base) -> dict:
 
 
 # ---------------------------------------------------------------------------- outputs
+#: An event output: kind[.count] or kind[i].field.
+_EVENT_OUTPUT = re.compile(r"^([a-z_]+)(?:\[(\d+)\])?\.(.+)$")
+
+
 def output_columns(name: str, where: str = "outputs") -> list[str]:
     """The row columns of an output name (checks its form)."""
     head, _, rest = name.partition(".")
@@ -427,7 +431,7 @@ def output_columns(name: str, where: str = "outputs") -> list[str]:
         if head == "summary":
             parse_name(rest, where)
         return [name]
-    m = re.match(r"^([a-z_]+)(?:\[(\d+)\])?\.(.+)$", name)
+    m = _EVENT_OUTPUT.match(name)
     if m and m.group(1) in EVENT_KINDS and (m.group(2) is not None or m.group(3) == "count"):
         return [name]
     raise InputError(where, f"unknown output {name!r}: peak.<channel>, end.<channel>, "
@@ -483,7 +487,7 @@ def extract(tr, outputs: tuple[str, ...]) -> dict:
             except (KeyError, IndexError, TypeError):
                 row[name] = None
         else:
-            m = re.match(r"^([a-z_]+)(?:\[(\d+)\])?\.(.+)$", name)
+            m = _EVENT_OUTPUT.match(name)
             evs = [e for e in tr.events if e.get("kind") == m.group(1)]
             if m.group(2) is None:
                 row[name] = float(len(evs))

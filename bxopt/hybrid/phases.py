@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -115,7 +116,18 @@ register_phase_kind(PhaseKind("SF2b", "XY", _side_spec, SIDE_MODES, _to_vertical
 
 def model_spec(scenario: Scenario, phase: Phase, mode: str = "free") -> ModelSpec:
     """The structural spec a phase needs in a given mode."""
-    return kind_of(phase).spec(scenario, phase, mode, motion_spec(phase))
+    spec = kind_of(phase).spec
+    try:
+        return _model_spec(scenario, phase, mode, spec)
+    except TypeError:                   # an unhashable scenario (not one of bxopt's own)
+        return spec(scenario, phase, mode, motion_spec(phase))
+
+
+@lru_cache(maxsize=256)
+def _model_spec(scenario: Scenario, phase: Phase, mode: str, spec: Callable[..., ModelSpec]) -> ModelSpec:
+    """``model_spec`` cached (a run asks for each phase's specs several times; keyed by the
+    kind's spec function too, so a re-registered kind is not served a stale spec)."""
+    return spec(scenario, phase, mode, motion_spec(phase))
 
 
 def phase_modes(phase: Phase) -> tuple[str, ...]:
