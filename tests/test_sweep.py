@@ -370,7 +370,7 @@ def test_a_task_lost_with_another_tasks_worker_is_not_blamed_for_it(tmp_path):
 def test_a_dying_dask_worker_is_retried_then_recorded(tmp_path):
     """The same on a Dask LocalCluster of worker processes (the path of ``--scheduler``): a
     task that kills its worker every time comes back as a recorded death (after Dask's own
-    retry, allowed-failures = 1 here, and map_tasks' one), one that kills it once is
+    retry, allowed-failures = 1 here, and map_tasks' two alone runs), one that kills it once is
     re-run by Dask and gives its record; none is lost or doubled."""
     distributed = pytest.importorskip("distributed")
     import dask
