@@ -545,14 +545,13 @@ def _p(a: np.ndarray) -> int:
     """The address of a contiguous array's data: a writable one's through the buffer
     protocol (a third of ``a.ctypes.data``'s cost), a read-only one (the cached parameter
     vectors and grids) remembered with the array itself, which keeps its address."""
-    if a.flags.writeable:
-        try:
-            return ctypes.addressof(ctypes.c_char.from_buffer(a))
-        except (TypeError, ValueError):
-            pass
     hit = _RO_ADDRESS.get(id(a))
     if hit is not None and hit[0] is a:
         return hit[1]
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(a))
+    except (TypeError, ValueError):         # read-only (or empty)
+        pass
     addr = a.ctypes.data
     if not a.flags.writeable:
         if len(_RO_ADDRESS) >= 1024:

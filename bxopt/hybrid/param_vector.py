@@ -27,7 +27,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
-__all__ = ["Entry", "PARAMS", "StartValues", "param_values", "declared", "register"]
+import numpy as np
+
+__all__ = ["Entry", "PARAMS", "StartValues", "param_values", "param_vector", "declared", "register"]
 
 
 @dataclass(frozen=True)
@@ -227,3 +229,20 @@ def param_values(spec, scenario, phase, theta0: float, T: float, t_off: float = 
     """The value of every declared entry of ``spec``'s plane (SI) for a phase and its start."""
     st = StartValues(theta0=theta0, T=T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
     return {name: float(f(scenario, phase, st, n)) for name, f, n in _layout(spec)}
+
+
+def param_vector(spec, names: tuple[str, ...], scenario, phase, theta0: float, T: float, t_off: float = 0.0,
+                 yaw: float = 0.0, slope: float | None = None,
+                 plan: tuple[float, float] | None = None) -> np.ndarray:
+    """``param_values`` of the entries ``names``, in that order, as an array (SI): one pass
+    over the model's own entries (KeyError: a name that is not declared)."""
+    st = StartValues(theta0=theta0, T=T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
+    order = _order(spec, tuple(names), len(PARAMS))
+    return np.fromiter((f(scenario, phase, st, n) for f, n in order), dtype=float, count=len(order))
+
+
+@lru_cache(maxsize=256)
+def _order(spec, names: tuple[str, ...], _n_declared: int) -> tuple[tuple[Callable, int], ...]:
+    """(value function, n) of each of ``names`` (cached per spec, names and the declaration's length)."""
+    by_name = {name: (f, n) for name, f, n in _layout(spec)}
+    return tuple(by_name[name] for name in names)

@@ -30,7 +30,7 @@ from ..errors import InputError
 from ..model.lagrange import Model
 from ..model.side import ModelSpec
 from .cycle import motion_spec
-from .param_vector import param_values
+from .param_vector import param_vector
 
 if TYPE_CHECKING:
     from ..params import Phase, Scenario
@@ -155,8 +155,8 @@ def pack_params(model: Model, scenario: Scenario, phase: Phase, theta0: float, T
     (XY) or pallet turn (SF-2a), rad; yaw the pallet's turn about the vertical axis
     during an XY phase (after an SF-2a), rad. The entries and their values are declared
     once in ``bxopt.hybrid.param_vector.PARAMS`` (the motion laws' by ``bxopt.hybrid.cycle``)."""
-    vals = param_values(model.spec, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
-    return np.array([vals[n] for n in model.names], dtype=float)
+    return param_vector(model.spec, model.names, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope,
+                        plan=plan)
 
 
 def with_interval(model: Model, p: np.ndarray, t_off: float, T: float) -> np.ndarray:

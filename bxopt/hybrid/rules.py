@@ -129,22 +129,23 @@ def touchdown_record(new, x_ev, xf, xp, Lam, pre, post, phase: Phase, target: st
     (Tm, Vm), (Tp, Vp) = (float(pre[0]), float(pre[1])), (float(post[0]), float(post[1]))
     nq = new.nq
     ni, mi = new.normal_index, new.moment_index
-    imp_n = float(Lam[ni]) if ni is not None else 0.0
+    xe, xa, lam = (np.asarray(v, dtype=float).ravel().tolist() for v in (x_ev, xp, Lam))
+    imp_n = lam[ni] if ni is not None else 0.0
     io = kin.PHIE_IDX if new.spec.plane == "XY" else IDX_BE     # the body orientation in q
     return {
         "kind": "touchdown", "phase": phase.name, "mode": target, "t": t_global,
         "gap_at_event_m": gap_ev,
-        "centre_before_m": [float(x_ev[2]), float(x_ev[3])],
-        "centre_after_m": [float(xp[2]), float(xp[3])],
+        "centre_before_m": [xe[2], xe[3]],
+        "centre_after_m": [xa[2], xa[3]],
         "flattening_rotation_rad": float(xf[io] - x_ev[io]),
-        "centre_velocity_before_m_per_s": [float(x_ev[nq + 2]), float(x_ev[nq + 3])],
-        "centre_velocity_after_m_per_s": [float(xp[nq + 2]), float(xp[nq + 3])],
+        "centre_velocity_before_m_per_s": [xe[nq + 2], xe[nq + 3]],
+        "centre_velocity_after_m_per_s": [xa[nq + 2], xa[nq + 3]],
         "impulse_normal_Ns": imp_n,
-        "impulse_moment_Nms": float(Lam[mi]) if mi is not None else 0.0,
-        "impulse_toe_Ns": [float(Lam[0]), float(Lam[1])],
+        "impulse_moment_Nms": lam[mi] if mi is not None else 0.0,
+        "impulse_toe_Ns": [lam[0], lam[1]],
         "impact_duration_s": contact.impact_duration,
         "avg_force_normal_N": imp_n / contact.impact_duration,
-        "avg_force_toe_N": float(np.hypot(Lam[0], Lam[1])) / contact.impact_duration,
+        "avg_force_toe_N": float(np.hypot(lam[0], lam[1])) / contact.impact_duration,
         "T_before_J": Tm, "T_after_J": Tp, "kinetic_energy_lost_J": Tm - Tp,
         "flattening_dV_J": Vp - Vm,
         "energy_removed_J": (Tm + Vm) - (Tp + Vp),
