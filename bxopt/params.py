@@ -381,6 +381,26 @@ def _shared(cls):
     return default
 
 
+#: The default pallet (a phase's default, and what a non-SF2a phase's pallet must equal).
+_DEFAULT_PALLET = _shared(Pallet)
+
+
+def _kept_hash(obj) -> int:
+    """The hash of a frozen dataclass's fields (as the dataclass's own), computed once and
+    kept on the object; ``_state`` leaves it out of pickles (other processes hash strings
+    with another seed)."""
+    h = obj.__dict__.get("_hash")
+    if h is None:
+        h = hash(tuple(getattr(obj, f.name) for f in fields(obj)))
+        object.__setattr__(obj, "_hash", h)
+    return h
+
+
+def _state(obj) -> dict:
+    """A pickle's state of a ``_kept_hash`` object: its fields without the kept hash."""
+    return {k: v for k, v in obj.__dict__.items() if k != "_hash"}
+
+
 @dataclass(frozen=True)
 class Phase:
     """One function of the machine.
@@ -409,21 +429,15 @@ class Phase:
     finger: Finger = field(default_factory=_shared(Finger))
     name: str = ""
     contact: Contact = field(default_factory=_shared(Contact))
-    pallet: Pallet = field(default_factory=_shared(Pallet))
+    pallet: Pallet = field(default_factory=_DEFAULT_PALLET)
     motion: Motion | None = None
     dwell: float | None = None
 
     def __hash__(self) -> int:
-        # the fields' hash, kept on the frozen object (as Scenario's: the phase keys several
-        # caches a run looks up); never pickled
-        h = self.__dict__.get("_hash")
-        if h is None:
-            h = hash(tuple(getattr(self, f.name) for f in fields(self)))
-            object.__setattr__(self, "_hash", h)
-        return h
+        return _kept_hash(self)             # the phase keys several caches a run looks up
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_hash"}
+        return _state(self)
 
     def __post_init__(self) -> None:
         if self.dwell is not None:
@@ -543,17 +557,10 @@ class Scenario:
     line: Line = field(default_factory=_shared(Line))
 
     def __hash__(self) -> int:
-        # the fields' hash (as the dataclass's own), kept on the frozen object: a run looks
-        # its scenario up in several caches; never pickled (other processes hash strings
-        # with another seed)
-        h = self.__dict__.get("_hash")
-        if h is None:
-            h = hash(tuple(getattr(self, f.name) for f in fields(self)))
-            object.__setattr__(self, "_hash", h)
-        return h
+        return _kept_hash(self)             # a run looks its scenario up in several caches
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_hash"}
+        return _state(self)
 
     def __post_init__(self) -> None:
         if self.head is None:
@@ -573,9 +580,6 @@ class Scenario:
 
         object.__setattr__(self, "phases", resolve_motions(self.phases, self.shackle.theta))
 
-
-#: The default pallet (Phase compares its pallet with it).
-_DEFAULT_PALLET = _shared(Pallet)
 
 
 @lru_cache(maxsize=1)

@@ -1,10 +1,11 @@
 """The parameter vector p declared once: every entry's name, unit, where its value comes
 from and how it is computed from a scenario, a phase and the phase's start.
 
-``PARAMS`` is the declaration; ``param_values`` evaluates it (``bxopt.hybrid.phases.pack_params``
-packs its result in a model's order, ``Model.names``: the order itself is the model
-builders' (``dynamics.param_names``, ``plan.plan_param_names``), and tests/test_design.py
-checks that every name of every model is declared here). ``bxopt.design`` builds the
+``PARAMS`` is the declaration; ``param_values`` evaluates every entry of a plane by name,
+``param_vector`` a model's own entries in its order, ``Model.names`` (what
+``bxopt.hybrid.phases.pack_params`` packs: the order itself is the model builders'
+(``dynamics.param_names``, ``plan.plan_param_names``), and tests/test_design.py checks that
+every name of every model is declared here). ``bxopt.design`` builds the
 design-variable table and the public phase API on it.
 
 Sources (``Entry.source``):
