@@ -90,8 +90,13 @@ class EngineUnavailable(RuntimeError):
 
 def cache_dir() -> Path:
     """Where compiled libraries are kept ($BXOPT_CACHE_DIR, default ~/.cache/bxopt)."""
-    d = os.environ.get("BXOPT_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "bxopt")
-    return Path(d)
+    return _cache_dir(os.environ.get("BXOPT_CACHE_DIR"), os.environ.get("HOME"))
+
+
+@lru_cache(maxsize=8)
+def _cache_dir(env: str | None, home: str | None) -> Path:
+    """``cache_dir`` of the variables it reads (HOME: ``expanduser``'s); a run asks per case."""
+    return Path(env or os.path.join(os.path.expanduser("~"), ".cache", "bxopt"))
 
 
 def compiler() -> str | None:
@@ -934,7 +939,7 @@ def prepare_compiled(scenario: Scenario) -> None:
     """Build the scenario's missing engine libraries up front, in parallel (once per
     scenario structure and cache directory in a process)."""
     specs = _specs_of(scenario)
-    key = (specs, os.environ.get("BXOPT_CACHE_DIR"), os.environ.get("HOME"))     # what cache_dir() reads
+    key = (specs, cache_dir())
     if key in _PREPARED:
         return
     try:
@@ -944,7 +949,7 @@ def prepare_compiled(scenario: Scenario) -> None:
     _PREPARED.add(key)
 
 
-#: (specs, the variables cache_dir() reads) already prepared in this process.
+#: (specs, cache directory) already prepared in this process.
 _PREPARED: set = set()
 
 

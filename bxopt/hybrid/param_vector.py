@@ -228,8 +228,9 @@ def _layout_of(spec, _n_declared: int) -> tuple[tuple[str, Callable, int], ...]:
 def param_values(spec, scenario, phase, theta0: float, T: float, t_off: float = 0.0, yaw: float = 0.0,
                  slope: float | None = None, plan: tuple[float, float] | None = None) -> dict[str, float]:
     """The value of every declared entry of ``spec``'s plane (SI) for a phase and its start."""
-    st = StartValues(theta0=theta0, T=T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
-    return {name: float(f(scenario, phase, st, n)) for name, f, n in _layout(spec)}
+    names = tuple(name for name, _, _ in _layout(spec))
+    vals = param_vector(spec, names, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
+    return dict(zip(names, vals.tolist()))
 
 
 def param_vector(spec, names: tuple[str, ...], scenario, phase, theta0: float, T: float, t_off: float = 0.0,
