@@ -10,8 +10,8 @@
  * local extrapolation (the 5th-order solution advances), error per component scaled by
  * atol + rtol max(|y|, |y_new|), RMS norm, step factor 0.9 err^(-1/5) within [0.2, 10]
  * (no growth right after a rejection), steps capped at h_max. After each accepted step
- * the indicators are evaluated at the output points inside it (dense output) and at its
- * end, so no sign change between output points is missed that the output grid would
+ * the indicators are evaluated at the output points inside it (dense output, written to
+ * the output rows there and then) and at its end, so no sign change between output points is missed that the output grid would
  * show; an indicator i is "active" for s >= from[i]
  * (before that it counts as +1), and a change from >= 0 to < 0 is located on the dense
  * output by the Illinois method to s_tol; the earliest root among the indicators wins.
@@ -214,11 +214,12 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
             for (i = 0; i < NIND; ++i) { ea[i] = e_old[i]; done[i] = 0; }
             for (;;) {
                 double tb;
-                if (jo < n_out && s_out[jo] < snew) {
+                if (jo < n_out && s_out[jo] < snew) {   /* the output row itself (kept below) */
+                    double* xo = x_out + (long)jo * NX;
                     tb = (s_out[jo] - s) / h;
                     sb = s_out[jo];
-                    bx_dense(y, w.k, h, tb, yt);
-                    bx_ind_masked(yt, p, sb, from, shift, eb, &w);
+                    bx_dense(y, w.k, h, tb, xo);
+                    bx_ind_masked(xo, p, sb, from, shift, eb, &w);
                     ++jo;
                 } else {
                     tb = 1.0;
@@ -259,10 +260,7 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
         if (hit >= 0) {
             double hev = th_hit * h;
             double sev = (th_hit >= 1.0) ? snew : s + hev;
-            while (io < n_out && s_out[io] < sev) {
-                bx_dense(y, w.k, h, (s_out[io] - s) / h, x_out + (long)io * NX);
-                ++io;
-            }
+            while (io < n_out && s_out[io] < sev) ++io;    /* written by the scan (NIND > 0) */
             if (th_hit >= 1.0) {
                 memcpy(x_ev, ynew, sizeof(ynew));
             } else {                                  /* 5th-order state at the event */
@@ -281,9 +279,9 @@ int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, c
             break;
         }
         /* ---- outputs in (s, snew] */
-        while (io < n_out && s_out[io] <= snew) {
+        while (io < n_out && s_out[io] <= snew) {     /* with indicators, the scan wrote those < snew */
             if (s_out[io] >= snew) memcpy(x_out + (long)io * NX, ynew, sizeof(ynew));
-            else bx_dense(y, w.k, h, (s_out[io] - s) / h, x_out + (long)io * NX);
+            else if (NIND == 0) bx_dense(y, w.k, h, (s_out[io] - s) / h, x_out + (long)io * NX);
             ++io;
         }
         s = snew;
