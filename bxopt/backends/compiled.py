@@ -569,6 +569,17 @@ def _p(a: np.ndarray) -> int:
 _RO_ADDRESS: dict[int, tuple[np.ndarray, int]] = {}
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` (contiguous, writable) made read-only, its address remembered on the way
+    (taken while it is writable: ``_p``'s cheap path, not the failing one)."""
+    addr = ctypes.addressof(ctypes.c_char.from_buffer(a)) if a.size else a.ctypes.data
+    a.flags.writeable = False
+    if len(_RO_ADDRESS) >= 1024:
+        _RO_ADDRESS.clear()
+    _RO_ADDRESS[id(a)] = (a, addr)
+    return a
+
+
 def _path(spec: ModelSpec) -> Path:
     return cache_dir() / f"bx-{spec_key(spec)}.so"
 
@@ -862,18 +873,15 @@ def phase_setup(scenario: Scenario, phase: Phase, theta0: float, T_end: float, y
     packed: dict = {}
     for cm in cms:              # the modes of a plane share their parameter names
         if cm.names not in packed:
-            pk = pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope, plan=plan)
-            pk.flags.writeable = False
-            packed[cm.names] = pk
+            packed[cm.names] = _read_only(pack_params(cm, scenario, phase, theta0, T_end, yaw=yaw, slope=slope,
+                                                      plan=plan))
     return cms, [packed[cm.names] for cm in cms], _grid(T_end, scenario.solver.output_dt)
 
 
 @lru_cache(maxsize=256)
 def _grid(T: float, dt: float) -> np.ndarray:
     """``output_grid``, read-only and cached (a sweep's phases repeat their durations)."""
-    grid = output_grid(T, dt)
-    grid.flags.writeable = False
-    return grid
+    return _read_only(output_grid(T, dt))
 
 
 def run_phase_compiled(scenario: Scenario, phase: Phase, theta0: float, T_end: float, x0: np.ndarray, mode: str,
