@@ -559,10 +559,14 @@ def _p(a: np.ndarray) -> int:
         pass
     addr = a.ctypes.data
     if not a.flags.writeable:
-        if len(_RO_ADDRESS) >= 1024:
-            _RO_ADDRESS.clear()
-        _RO_ADDRESS[id(a)] = (a, addr)
+        _remember(a, addr)
     return addr
+
+
+def _remember(a: np.ndarray, addr: int) -> None:
+    if len(_RO_ADDRESS) >= 1024:
+        _RO_ADDRESS.clear()
+    _RO_ADDRESS[id(a)] = (a, addr)
 
 
 #: id -> (read-only array, its data's address); the array is kept, so its id stays its own.
@@ -574,9 +578,7 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     (taken while it is writable: ``_p``'s cheap path, not the failing one)."""
     addr = ctypes.addressof(ctypes.c_char.from_buffer(a)) if a.size else a.ctypes.data
     a.flags.writeable = False
-    if len(_RO_ADDRESS) >= 1024:
-        _RO_ADDRESS.clear()
-    _RO_ADDRESS[id(a)] = (a, addr)
+    _remember(a, addr)
     return a
 
 

@@ -11,8 +11,8 @@
  * atol + rtol max(|y|, |y_new|), RMS norm, step factor 0.9 err^(-1/5) within [0.2, 10]
  * (no growth right after a rejection), steps capped at h_max. After each accepted step
  * the indicators are evaluated at the output points inside it (dense output, written to
- * the output rows there and then) and at its end, so no sign change between output points is missed that the output grid would
- * show; an indicator i is "active" for s >= from[i]
+ * the output rows there and then) and at its end, so no sign change between output points
+ * is missed that the output grid would show; an indicator i is "active" for s >= from[i]
  * (before that it counts as +1), and a change from >= 0 to < 0 is located on the dense
  * output by the Illinois method to s_tol; the earliest root among the indicators wins.
  * The event is placed at the bracket's non-negative end (within s_tol of the root: a
@@ -135,7 +135,8 @@ static void bx_arm(double* shift, double* e, double s, const double* from) {
 
 /* Integrate from (s0, x0) to s1 or the first event.
  *   s_out[n_out]: output points (increasing, in (s0, s1]); x_out: n_out x NX, row-major;
- *     *n_written: how many were written (those before the event, or all)
+ *     *n_written: how many were written (those before the event, or all; a row past them
+ *     may hold scratch: the scan's state at an output point beyond the event)
  *   from[NIND]: activation of each indicator (s); +INFINITY disables it
  *   open[NIND]: arming of each indicator: 0 armed; g > 0: the indicator counts as e + g
  *     until a sample point (an output point or a step end) shows e >= g, and as e after
