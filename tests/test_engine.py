@@ -67,6 +67,30 @@ def test_reduced_equations_are_the_dae_kkt_solution(spec):
         assert np.max(np.abs(C[:5])) < 1e-14 and np.max(np.abs(Cd[:5])) < 1e-13
 
 
+@pytest.mark.parametrize("spec", RIGID_SPECS, ids=lambda s: f"{s.plane}-{s.mode}")
+def test_parameter_only_parts_taken_out_give_the_same_numbers(spec):
+    """The engine's right-hand side, indicators and channels with their parameter-only
+    parts computed apart (engine._hoisted) equal the functions they came from, exactly
+    (the same operations in the same order): at random states, times and parameters."""
+    red = build_reduced(spec)
+    sc = sf2a(walls=(0.05, 0.05), contact="rigid") if spec.plane == "XZ" else f1_rigid()
+    p0 = pack_params(red.model, sc, sc.phases[0], 0.5, 0.2)
+    fs = [red.rhs, red.ind] if red.ind.size1_out(0) else [red.rhs]
+    prep, fq = engine._hoisted(fs, "hot")
+    chan_prep, (chan_q,) = engine._hoisted([red.chan], "chan")
+    assert prep.size1_out(0) > 0 and chan_prep.size1_out(0) > 0          # something is taken out
+    rng = np.random.default_rng(2)
+    n = len(red.idx)
+    for _ in range(5):
+        xr = np.concatenate([rng.normal(size=n) * 0.3 + 0.7, rng.normal(size=n), rng.normal(size=2)])
+        p = p0 * rng.uniform(0.8, 1.2, size=p0.size)
+        s = float(rng.uniform())
+        q, qc = prep(p), chan_prep(p)
+        for f, g in zip(fs, fq):
+            assert np.array_equal(np.asarray(g(xr, p, q, s)), np.asarray(f(xr, p, s)))
+        assert np.array_equal(np.asarray(chan_q(xr, p, qc, s)), np.asarray(red.chan(xr, p, s)))
+
+
 @pytest.fixture(scope="module")
 def three():
     sc = old_readings(load_scenario(THREE))         # pinned to the readings before issue 12

@@ -8,7 +8,11 @@ functions called through ctypes. It quacks like ``bxopt.model.lagrange.Model`` w
 the phase loop needs it (names, spec, nq, events, mech, init). ``run_phase`` runs a
 whole phase over its modes in one C call (``csrc/hybrid.c``, in the small ``util()``
 library with the head recurrence of ``csrc/util.c``), calling the modes' functions by
-pointer.
+pointer. The right-hand side, the indicators and the channels are generated with their
+parameter-only parts taken out (``casadi.extract_parametric``: the finger direction's
+sin and cos, products of masses and lengths ...), which the driver computes once a call
+instead of every evaluation; the same operations in the same order, so the results are
+bit-identical (measured on every shipped scenario).
 
 Cache (stated): one shared library per ModelSpec under ``$BXOPT_CACHE_DIR`` (default
 ``~/.cache/bxopt``), named by a SHA-256 of the spec, the source of every module that
@@ -137,10 +141,29 @@ def _wrapper(fname: str, f, args: list[str], outs: list[str], static: bool = Tru
     return "\n".join(body)
 
 
+def _hoisted(fs: list, name: str):
+    """The functions ``fs`` of (x, p, s) (one dense output each) rewritten with their
+    parameter-only parts taken out (``casadi.extract_parametric``): (a Function p -> q
+    that computes those parts, and the functions of (x, p, q, s)). The same operations in
+    the same order, only the parametric ones done once per call of the driver instead of
+    every right-hand side: results are bit-identical."""
+    import casadi as ca
+
+    x, p, s = (ca.SX.sym(fs[0].name_in(i), fs[0].sparsity_in(i)) for i in range(3))
+    outs = [ca.densify(f(x, p, s)) for f in fs]
+    ret, syms, par = ca.extract_parametric(ca.vertcat(*outs), p)
+    q = ca.vertcat(*syms) if syms else ca.SX(0, 1)
+    prep = ca.Function(f"{name}_par", [p], [ca.densify(ca.vertcat(*par)) if par else ca.SX(0, 1)])
+    cuts = np.cumsum([0] + [o.numel() for o in outs]).tolist()
+    return prep, [ca.Function(f"{f.name()}_q", [x, p, q, s], [ret[a:b]]) for f, a, b in zip(fs, cuts[:-1], cuts[1:])]
+
+
 def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     """Write the C sources of ``spec`` into ``work``: hot.c (the right-hand side and the
     indicators, with the driver: the integration loop) and cold.c (channels, the map to
-    the DAE state, mech, init: called per output sample or per event); return the meta."""
+    the DAE state, mech, init: called per output sample or per event); return the meta.
+    The hot functions and the channels read their parameter-only parts from a vector that
+    the driver (bx_run) or bx_chan computes once a call (``_hoisted``)."""
     import casadi as ca
 
     from ..hybrid.transitions import flatten_system
@@ -157,24 +180,35 @@ def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     ind = red.ind
     nind = ind.size1_out(0)
     nxr, nch, nq = red.nxr, red.chan.size1_out(0), m.nq
+    npar = len(m.names)
     opts = {"with_header": False, "casadi_real": "double"}
-    # ---- hot: rhs, indicators, the driver
+    # ---- hot: rhs, indicators, the driver; the driver computes their parameter-only parts
+    #      once a call (f_prep: pq = [p, q]), the right-hand side and indicators read them
+    hot_par, hot_q = _hoisted([red.rhs, ind] if nind else [red.rhs], "hot")
+    npq = npar + hot_par.size1_out(0)
     cg = ca.CodeGenerator("hot_gen.c", opts)
-    cg.add(red.rhs)
-    cg.add(ind)
+    for f in (hot_par, *hot_q, ind):
+        cg.add(f)
     cg.generate(str(work) + os.sep)
-    hot = ['#include "hot_gen.c"', f"#define NX {nxr}", f"#define NIND {nind}",
-           _wrapper("rhs_w", red.rhs, ["x", "p", "s"], ["dx"]),
-           "static void f_rhs(const double* x, const double* p, double s, double* dx) { rhs_w(x, p, &s, dx); }"]
+    hot = ['#include "hot_gen.c"', f"#define NX {nxr}", f"#define NIND {nind}", f"#define NP {npar}",
+           f"#define NPQ {max(npq, 1)}",
+           _wrapper("prep_w", hot_par, ["p"], ["q"]),
+           "static void f_prep(const double* p, double* pq) { memcpy(pq, p, sizeof(double) * NP); "
+           "prep_w(p, pq + NP); }",
+           _wrapper("rhs_w", hot_q[0], ["x", "p", "q", "s"], ["dx"]),
+           "static void f_rhs(const double* x, const double* pq, double s, double* dx) "
+           "{ rhs_w(x, pq, pq + NP, &s, dx); }"]
     if nind:
-        hot += [_wrapper("ind_w", ind, ["x", "p", "s"], ["e"]),
-                "static void f_ind(const double* x, const double* p, double s, double* e) { ind_w(x, p, &s, e); }",
+        hot += [_wrapper("ind_w", hot_q[1], ["x", "p", "q", "s"], ["e"]),
+                "static void f_ind(const double* x, const double* pq, double s, double* e) "
+                "{ ind_w(x, pq, pq + NP, &s, e); }",
                 _wrapper("bx_ind", ind, ["xr", "p", "s"], ["e"], static=False)]
     else:
         hot += ["static void f_ind(const double* x, const double* p, double s, double* e) "
                 "{ (void)x; (void)p; (void)s; (void)e; }",
                 "void bx_ind(const double* xr, const double* p, const double* s, double* e) "
                 "{ (void)xr; (void)p; (void)s; (void)e; }"]
+    hot.insert(0, "#include <string.h>")
     hot.append('#include "dopri5.c"')
     (work / "hot.c").write_text("\n\n".join(hot) + "\n")
     # ---- cold: per-sample and per-event functions
@@ -182,12 +216,15 @@ def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     to_full = ca.Function("to_full", [xr, p, s], [red.full(xr, p, s)[0]])     # x only: z is not needed
     cg = ca.CodeGenerator("cold_gen.c", opts)
     flatsys = flatten_system(m)
-    for f in (red.chan, to_full, mech, init, flatsys):
+    chan_par, (chan_q,) = _hoisted([red.chan], "chan")
+    for f in (chan_par, chan_q, to_full, mech, init, flatsys):
         cg.add(f)
     cg.generate(str(work) + os.sep)
-    cold = ['#include "cold_gen.c"', _wrapper("chan_w", red.chan, ["x", "p", "s"], ["y"]),
+    cold = ['#include "cold_gen.c"', _wrapper("chan_par_w", chan_par, ["p"], ["q"]),
+            _wrapper("chan_w", chan_q, ["x", "p", "q", "s"], ["y"]),
             f"void bx_chan(int n, const double* X, const double* p, const double* S, double* Y) {{\n"
-            f"    int i; for (i = 0; i < n; ++i) chan_w(X + (long)i * {nxr}, p, S + i, Y + (long)i * {nch});\n}}",
+            f"    double q[{max(chan_par.size1_out(0), 1)}];\n    int i;\n    chan_par_w(p, q);\n"
+            f"    for (i = 0; i < n; ++i) chan_w(X + (long)i * {nxr}, p, q, S + i, Y + (long)i * {nch});\n}}",
             _wrapper("bx_full", to_full, ["xr", "p", "s"], ["x"], static=False),
             _wrapper("bx_mech", mech, ["x", "p", "s"], ["M", "G", "C", "Ct", "T", "V", "gap"], static=False),
             _wrapper("bx_init", init, ["phi", "dphi", "p"], ["x0"], static=False),

@@ -1,10 +1,12 @@
 /* bxopt's compiled integrator: Dormand-Prince 5(4) with error control, dense output
  * and event location, for one mode of the reduced ODE (bxopt/reduced.py).
  *
- * Included by the generated wrapper of a mode (bxopt/engine.py), which defines
+ * Included by the generated wrapper of a mode (bxopt/backends/compiled.py), which defines
  *   NX, NIND                      state and indicator sizes
- *   f_rhs(x, p, s, dx)            dx/ds
- *   f_ind(x, p, s, e)             event indicators (an event fires when one turns negative)
+ *   NPQ, f_prep(p, pq)            the parameters with their parameter-only parts appended
+ *                                 (computed once a call of bx_run), which f_rhs and f_ind read
+ *   f_rhs(x, pq, s, dx)           dx/ds
+ *   f_ind(x, pq, s, e)            event indicators (an event fires when one turns negative)
  *
  * Method (Dormand & Prince 1980; the 4th-order continuous extension of Shampine 1986):
  * local extrapolation (the 5th-order solution advances), error per component scaled by
@@ -147,15 +149,18 @@ static void bx_arm(double* shift, double* e, double s, const double* from) {
  *   on BX_EVENT: *s_ev, x_ev[NX], *i_ev; always: stats[4] = steps, rejected, rhs, indicators;
  *   *h_next: the step size the controller proposes next
  * Returns BX_OK, BX_EVENT or a negative failure code (*s_ev holds the time reached). */
-int bx_run(const double* x0, const double* p, double s0, double s1, int n_out, const double* s_out,
+int bx_run(const double* x0, const double* p_in, double s0, double s1, int n_out, const double* s_out,
            double* x_out, int* n_written, const double* from, const double* open, double rtol, double atol,
            long max_steps, double h_init, double h_max, double s_tol, double* s_ev, double* x_ev, int* i_ev,
            long* stats, double* h_next) {
+    double pq[NPQ];
+    const double* p = pq;
     bx_work w;
     double y[NX], ynew[NX], e_old[NIND + 1], e_new[NIND + 1], e_try[NIND + 1], yt[NX];
     double s = s0, h, shift[NIND + 1], zero[NIND + 1];
     int i, j, io = 0, rc = BX_OK;
     int rejected = 0;
+    f_prep(p_in, pq);
     w.nfev = w.nind = w.nsteps = w.nreject = 0;
     memcpy(y, x0, sizeof(y));
     *n_written = 0;
