@@ -91,6 +91,18 @@ def test_parameter_only_parts_taken_out_give_the_same_numbers(spec):
         assert np.array_equal(np.asarray(chan_q(xr, p, qc, s)), np.asarray(red.chan(xr, p, s)))
 
 
+def test_generated_code_reads_its_inputs_without_null_tests(tmp_path):
+    """The generated C of a mode keeps none of CasADi's null tests on inputs and outputs
+    (engine._unguard: they kept gcc from pairing sin and cos); a change of CasADi's format
+    that the patterns no longer match shows here."""
+    meta = engine._generate(ModelSpec(mode="slide"), tmp_path)
+    assert meta["nxr"] > 0
+    for name in ("hot_gen.c", "cold_gen.c"):
+        text = (tmp_path / name).read_text()
+        assert "arg[0][" in text and "res[0][" in text
+        assert "? arg[" not in text and "!=0) res[" not in text
+
+
 @pytest.fixture(scope="module")
 def three():
     sc = old_readings(load_scenario(THREE))         # pinned to the readings before issue 12

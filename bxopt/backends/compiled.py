@@ -35,6 +35,7 @@ import ctypes
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -141,6 +142,24 @@ def _wrapper(fname: str, f, args: list[str], outs: list[str], static: bool = Tru
     return "\n".join(body)
 
 
+#: CasADi guards every input read and output write of its generated code with a null test
+#: (``arg[i]? arg[i][j] : 0``, ``if (res[i]!=0) res[i][j]=...``). Our wrappers always pass
+#: real arrays, so ``_unguard`` drops those tests: they cut the straight-line code into
+#: blocks, which kept gcc from pairing the sin and cos of an angle into one sincos (measured
+#: on the side-plane modes: 15 sin and 6 cos calls left unpaired, 0 cos after) and made the
+#: code a sixth longer. A format CasADi changes is left as it is (correct, only slower).
+_GUARDS = ((re.compile(r"(arg\[\d+\])\? \1(\[\d+\]) : 0"), r"\1\2"),
+           (re.compile(r"if \((res\[\d+\])!=0\) \1"), r"\1"))
+
+
+def _unguard(path: Path) -> None:
+    """Drop the null tests of the generated C in ``path`` (see ``_GUARDS``)."""
+    text = path.read_text()
+    for pattern, repl in _GUARDS:
+        text = pattern.sub(repl, text)
+    path.write_text(text)
+
+
 def _hoisted(fs: list, name: str):
     """The functions ``fs`` of (x, p, s) (one dense output each) rewritten with their
     parameter-only parts taken out (``casadi.extract_parametric``): (a Function p -> q
@@ -190,6 +209,7 @@ def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     for f in (hot_par, *hot_q, ind):
         cg.add(f)
     cg.generate(str(work) + os.sep)
+    _unguard(work / "hot_gen.c")
     hot = ['#include "hot_gen.c"', f"#define NX {nxr}", f"#define NIND {nind}", f"#define NP {npar}",
            f"#define NPQ {max(npq, 1)}",
            _wrapper("prep_w", hot_par, ["p"], ["q"]),
@@ -220,6 +240,7 @@ def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
     for f in (chan_par, chan_q, to_full, mech, init, flatsys):
         cg.add(f)
     cg.generate(str(work) + os.sep)
+    _unguard(work / "cold_gen.c")
     cold = ['#include "cold_gen.c"', _wrapper("chan_par_w", chan_par, ["p"], ["q"]),
             _wrapper("chan_w", chan_q, ["x", "p", "q", "s"], ["y"]),
             f"void bx_chan(int n, const double* X, const double* p, const double* S, double* Y) {{\n"
