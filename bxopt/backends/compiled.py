@@ -66,11 +66,14 @@ from .base import PhaseFailure, Segment
 if TYPE_CHECKING:
     from ..params import Phase, Scenario
 
-#: Compiler flags (stated, measured in this session): -O1 for both units; -O2 ran the
-#: F1 case's integration in the same 0.334 ms and compiled ~10 % longer, -O0 halves the
-#: compile time but slows the channels ~3x. -fno-math-errno lets gcc inline sqrt.
-HOT_FLAGS = ("-O1", "-fno-math-errno")
-COLD_FLAGS = ("-O1", "-fno-math-errno")
+#: Compiler flags (stated, measured): -O1 for both units; -O2 ran the F1 case's
+#: integration in the same 0.334 ms and compiled ~10 % longer, -O0 halves the compile time
+#: but slows the channels ~3x. -fno-math-errno lets gcc inline sqrt.
+#: -fno-semantic-interposition lets it inline CasADi's casadi_sq (x*x, a global function:
+#: otherwise ~20 calls a right-hand side through the PLT, each spilling the live registers);
+#: gcc and clang both take it.
+HOT_FLAGS = ("-O1", "-fno-math-errno", "-fno-semantic-interposition")
+COLD_FLAGS = ("-O1", "-fno-math-errno", "-fno-semantic-interposition")
 #: Modules whose source defines the equations or the driver (the cache key hashes them).
 #: Paths relative to the package (bxopt/).
 _SOURCES = ("model/side.py", "model/plan_view.py", "model/lagrange.py", "model/contact.py", "model/kinematics.py",
