@@ -213,7 +213,8 @@ def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
         cg.add(f)
     cg.generate(str(work) + os.sep)
     _unguard(work / "hot_gen.c")
-    hot = ['#include "hot_gen.c"', f"#define NX {nxr}", f"#define NIND {nind}", f"#define NP {npar}",
+    hot = ["#include <string.h>", '#include "hot_gen.c"', f"#define NX {nxr}", f"#define NIND {nind}",
+           f"#define NP {npar}",
            f"#define NPQ {max(npq, 1)}",
            _wrapper("prep_w", hot_par, ["p"], ["q"]),
            "static void f_prep(const double* p, double* pq) { memcpy(pq, p, sizeof(double) * NP); "
@@ -231,7 +232,6 @@ def _generate(spec: ModelSpec, work: Path, key: str = "") -> dict:
                 "{ (void)x; (void)p; (void)s; (void)e; }",
                 "void bx_ind(const double* xr, const double* p, const double* s, double* e) "
                 "{ (void)xr; (void)p; (void)s; (void)e; }"]
-    hot.insert(0, "#include <string.h>")
     hot.append('#include "dopri5.c"')
     (work / "hot.c").write_text("\n\n".join(hot) + "\n")
     # ---- cold: per-sample and per-event functions

@@ -4,7 +4,7 @@
  * event (the mode library's bx_run), compute the channels of the segment (bx_chan),
  * apply the event (a touch-down: the new mode's bx_touchdown; a release: the state as it
  * is) and go on in the new mode. The modes' functions come from their own compiled
- * libraries (bxopt/engine.py) as function pointers; this file depends on no model.
+ * libraries (bxopt/backends/compiled.py) as function pointers; this file depends on no model.
  *
  * Bookkeeping as the Python loop's (bxopt.simulate._Book): a release indicator is active
  * only from the end of the dwell after the last touch-down, and not at all once
@@ -17,11 +17,11 @@
 #include <math.h>
 #include <string.h>
 
-/* Buffer sizes, given by bxopt/engine.py as -D flags (its _MAXX, _MAXC, _MAXI, _MAXIDX: one
+/* Buffer sizes, given by bxopt/backends/compiled.py as -D flags (its _MAXX, _MAXC, _MAXI, _MAXIDX: one
  * source; engine.check_sizes refuses a model past them): the largest full state (2 nq) and
  * reduced state, number of constraints, of indicators of a mode, of reduced coordinates. */
 #if !defined(BX_MAXX) || !defined(BX_MAXC) || !defined(BX_MAXI) || !defined(BX_MAXIDX)
-#error "compile with -DBX_MAXX= -DBX_MAXC= -DBX_MAXI= -DBX_MAXIDX= (bxopt/engine.py)"
+#error "compile with -DBX_MAXX= -DBX_MAXC= -DBX_MAXI= -DBX_MAXIDX= (bxopt/backends/compiled.py)"
 #endif
 /* per event record: [gap, x_ev (2 nq), x_flat (2 nq), x_after (2 nq), Lam (nc), T-, V-, T+, V+] */
 #define BX_EVD (1 + 3 * BX_MAXX + BX_MAXC + 4)

@@ -1,7 +1,7 @@
 /* bxopt's compiled touch-down map: the flattening projection and the plastic impact of
  * bxopt.transitions (``flatten``, ``impact``), in C.
  *
- * Included by the generated cold unit of a mode (bxopt/engine.py), which defines
+ * Included by the generated cold unit of a mode (bxopt/backends/compiled.py), which defines
  *   NQ, NC                       coordinates and constraints of the DAE model
  *   bx_mech(x, p, s, M, G, C, Ct, T, V, gap)   dense, column-major M (NQ x NQ), G (NC x NQ)
  *   bx_flatsys(w, x, p, s, r, J)  the generated code of bxopt.transitions.flatten_system:

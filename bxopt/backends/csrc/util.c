@@ -1,4 +1,4 @@
-/* bxopt's small compiled utilities (bxopt/engine.py: ``util()``).
+/* bxopt's small compiled utilities (bxopt/backends/compiled.py: ``util()``).
  *
  * bx_linrec2: the 2-state affine recurrence of the head swing's exact discretization
  * (bxopt/head.py), x_{i+1} = A_i x_i + u_i, A_i = [[a11, a12], [a21, a22]]_i; writes
