@@ -212,3 +212,33 @@ def test_register_adds_an_entry_family_once():
             pv.register(toy)
     finally:
         pv.PARAMS.remove(toy)
+
+
+def test_generated_packing_equals_the_declared_value_functions():
+    """``param_vector``'s generated packing (expressions inlined, ``n`` bound) gives exactly
+    what the entries' own functions give, entry by entry, for every shipped scenario's
+    phases and modes (the motion laws' stages with the servo's mc{n}, the plan view) and
+    a finger table (F_t{n}, F_v{n})."""
+    from bxopt.hybrid import param_vector as pv
+    from bxopt.hybrid.cycle import stages
+
+    scs = [bxopt.load_scenario(f) for f in sorted((ROOT / "studies" / "scenarios").glob("*.toml"))]
+    raw = _raw()
+    raw["phase"][0]["finger"] = {"profile": "table", "times": [0.0, 0.03, 0.06], "values": [0.0, 20.0, 0.0],
+                                 "lever": [0.011, 0.03]}
+    scs.append(bxopt.scenario_from_dict(raw))
+    checked = set()
+    for sc in scs:
+        for ph in sc.phases:
+            for stage in ([s for s, _ in stages(ph)] if ph.motion is not None else [ph]):
+                for mode in phase_modes(stage):
+                    spec = model_spec(sc, stage, mode)
+                    names = build_model(spec).names
+                    st = pv.StartValues(theta0=0.3, T=0.2, t_off=0.01, yaw=0.2, slope=0.4 if spec.plane == "XZ"
+                                        else None)
+                    got = pv.param_vector(spec, names, sc, stage, 0.3, 0.2, t_off=0.01, yaw=0.2, slope=st.slope)
+                    decl = pv.declared(spec)
+                    want = [decl[n].value(sc, stage, st, decl[n].names(spec).index(n)) for n in names]
+                    assert got.tolist() == [float(v) for v in want], (sc.phases[0].name, stage.name, mode)
+                    checked |= {n for n in names if decl[n].count is not None}
+    assert {"F_t2", "F_v1", "mc0"} <= checked

@@ -17,6 +17,10 @@ Sources (``Entry.source``):
               lengths), unless the phase's table gives them (L_t, L_b);
   "interval"  the integration window inside the phase (t_off, T: s).
 
+An entry's value is an expression in ``sc, ph, st`` (scenario, phase, ``StartValues``) and
+``n`` (a template's index), or a function of them; ``param_vector`` packs a model's p with
+one function generated from its entries (the expressions inlined, the functions called).
+
 Other modules add entries with ``register`` (one call per entry family; e.g. the motion
 laws' coefficients), so this list is the one place p is described.
 """
@@ -24,6 +28,7 @@ laws' coefficients), so this list is the one place p is described.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -49,7 +54,9 @@ class StartValues:
 class Entry:
     """One entry family of p: ``name`` (or a template with ``{n}``, expanded by ``count``),
     its unit, source, the planes that have it, and its value (a function of the scenario,
-    the phase, the start values and n)."""
+    the phase, the start values and n). ``expr``: the value's Python expression in
+    ``sc, ph, st, n`` and this module's names, when it was declared as one (``value`` is
+    then that expression's function, and ``param_vector`` inlines it)."""
 
     name: str
     unit: str
@@ -59,6 +66,7 @@ class Entry:
     doc: str = ""
     count: Callable | None = None               # spec -> how many (templates only)
     when: Callable | None = None                # spec -> whether a model of spec has it (default: yes)
+    expr: str | None = None
 
     def names(self, spec) -> list[str]:
         if self.when is not None and not self.when(spec):
@@ -88,6 +96,10 @@ XY, XZ, BOTH = ("XY",), ("XZ",), ("XY", "XZ")
 
 
 def _e(name, unit, source, planes, value, doc="", count=None, when=None) -> Entry:
+    """An entry; ``value`` a function (sc, ph, st, n) or its expression as a string."""
+    if isinstance(value, str):
+        return Entry(name, unit, source, planes, eval(f"lambda sc, ph, st, n: {value}", globals()), doc, count, when,
+                     value)
     return Entry(name, unit, source, planes, value, doc, count, when)
 
 
@@ -113,35 +125,35 @@ def _law(spec) -> bool:
 
 
 def _i(attr: str, i: int):
-    return lambda sc, ph, st, n: getattr(sc.bird, attr)[i]
+    return f"sc.bird.{attr}[{i}]"
 
 
 def _j(attr: str, i: int):
-    return lambda sc, ph, st, n: getattr(sc.joints, attr)[i]
+    return f"sc.joints.{attr}[{i}]"
 
 
 #: The declaration (side plane XY: F1, SF2b; plan view XZ: SF2a).
 PARAMS: list[Entry] = [
-    _e("T", "s", "interval", BOTH, lambda sc, ph, st, n: st.T, "integration length"),
-    _e("t_off", "s", "interval", BOTH, lambda sc, ph, st, n: st.t_off, "phase-local start of the window"),
-    _e("D", "m", "scenario", BOTH, lambda sc, ph, st, n: sc.shackle.D, "shackle.D"),
-    _e("theta0", "rad", "start", BOTH, lambda sc, ph, st, n: _motion(ph, st).get("theta0", st.theta0),
+    _e("T", "s", "interval", BOTH, "st.T", "integration length"),
+    _e("t_off", "s", "interval", BOTH, "st.t_off", "phase-local start of the window"),
+    _e("D", "m", "scenario", BOTH, "sc.shackle.D", "shackle.D"),
+    _e("theta0", "rad", "start", BOTH, '_motion(ph, st).get("theta0", st.theta0)',
        "initial shackle slope (XY) or pallet turn (SF-2a); a constant-rate law's dwell: its end angle"),
-    _e("omega", "rad/s", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st).get("omega", ph.omega),
+    _e("omega", "rad/s", "phase", BOTH, '_motion(ph, st).get("omega", ph.omega)',
        "phase.omega; a constant-rate motion law's travel / time (0 in its dwell)"),
-    _e("g", "m/s^2", "scenario", BOTH, lambda sc, ph, st, n: sc.g, "g"),
-    _e("alpha", "1/s", "scenario", BOTH, lambda sc, ph, st, n: sc.solver.baumgarte, "solver.baumgarte"),
-    _e("R", "m", "scenario", BOTH, lambda sc, ph, st, n: sc.shackle.R, "shackle.R"),
-    _e("yaw", "rad", "start", XY, lambda sc, ph, st, n: st.yaw, "the pallet's turn during an XY phase"),
+    _e("g", "m/s^2", "scenario", BOTH, "sc.g", "g"),
+    _e("alpha", "1/s", "scenario", BOTH, "sc.solver.baumgarte", "solver.baumgarte"),
+    _e("R", "m", "scenario", BOTH, "sc.shackle.R", "shackle.R"),
+    _e("yaw", "rad", "start", XY, "st.yaw", "the pallet's turn during an XY phase"),
     *[_e(f"m{i + 1}", "kg", "scenario", BOTH, _i("m", i), f"bird.m[{i}]") for i in range(4)],
     *[_e(f"L{i + 1}", "m", "scenario", XY if i == 3 else BOTH, _i("L", i), f"bird.L[{i}]") for i in range(4)],
-    _e("phi5", "rad", "scenario", XY, lambda sc, ph, st, n: sc.bird.phi5, "bird.phi5_deg"),
-    _e("a", "m", "scenario", BOTH, lambda sc, ph, st, n: sc.bird.a, "bird.a"),
-    _e("b", "m", "scenario", BOTH, lambda sc, ph, st, n: sc.bird.b, "bird.b"),
-    _e("c", "m", "scenario", XZ, lambda sc, ph, st, n: sc.bird.c, "bird.c"),
+    _e("phi5", "rad", "scenario", XY, "sc.bird.phi5", "bird.phi5_deg"),
+    _e("a", "m", "scenario", BOTH, "sc.bird.a", "bird.a"),
+    _e("b", "m", "scenario", BOTH, "sc.bird.b", "bird.b"),
+    _e("c", "m", "scenario", XZ, "sc.bird.c", "bird.c"),
     *[_e(f"I{i + 1}", "kg m^2", "scenario", XY, _i("I", i), f"bird.I[{i}] (default from m, L, a, b)")
       for i in range(4)],
-    _e("I4p", "kg m^2", "scenario", XZ, lambda sc, ph, st, n: sc.bird.m[3] * (sc.bird.a ** 2 + sc.bird.c ** 2) / 5,
+    _e("I4p", "kg m^2", "scenario", XZ, "sc.bird.m[3] * (sc.bird.a ** 2 + sc.bird.c ** 2) / 5",
        "the body's plan-view inertia m4 (a^2 + c^2)/5"),
     *[_e(f"k{i + 1}", "N m/rad", "scenario", XY if i in (1, 2) else BOTH,
          _j("k", i), f"joints.k[{i}]") for i in range(4)],
@@ -149,47 +161,47 @@ PARAMS: list[Entry] = [
          _j("damping", i), f"joints.damping[{i}]") for i in range(4)],
     *[_e(f"rest{i + 1}", "rad", "scenario", XY, _j("rest", i),
          f"joints.rest_deg[{i}] (default: the first phase's initial angles)") for i in range(4)],
-    _e("rest1", "rad", "phase", XZ, lambda sc, ph, st, n: ph.pallet.rest[0], "phase.rest_deg[0] (beta1)"),
-    _e("rest4", "rad", "phase", XZ, lambda sc, ph, st, n: ph.pallet.rest[1], "phase.rest_deg[1] (beta4)"),
-    _e("blend", "rad", "scenario", XY, lambda sc, ph, st, n: sc.joints.blend, "joints.blend_deg"),
-    _e("mu", "1", "phase", BOTH, lambda sc, ph, st, n: ph.contact.mu, "phase.mu"),
-    _e("eps_v", "m/s", "phase", BOTH, lambda sc, ph, st, n: ph.contact.eps_v, "phase.contact_params.eps_v"),
-    _e("k_n", "N/m", "phase", XY, lambda sc, ph, st, n: ph.contact.k_n, "phase.contact_params.k_n"),
-    _e("c_n", "N s/m", "phase", XY, lambda sc, ph, st, n: ph.contact.c_n, "phase.contact_params.c_n"),
-    _e("k_rot", "N m/rad", "phase", XY, lambda sc, ph, st, n: ph.contact.k_rot, "phase.contact_params.k_rot"),
-    _e("c_rot", "N m s/rad", "phase", XY, lambda sc, ph, st, n: ph.contact.c_rot, "phase.contact_params.c_rot"),
-    _e("cap_moment", "1", "phase", XY, lambda sc, ph, st, n: float(ph.contact.cap_moment),
+    _e("rest1", "rad", "phase", XZ, "ph.pallet.rest[0]", "phase.rest_deg[0] (beta1)"),
+    _e("rest4", "rad", "phase", XZ, "ph.pallet.rest[1]", "phase.rest_deg[1] (beta4)"),
+    _e("blend", "rad", "scenario", XY, "sc.joints.blend", "joints.blend_deg"),
+    _e("mu", "1", "phase", BOTH, "ph.contact.mu", "phase.mu"),
+    _e("eps_v", "m/s", "phase", BOTH, "ph.contact.eps_v", "phase.contact_params.eps_v"),
+    _e("k_n", "N/m", "phase", XY, "ph.contact.k_n", "phase.contact_params.k_n"),
+    _e("c_n", "N s/m", "phase", XY, "ph.contact.c_n", "phase.contact_params.c_n"),
+    _e("k_rot", "N m/rad", "phase", XY, "ph.contact.k_rot", "phase.contact_params.k_rot"),
+    _e("c_rot", "N m s/rad", "phase", XY, "ph.contact.c_rot", "phase.contact_params.c_rot"),
+    _e("cap_moment", "1", "phase", XY, "float(ph.contact.cap_moment)",
        "phase.contact_params.cap_moment (0 or 1)"),
-    _e("w_c", "m", "phase", XY, lambda sc, ph, st, n: ph.contact.w_c, "phase.contact_params.w_c"),
-    _e("F_dir", "rad", "phase", XY, lambda sc, ph, st, n: ph.finger.direction, "phase.finger.direction_deg"),
-    _e("F_dX", "m", "phase", XY, lambda sc, ph, st, n: ph.finger.lever[0], "phase.finger.lever[0]"),
-    _e("F_dY", "m", "phase", XY, lambda sc, ph, st, n: ph.finger.lever[1], "phase.finger.lever[1]"),
-    _e("F_t{n}", "s", "phase", XY, lambda sc, ph, st, n: ph.finger.times[n], "phase.finger.times[n]",
+    _e("w_c", "m", "phase", XY, "ph.contact.w_c", "phase.contact_params.w_c"),
+    _e("F_dir", "rad", "phase", XY, "ph.finger.direction", "phase.finger.direction_deg"),
+    _e("F_dX", "m", "phase", XY, "ph.finger.lever[0]", "phase.finger.lever[0]"),
+    _e("F_dY", "m", "phase", XY, "ph.finger.lever[1]", "phase.finger.lever[1]"),
+    _e("F_t{n}", "s", "phase", XY, "ph.finger.times[n]", "phase.finger.times[n]",
        count=lambda spec: spec.n_table if spec.finger == "table" else 0),
-    _e("F_v{n}", "N", "phase", XY, lambda sc, ph, st, n: ph.finger.values[n], "phase.finger.values[n]",
+    _e("F_v{n}", "N", "phase", XY, "ph.finger.values[n]", "phase.finger.values[n]",
        count=lambda spec: spec.n_table if spec.finger == "table" else 0),
     _e("F_peak", "N", "phase", XY,
-       lambda sc, ph, st, n: ph.finger.peak if ph.finger.profile in ("half-sine", "raised-cosine") else 0.0,
+       'ph.finger.peak if ph.finger.profile in ("half-sine", "raised-cosine") else 0.0',
        "phase.finger.peak (0 unless the profile is a pulse)", when=_pulse),
-    _e("F_start", "s", "phase", XY, lambda sc, ph, st, n: ph.finger.start, "phase.finger.start", when=_pulse),
-    _e("F_dur", "s", "phase", XY, lambda sc, ph, st, n: ph.finger.duration, "phase.finger.duration",
+    _e("F_start", "s", "phase", XY, "ph.finger.start", "phase.finger.start", when=_pulse),
+    _e("F_dur", "s", "phase", XY, "ph.finger.duration", "phase.finger.duration",
        when=_pulse),
-    _e("theta_p", "rad", "start", XZ, lambda sc, ph, st, n: _slope(sc, st),
+    _e("theta_p", "rad", "start", XZ, "_slope(sc, st)",
        "the shackle's slope during SF-2a: shackle.theta_deg, or the previous XY phase's end"),
-    _e("L_t", "m", "start", XZ, lambda sc, ph, st, n: _plan_lengths(sc, ph, st)[0],
+    _e("L_t", "m", "start", XZ, "_plan_lengths(sc, ph, st)[0]",
        "plan-view leg: phase.L_t, else projected at the previous XY end, else (L1+L2+L3) cos theta_p"),
-    _e("L_b", "m", "start", XZ, lambda sc, ph, st, n: _plan_lengths(sc, ph, st)[1],
+    _e("L_b", "m", "start", XZ, "_plan_lengths(sc, ph, st)[1]",
        "plan-view hip-to-centre: phase.L_b, else projected at the previous XY end, else L4 cos theta_p"),
-    _e("g_incline", "1", "phase", XZ, lambda sc, ph, st, n: float(ph.pallet.gravity), "phase.gravity (0 or 1)"),
-    _e("w_l", "m", "phase", XZ, lambda sc, ph, st, n: _walls(sc, ph)[0], "phase.walls[0] (1e3: no wall)"),
-    _e("w_r", "m", "phase", XZ, lambda sc, ph, st, n: _walls(sc, ph)[1], "phase.walls[1] (1e3: no wall)"),
-    _e("travel", "rad", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)["travel"],
+    _e("g_incline", "1", "phase", XZ, "float(ph.pallet.gravity)", "phase.gravity (0 or 1)"),
+    _e("w_l", "m", "phase", XZ, "_walls(sc, ph)[0]", "phase.walls[0] (1e3: no wall)"),
+    _e("w_r", "m", "phase", XZ, "_walls(sc, ph)[1]", "phase.walls[1] (1e3: no wall)"),
+    _e("travel", "rad", "phase", BOTH, '_motion(ph, st)["travel"]',
        "phase.motion.travel_deg (the pallet's travel)", when=_law),
-    _e("t_motion", "s", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)["t_motion"],
+    _e("t_motion", "s", "phase", BOTH, '_motion(ph, st)["t_motion"]',
        "phase.motion.time (or travel / phase.omega)", when=_law),
-    _e("hold", "1", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)["hold"],
+    _e("hold", "1", "phase", BOTH, '_motion(ph, st)["hold"]',
        "0 while the pallet moves, 1 in the dwell", when=_law),
-    _e("mc{n}", "1", "phase", BOTH, lambda sc, ph, st, n: _motion(ph, st)[f"mc{n}"],
+    _e("mc{n}", "1", "phase", BOTH, '_motion(ph, st)[f"mc{n}"]',
        "phase.motion.coeffs[n] (the servo profile's)", count=lambda spec: spec.n_motion, when=_law),
 ]
 
@@ -236,15 +248,32 @@ def param_values(spec, scenario, phase, theta0: float, T: float, t_off: float = 
 def param_vector(spec, names: tuple[str, ...], scenario, phase, theta0: float, T: float, t_off: float = 0.0,
                  yaw: float = 0.0, slope: float | None = None,
                  plan: tuple[float, float] | None = None) -> np.ndarray:
-    """``param_values`` of the entries ``names``, in that order, as an array (SI): one pass
-    over the model's own entries (KeyError: a name that is not declared)."""
+    """``param_values`` of the entries ``names``, in that order, as an array (SI): one call
+    of the model's packing function (KeyError: a name that is not declared)."""
     st = StartValues(theta0=theta0, T=T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
-    order = _order(spec, tuple(names), len(PARAMS))
-    return np.fromiter((f(scenario, phase, st, n) for f, n in order), dtype=float, count=len(order))
+    return np.array(_packer(spec, tuple(names), len(PARAMS))(scenario, phase, st), dtype=float)
 
 
 @lru_cache(maxsize=256)
-def _order(spec, names: tuple[str, ...], _n_declared: int) -> tuple[tuple[Callable, int], ...]:
-    """(value function, n) of each of ``names`` (cached per spec, names and the declaration's length)."""
-    by_name = {name: (f, n) for name, f, n in _layout(spec)}
-    return tuple(by_name[name] for name in names)
+def _packer(spec, names: tuple[str, ...], _n_declared: int) -> Callable:
+    """The function (sc, ph, st) -> the tuple of ``names``' values, generated once per spec,
+    names and the declaration's length: each entry declared by an expression is inlined
+    (its ``n`` the entry's index), any other is called (a sweep case packs ~130 values)."""
+    by_name = {name: (e, n) for e in PARAMS if spec.plane in e.planes for n, name in enumerate(e.names(spec))}
+    env: dict = dict(globals())
+    items = []
+    for k, name in enumerate(names):
+        e, n = by_name[name]
+        if e.expr is not None:
+            items.append(f"({_bind_n(e.expr, n) if e.count is not None else e.expr})")
+        else:
+            env[f"_f{k}"] = e.value
+            items.append(f"_f{k}(sc, ph, st, {n})")
+    src = "def _pack(sc, ph, st):\n    return (" + ", ".join(items) + ",)\n"
+    exec(compile(src, f"<p of {spec.plane} {spec.mode}>", "exec"), env)
+    return env["_pack"]
+
+
+def _bind_n(expr: str, n: int) -> str:
+    """``expr`` with its name ``n`` (a template entry's index) replaced by the number."""
+    return re.sub(r"(?<![\w.])n(?!\w)", str(n), expr)
