@@ -10,6 +10,7 @@ The C libraries' own messages (SUNDIALS) go to ``<out>/solver.log``, not the ter
 from __future__ import annotations
 
 import argparse
+import gc
 import io
 import math
 import os
@@ -320,6 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (``argv`` None: the process's own arguments, and the process ends
+    after it); returns the exit code."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
@@ -329,6 +332,20 @@ def main(argv: list[str] | None = None) -> int:
         return _err("interrupted", EXIT_INTERRUPTED)
     except OSError as e:                      # e.g. the disk filled while writing the results
         return _err(f"{getattr(e, 'filename', None) or 'output'}: {e.strerror or e}", 2)
+    finally:
+        if argv is None:
+            _before_exit()
+
+
+def _before_exit() -> None:
+    """The command is done (its files written and closed) and the process ends next: the
+    objects move to the collector's permanent generation (``gc.freeze``), so the
+    interpreter's exit does not run its full collections over them (measured: 50-60 ms of
+    a ``bxopt sweep`` call's exit, ~2 % of a 2000-case call). Reference counting frees
+    what it freed before. Not in a caller's process (``main(argv)``, the tests)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    gc.freeze()
 
 
 if __name__ == "__main__":

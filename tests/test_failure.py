@@ -32,3 +32,27 @@ def test_cli_writes_partial_and_exits_3(tmp_path, capsys):
     assert code == 3
     assert "phase F1 failed" in err
     assert (tmp_path / "o" / "trajectory.csv").exists()
+
+
+def test_the_command_line_freezes_the_collector_only_when_the_process_ends_after_it(tmp_path, monkeypatch):
+    """``main()`` (the process's own command line: ``bxopt``, ``python -m bxopt``) moves the
+    objects to the collector's permanent generation on its way out (the exit's collections
+    skip them); ``main(argv)`` in a caller's process leaves its collector alone."""
+    import gc
+    import sys
+
+    toml = tmp_path / "s.toml"
+    from problems import F1_TOML
+
+    toml.write_text(F1_TOML.read_text().replace("output_dt = 0.001", "output_dt = 0.01"))
+    gc.unfreeze()
+    try:
+        assert main(["simulate", str(toml), "--out", str(tmp_path / "a"), "--no-plots", "--quiet"]) == 0
+        assert gc.get_freeze_count() == 0
+        monkeypatch.setattr(sys, "argv", ["bxopt", "simulate", str(toml), "--out", str(tmp_path / "b"), "--no-plots",
+                                          "--quiet"])
+        assert main() == 0
+        assert gc.get_freeze_count() > 0
+        assert (tmp_path / "b" / "trajectory.csv").read_bytes() == (tmp_path / "a" / "trajectory.csv").read_bytes()
+    finally:
+        gc.unfreeze()
