@@ -238,7 +238,7 @@ def test_generated_packing_equals_the_declared_value_functions():
                                         else None)
                     got = pv.param_vector(spec, names, sc, stage, 0.3, 0.2, t_off=0.01, yaw=0.2, slope=st.slope)
                     decl = pv.declared(spec)
-                    want = [decl[n].value(sc, stage, st, decl[n].names(spec).index(n)) for n in names]
+                    want = [decl[n].function()(sc, stage, st, decl[n].names(spec).index(n)) for n in names]
                     assert got.tolist() == [float(v) for v in want], (sc.phases[0].name, stage.name, mode)
                     checked |= {n for n in names if decl[n].count is not None}
     assert {"F_t2", "F_v1", "mc0"} <= checked

@@ -54,19 +54,17 @@ class StartValues:
 class Entry:
     """One entry family of p: ``name`` (or a template with ``{n}``, expanded by ``count``),
     its unit, source, the planes that have it, and its value (a function of the scenario,
-    the phase, the start values and n). ``expr``: the value's Python expression in
-    ``sc, ph, st, n`` and this module's names, when it was declared as one (``value`` is
-    then that expression's function, and ``param_vector`` inlines it)."""
+    the phase, the start values and n, or that function's Python expression in
+    ``sc, ph, st, n`` and this module's names: ``param_vector`` inlines it)."""
 
     name: str
     unit: str
     source: str
     planes: tuple[str, ...]
-    value: Callable
+    value: Callable | str
     doc: str = ""
     count: Callable | None = None               # spec -> how many (templates only)
     when: Callable | None = None                # spec -> whether a model of spec has it (default: yes)
-    expr: str | None = None
 
     def names(self, spec) -> list[str]:
         if self.when is not None and not self.when(spec):
@@ -74,6 +72,15 @@ class Entry:
         if self.count is None:
             return [self.name]
         return [self.name.format(n=n) for n in range(self.count(spec))]
+
+    def function(self) -> Callable:
+        """The value as a function (sc, ph, st, n)."""
+        return _function(self.value) if isinstance(self.value, str) else self.value
+
+
+@lru_cache(maxsize=256)
+def _function(expr: str) -> Callable:
+    return eval(f"lambda sc, ph, st, n: {expr}", globals())
 
 
 def _plan_lengths(sc, ph, st: StartValues) -> tuple[float, float]:
@@ -96,10 +103,6 @@ XY, XZ, BOTH = ("XY",), ("XZ",), ("XY", "XZ")
 
 
 def _e(name, unit, source, planes, value, doc="", count=None, when=None) -> Entry:
-    """An entry; ``value`` a function (sc, ph, st, n) or its expression as a string."""
-    if isinstance(value, str):
-        return Entry(name, unit, source, planes, eval(f"lambda sc, ph, st, n: {value}", globals()), doc, count, when,
-                     value)
     return Entry(name, unit, source, planes, value, doc, count, when)
 
 
@@ -226,21 +229,21 @@ def declared(spec) -> dict[str, Entry]:
     return out
 
 
-def _layout(spec) -> tuple[tuple[str, Callable, int], ...]:
-    """(name, value function, n) of every declared entry of ``spec``'s plane, in PARAMS
-    order (cached per spec and the declaration's length: ``register`` adds entries)."""
+def _layout(spec) -> tuple[str, ...]:
+    """The name of every declared entry of ``spec``'s plane, in PARAMS order (cached per
+    spec and the declaration's length: ``register`` adds entries)."""
     return _layout_of(spec, len(PARAMS))
 
 
 @lru_cache(maxsize=256)
-def _layout_of(spec, _n_declared: int) -> tuple[tuple[str, Callable, int], ...]:
-    return tuple((name, e.value, n) for e in PARAMS if spec.plane in e.planes for n, name in enumerate(e.names(spec)))
+def _layout_of(spec, _n_declared: int) -> tuple[str, ...]:
+    return tuple(name for e in PARAMS if spec.plane in e.planes for name in e.names(spec))
 
 
 def param_values(spec, scenario, phase, theta0: float, T: float, t_off: float = 0.0, yaw: float = 0.0,
                  slope: float | None = None, plan: tuple[float, float] | None = None) -> dict[str, float]:
     """The value of every declared entry of ``spec``'s plane (SI) for a phase and its start."""
-    names = tuple(name for name, _, _ in _layout(spec))
+    names = _layout(spec)
     vals = param_vector(spec, names, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
     return dict(zip(names, vals.tolist()))
 
@@ -264,8 +267,8 @@ def _packer(spec, names: tuple[str, ...], _n_declared: int) -> Callable:
     items = []
     for k, name in enumerate(names):
         e, n = by_name[name]
-        if e.expr is not None:
-            items.append(f"({_bind_n(e.expr, n) if e.count is not None else e.expr})")
+        if isinstance(e.value, str):
+            items.append(f"({_bind_n(e.value, n) if e.count is not None else e.value})")
         else:
             env[f"_f{k}"] = e.value
             items.append(f"_f{k}(sc, ph, st, {n})")
