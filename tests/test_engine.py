@@ -372,3 +372,33 @@ def test_compiled_touchdown_map_equals_the_numpy_one():
     assert np.max(np.abs(lam - lam_np)) < 1e-12 * max(1.0, np.max(np.abs(lam_np)))
     C = slide.mech(xp, p, 0.3)[2]
     assert np.max(np.abs(C)) < 1e-12 and pre[0] > post[0]
+
+
+def test_missing_engine_sources_are_a_clear_input_error(monkeypatch, tmp_path):
+    """An installed package without the engine's C sources (they are package data) gives
+    a one-line error naming solver.formulation, not a traceback."""
+    monkeypatch.setenv("BXOPT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(engine, "_SOURCES", (*engine._SOURCES, "backends/csrc/missing.c"))
+    engine._source_digest.cache_clear()
+    try:
+        with pytest.raises(InputError) as e:
+            bxopt.simulate(_tol(f1(), 1e-6, "compiled"))
+        assert "solver.formulation" in str(e.value) and "missing.c" in str(e.value) and "\n" not in str(e.value)
+    finally:
+        monkeypatch.undo()
+        engine._source_digest.cache_clear()
+        engine.compiled.cache_clear()
+
+
+def test_the_package_data_ships_every_file_the_engine_builds_from():
+    """pyproject's package data matches every C source of the engine (a wheel without them
+    cannot build the compiled engine: it missed them after the sources moved under
+    backends/)."""
+    import tomllib
+
+    root = Path(engine.__file__).parents[2]
+    data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    shipped = {f.resolve() for pkg, pats in data.items() for pat in pats
+               for f in (root / pkg.replace(".", "/")).glob(pat)}
+    sources = [root / "bxopt" / n for n in engine._SOURCES if not n.endswith(".py")]
+    assert sources and all(f.resolve() in shipped for f in sources), sorted(set(sources) - shipped)

@@ -93,7 +93,7 @@ _SIZE_FLAGS = (f"-DBX_MAXX={_MAXX}", f"-DBX_MAXC={_MAXC}", f"-DBX_MAXI={_MAXI}",
 
 
 class EngineUnavailable(RuntimeError):
-    """The compiled engine cannot be built here (no C compiler)."""
+    """The compiled engine cannot be built here (no C compiler, its C sources missing)."""
 
 
 def cache_dir() -> Path:
@@ -122,7 +122,12 @@ def _source_digest() -> str:
     h = hashlib.sha256()
     here = Path(__file__).parents[1]
     for n in _SOURCES:
-        h.update((here / n).read_bytes())
+        try:
+            h.update((here / n).read_bytes())
+        except OSError as e:
+            raise EngineUnavailable(f"the compiled engine's source {here / n} cannot be read ({e.strerror or e}): "
+                                    "the installed package is incomplete; reinstall bxopt, or use formulation "
+                                    "\"dae\"") from None
     h.update(casadi.__version__.encode())
     h.update(" ".join(HOT_FLAGS + COLD_FLAGS + _SIZE_FLAGS).encode())
     return h.hexdigest()
