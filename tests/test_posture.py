@@ -142,3 +142,32 @@ def test_population_birds_find_a_posture_near_their_rest_angles(size):
     x0 = np.asarray(m.init(phi, [0.0] * 4, p)).ravel()
     assert np.max(np.abs(np.asarray(m.z_init(x0, p, 0.0)).ravel()[:m.nq])) < 1e-10
     assert tr["N"][0] > 0 and abs(tr["gap"][0]) < 1e-12
+
+
+@pytest.mark.parametrize("size", (0.0, 0.5, 0.999877452830549))
+def test_newtons_minimizations_give_ipopts_postures(size, monkeypatch):
+    """The posture's minimizations by Newton on their KKT equations (``_Kkt``) reach the
+    postures IPOPT reaches (to 1e-12 rad, the same mode), and on these birds IPOPT is not
+    called at all (Newton's minima are all accepted)."""
+    import casadi as ca
+
+    from bxopt.hybrid import posture
+    from bxopt.sweep import bird_of_size
+
+    b = bird_of_size(size)
+    bird = Bird(m=tuple(b["m"]), L=tuple(b["L"]), a=b["a"], b=b["b"], c=b["c"], phi5=math.radians(b["phi5_deg"]))
+    sc = _resting(bird, 30.0, "rigid", duration=0.002)
+    sc = replace(sc, joints=replace(sc.joints, rest=tuple(math.radians(a) for a in (15.0, 80.0, 120.0, 4.89))))
+    ph = sc.phases[0]
+    specs = {m: model_spec(sc, ph, m) for m in ("free", "slide")}
+    p = pack_params(build_model(specs["free"]), sc, ph, sc.shackle.theta, ph.duration)
+    calls = []
+    plain = ca.Function.__call__
+    monkeypatch.setattr(ca.Function, "__call__", lambda f, *a, **k: calls.append(f.name()) or plain(f, *a, **k))
+    newton = posture.rest_posture(specs, p, np.asarray(sc.joints.rest), "rigid", "phase[0].initial")
+    assert "rest_kkt_c" in calls and "rest_min" not in calls
+    monkeypatch.setattr(posture._Kkt, "minimum", lambda self, x, par, bounded: None)
+    ipopt = posture.rest_posture(specs, p, np.asarray(sc.joints.rest), "rigid", "phase[0].initial")
+    assert "rest_min" in calls
+    assert newton.mode == ipopt.mode == "slide"
+    assert np.max(np.abs(np.subtract(newton.phi, ipopt.phi))) < 1e-12

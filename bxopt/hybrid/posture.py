@@ -24,6 +24,15 @@ rigid contact. Two steps, both on the model's own Functions:
    slide mode they include the contact constraints through their Baumgarte-stabilized
    acceleration equations (alpha^2 C = 0 at rest), so the root lies on the surface.
 
+Each minimization (a settling step, the final descent, the one on the surface) is first
+solved by Newton on its KKT equations (``_Kkt``: the stationary point without the surface
+bound, or on it with the bound's multiplier, where the hint of the previous step says the
+bound is active), accepted only where it is a strict local minimum satisfying the bound
+and the multiplier's sign; IPOPT solves it where Newton fails or is not accepted. Measured on
+the 200 birds of ``studies/bird_population.py``: every one of their 2700 minimizations was
+Newton's, the postures equal IPOPT's to 1.1e-14 rad, in 9 ms a bird instead of 28 (IPOPT's
+fixed cost of ~2 ms a solve, for 4 unknowns, against ~0.3 ms of Newton).
+
 (A Newton continuation in gravity alone from the rest angles meets a fold on the 30 deg
 pallet: with the thesis's weak springs the legs give way, the equilibrium branch near
 the rest angles ends, and the bird settles into a different posture; the minimization
@@ -60,6 +69,9 @@ SETTLE_MAX = 200
 #: stops up to ~1e-8 m inside a bound; a free equilibrium clear of the surface has a gap
 #: of millimetres).
 SURFACE_ACTIVE = 1e-7
+#: Newton iterations a minimization gets without the surface bound before the bounded try
+#: (from a nearby minimum it converges in ~6).
+KKT_OPEN_ITER = 10
 
 
 @dataclass(frozen=True)
@@ -84,7 +96,7 @@ class Posture:
 @lru_cache(maxsize=32)
 def _solvers(spec: ModelSpec):
     """(IPOPT minimizer of V + rho/2 |phi - anchor|^2, rootfinder of phidd = 0, phidd
-    Function, n, gradient of V) of a mode."""
+    Function, n, gradient of V, the minimization's Newton ``_Kkt``) of a mode."""
     from ..model.joint_ode import build_reduced
 
     red = build_reduced(spec)
@@ -107,7 +119,63 @@ def _solvers(spec: ModelSpec):
                     {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
                      "ipopt.max_iter": 500})
     grad = ca.Function("rest_grad", [phi, p], [ca.gradient(V, phi)])
-    return nlp, rf, g, n, grad
+    return nlp, rf, g, n, grad, _Kkt(phi, ca.vertcat(p, anchor, rho), f, cons, spec.mode == "free")
+
+
+class _Kkt:
+    """Newton on the KKT equations of min f(phi) subject to the mode's constraints (free:
+    gap >= 0, slide: C = 0): ``minimum(x, par, bounded)`` -> the strict local minimum Newton
+    reaches from x, or None (it failed, or reached no minimum that satisfies the bound and
+    the multiplier's sign: the caller then asks IPOPT)."""
+
+    def __init__(self, phi, par, f, cons, free: bool) -> None:
+        n, k = phi.numel(), cons.numel()
+        lam = ca.SX.sym("lam", k)
+        L = f - ca.dot(lam, cons)
+        opts = {"abstol": REST_ABSTOL, "abstolStep": REST_STEPTOL, "max_iter": 30, "error_on_fail": False}
+        self.free, self.n, self.k = free, n, k
+        # without the bound Newton gets KKT_OPEN_ITER iterations: from a step whose minimum lies
+        # beyond the surface it wanders (18-30 iterations measured) before the bounded try
+        self.open = ca.rootfinder("rest_kkt_u", "newton", ca.Function("ku", [phi, par], [ca.gradient(f, phi)]),
+                                  dict(opts, max_iter=KKT_OPEN_ITER))
+        z = ca.vertcat(phi, lam)
+        self.on = ca.rootfinder("rest_kkt_c", "newton",
+                                ca.Function("kc", [z, par], [ca.vertcat(ca.gradient(L, phi), cons)]), opts)
+        self.check = ca.Function("rest_kkt_check", [phi, lam, par], [ca.hessian(L, phi)[0], ca.jacobian(cons, phi),
+                                                                     cons])
+        self.hint_on = False            # whether the last minimum lay on the constraints
+
+    def minimum(self, x: np.ndarray, par: np.ndarray, bounded: bool) -> tuple[np.ndarray, float] | None:
+        """(phi, the first constraint's value) of the minimum, or None."""
+        ways = ["open", "on"] if bounded else ["open"]
+        if not self.free:
+            ways = ["on"]
+        elif self.hint_on and bounded:
+            ways.reverse()
+        for way in ways:
+            if way == "open":
+                phi, lam = np.asarray(self.open(x, par)).ravel(), np.zeros(self.k)
+                ok = self.open.stats()["success"]
+            else:
+                z = np.asarray(self.on(np.concatenate([x, np.zeros(self.k)]), par)).ravel()
+                phi, lam, ok = z[:self.n], z[self.n:], self.on.stats()["success"]
+            if not ok:
+                continue
+            H, J, c = (np.asarray(v) for v in self.check(phi, lam, par))
+            c = c.ravel()
+            if way == "open":
+                if (bounded and c[0] < 0) or np.linalg.eigvalsh(H).min() <= 0:
+                    continue
+            else:
+                if self.free and lam[0] < 0:       # the bound gap >= 0 would pull
+                    continue
+                _, sv, vt = np.linalg.svd(J)
+                Z = vt[int(np.sum(sv > 1e-12 * max(float(sv.max()), 1.0))):].T      # the constraints' tangents
+                if Z.size and np.linalg.eigvalsh(Z.T @ H @ Z).min() <= 0:
+                    continue
+            self.hint_on = way == "on"
+            return phi, float(c[0])
+        return None
 
 
 def rest_rootfinder(spec: ModelSpec) -> ca.Function:
@@ -128,7 +196,7 @@ def _state(spec: ModelSpec, p: np.ndarray, phi: np.ndarray) -> tuple[float, floa
     """(max |phidd|, gap, N) at the posture phi with zero rates."""
     from ..model.joint_ode import build_reduced
 
-    _, _, g, n, _ = _solvers(spec)
+    _, _, g, n, _, _ = _solvers(spec)
     red = build_reduced(spec)
     xr = np.concatenate([phi, np.zeros(n + 2)])
     res = float(np.max(np.abs(np.asarray(g(phi, p)))))
@@ -141,16 +209,21 @@ def _solve(spec: ModelSpec, p: np.ndarray, guess: np.ndarray, bounded: bool) -> 
     """Minimize V from the guess (gap >= 0 when ``bounded``, the mode's contact
     constraints in slide), then polish the root of phidd = 0 (raises RuntimeError); with
     the surface bound, the descent is settled first (``_settle``)."""
-    nlp, rf, _, n, grad = _solvers(spec)
+    nlp, rf, _, n, grad, kkt = _solvers(spec)
     if spec.mode == "free":
         kw = {"lbg": 0.0 if bounded else -np.inf, "ubg": np.inf}
     else:
         kw = {"lbg": 0.0, "ubg": 0.0}
 
     x0 = np.asarray(guess, dtype=float)
+    kkt.hint_on = False
 
     def solve(x, rho):
-        r = nlp(x0=x, p=np.concatenate([p, x, [rho]]), **kw)
+        par = np.concatenate([p, x, [rho]])
+        hit = kkt.minimum(x, par, bounded)
+        if hit is not None:
+            return {"x": hit[0], "g": hit[1]}
+        r = nlp(x0=x, p=par, **kw)
         if not nlp.stats()["success"]:
             raise RuntimeError(nlp.stats()["return_status"])
         return r
