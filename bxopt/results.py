@@ -261,31 +261,36 @@ class Trajectory:
                 "patch_moment_ratio_max": float(ratio[j]), "patch_moment_ratio_max_t": float(self.t[k][j]),
                 "patch_moment_exceeded_first_t": float(self.t[k][over[0]]) if over.size else None}
 
-    def summary(self) -> dict:
-        """Peaks, residuals, per-phase solver statistics, versions and the scenario."""
+    def summary(self, only: Iterable[str] | None = None) -> dict:
+        """Peaks, residuals, per-phase solver statistics, versions and the scenario; with
+        ``only``, just those top-level keys (each section computed only if asked: a sweep
+        that keeps one residual does not build the peak report)."""
         import casadi
 
         from .hybrid.cycle import cycle_summary
         from .version import VERSION
 
-        return {
-            "status": self.status,
-            "message": self.message,
-            "samples": len(self),
-            "t_end": float(self.t[-1]) if len(self) else 0.0,
-            "peaks": self.peaks() if len(self) else {},
-            "peak_report": self.peak_report() if len(self) and "N" in self.channels else {},
-            "residuals": self.residuals() if len(self) else {},
-            "contact": self.contact_summary() if len(self) else {},
+        n = len(self)
+        sections = {
+            "status": lambda: self.status,
+            "message": lambda: self.message,
+            "samples": lambda: n,
+            "t_end": lambda: float(self.t[-1]) if n else 0.0,
+            "peaks": lambda: self.peaks() if n else {},
+            "peak_report": lambda: self.peak_report() if n and "N" in self.channels else {},
+            "residuals": lambda: self.residuals() if n else {},
+            "contact": lambda: self.contact_summary() if n else {},
             # wall times are left out (they go to the console): a summary is deterministic
-            "phases": [{**p.__dict__, "stats": {k: v for k, v in p.stats.items() if k != "wall_s"}}
-                       for p in self.phases],
-            "cycle": cycle_summary(self) if len(self) else {},
-            "events": self.events,
-            "versions": {"bxopt": VERSION, "casadi": casadi.__version__,
-                         "numpy": np.__version__, "python": platform.python_version()},
-            "scenario": dict(self.scenario),
+            "phases": lambda: [{**p.__dict__, "stats": {k: v for k, v in p.stats.items() if k != "wall_s"}}
+                               for p in self.phases],
+            "cycle": lambda: cycle_summary(self) if n else {},
+            "events": lambda: self.events,
+            "versions": lambda: {"bxopt": VERSION, "casadi": casadi.__version__, "numpy": np.__version__,
+                                 "python": platform.python_version()},
+            "scenario": lambda: dict(self.scenario),
         }
+        keep = None if only is None else set(only)
+        return {k: f() for k, f in sections.items() if keep is None or k in keep}
 
     def to_csv(self, path: str | Path) -> Path:
         """Write t, phase and every channel; the header names carry units, e.g. ``F_toe_x [N]``

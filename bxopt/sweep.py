@@ -480,10 +480,12 @@ def extract(tr, outputs: tuple[str, ...]) -> dict:
         elif head == "end":
             row[name] = float(tr[rest][-1])
         elif head == "summary":
-            if summary is None:
-                summary = tr.summary()
+            path = parse_name(rest, "outputs")
+            if summary is None:             # only the sections the outputs name
+                summary = tr.summary(parse_name(o.partition(".")[2], "outputs")[0][0] for o in outputs
+                                     if o.startswith("summary."))
             try:
-                row[name] = _scalar(lookup(summary, parse_name(rest, "outputs")))
+                row[name] = _scalar(lookup(summary, path))
             except (KeyError, IndexError, TypeError):
                 row[name] = None
         else:

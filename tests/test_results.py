@@ -128,3 +128,17 @@ def test_a_scenarios_cached_hash_is_its_fields_and_never_pickled():
     other = dataclasses.replace(sc, g=9.7)
     assert "_hash" not in other.__dict__ and other != sc
     assert hash(other) == hash(tuple(getattr(other, f.name) for f in dataclasses.fields(other)))
+
+
+def test_a_summary_of_some_sections_is_those_of_the_whole_and_computes_no_other(monkeypatch):
+    """``summary(only)`` holds exactly the asked top-level keys, equal to the whole
+    summary's; the sections not asked are not computed (a sweep's summary outputs)."""
+    from bxopt import load_scenario, simulate
+
+    tr = simulate(load_scenario("studies/scenarios/three_functions_table4-2.toml"))
+    whole = tr.summary()
+    part = tr.summary(["residuals", "events"])
+    assert list(part) == ["residuals", "events"] and part == {k: whole[k] for k in part}
+    assert len(whole) == 13 and "peak_report" in whole
+    monkeypatch.setattr(Trajectory, "peak_report", lambda self: (_ for _ in ()).throw(AssertionError("computed")))
+    assert tr.summary(["residuals"])["residuals"] == whole["residuals"]
