@@ -236,7 +236,8 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     from .sensitivity import run
 
     res = run(args.file, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-              force=args.force, progress=not args.quiet, do_global=not args.no_global, do_local=not args.no_local)
+              force=args.force, progress=not args.quiet, do_global=not args.no_global, do_local=not args.no_local,
+              log=lambda line: print(f"bxopt: {line}", file=sys.stderr, flush=True))
     if "local" in res:
         loc = res["local"]
         print(f"local sensitivities ({loc['method']}) of {len(loc['outputs'])} outputs to {len(loc['names'])} "

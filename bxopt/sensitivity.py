@@ -24,6 +24,8 @@ takes, and central differences of ``simulate`` run as a sweep for the others
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -399,22 +401,30 @@ class LocalResult:
 
 
 def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_OUTPUTS, method: str = "auto",
-                        h: float = 1e-4, workers: int = 1, out: Path | None = None) -> LocalResult:
+                        h: float = 1e-4, workers: int = 1, out: Path | None = None,
+                        log: Callable[[str], None] | None = None) -> LocalResult:
     """Local sensitivities of ``outputs`` to design ``names`` (default: ``design_names``) at
     the scenario dict ``d``: "idas" (exact, one event-free phase, every name), "gradients"
     (exact through events by ``bxopt.gradients`` for the names it takes, central
     differences for the rest), "fd" (central differences of simulate) or "auto" (idas
-    where it applies, else gradients)."""
+    where it applies, else gradients). ``log`` gets a line as each stage starts and ends."""
     from .config import scenario_from_dict
 
+    say = log or (lambda line: None)
     base = scenario_from_dict(d)
     names = list(names) if names is not None else design_names(d, base)
     outputs = list(outputs)
     exact_ok = len(base.phases) == 1 and base.phases[0].contact.model == "none" and base.phases[0].kind != "SF2a"
     if method == "auto":
         method = "idas" if exact_ok else "gradients"
+    t0 = time.perf_counter()
     if method == "gradients":
+        say(f"local sensitivities of {len(outputs)} outputs to {len(names)} design values: exact derivatives "
+            "through the hybrid sequence (bxopt.gradients, forward sensitivities) ...")
         val, Jg, covered, refused = gradient_jacobian(d, names, outputs)
+        say(f"exact derivatives of {len(covered)} names in {time.perf_counter() - t0:.1f} s"
+            + (f"; central differences of the other {len(names) - len(covered)} ({2 * (len(names) - len(covered))} "
+               "runs) ..." if len(covered) < len(names) else ""))
         v0 = values_of(d, base, names)
         J = np.full((len(outputs), len(names)), np.nan)
         how = ["fd"] * len(names)
@@ -436,13 +446,19 @@ def local_sensitivities(d: dict, names: list[str] | None = None, outputs=LOCAL_O
     if method == "idas":
         from .backends.idas import quiet_stderr
 
+        say(f"local sensitivities of {len(outputs)} outputs to {len(names)} design values: IDAS forward "
+            "sensitivities ...")
         with quiet_stderr():
             val, J, idx, v0, t = exact_jacobian(d, base, names, outputs, h)
+        say(f"done in {time.perf_counter() - t0:.1f} s")
         return LocalResult(names, v0, outputs, val, J, "idas",
                            "exact: IDAS forward sensitivities at the nominal sample of each peak",
                            {"sample_t": [float(t[j]) for j in idx]})
     if method == "fd":
+        say(f"local sensitivities of {len(outputs)} outputs to {len(names)} design values: central differences "
+            f"({2 * len(names)} runs) ...")
         val, J, v0 = fd_jacobian(d, base, names, outputs, h, out=out, workers=workers)
+        say(f"done in {time.perf_counter() - t0:.1f} s")
         note = (f"central differences of simulate (relative step {h:g}); method 'gradients' takes exact "
                 "derivatives through contact events and phase changes (bxopt.gradients)")
         return LocalResult(names, v0, outputs, val, J, "fd", note)
@@ -455,7 +471,7 @@ _SENS_KEYS = {"local", "local_method", "names", "output", "h"}
 
 def run(path: str | Path, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
         resume: bool = False, force: bool = False, progress: bool = True, do_global: bool = True,
-        do_local: bool = True) -> dict:
+        do_local: bool = True, log: Callable[[str], None] | None = None) -> dict:
     """``bxopt sensitivity FILE --out DIR``: FILE is a sweep file (``bxopt.sweep``; method
     "sobol" or "morris" for the global indices over its ranges, with an optional
     ``[sensitivity]`` table: local, local_method, names, output, h) or a plain scenario
@@ -494,7 +510,8 @@ def run(path: str | Path, out: str | Path, *, workers: int | None = None, schedu
         if (out / "local").exists() and not force and not resume:
             raise InputError("--out", f"{out / 'local'} exists: --force to start over")
         loc = local_sensitivities(d, st.get("names"), outputs, method=st.get("local_method", "auto"),
-                                  h=float(st.get("h", 1e-4)), workers=workers or 1, out=out / "local")
+                                  h=float(st.get("h", 1e-4)), workers=workers or 1, out=out / "local",
+                                  log=log if progress else None)
         res["local"] = loc.to_dict()
     out.mkdir(parents=True, exist_ok=True)
     (out / "sensitivity.json").write_text(json.dumps(res, indent=2, default=float))

@@ -120,9 +120,10 @@ def test_local_sensitivities_through_a_touchdown_agree_with_central_differences(
         assert np.all(np.abs(ex.J[k] - fd.J[k]) <= 1e-5 * scale), (ex.outputs[k], ex.J[k], fd.J[k])
 
 
-def test_sensitivity_command_writes_the_report(tmp_path):
+def test_sensitivity_command_writes_the_report(tmp_path, capsys):
     """``bxopt sensitivity``: a Morris screening over a sweep's ranges and the exact local
-    sensitivities at its base, one report with its figures and the inputs echoed."""
+    sensitivities at its base, one report with its figures and the inputs echoed; the local
+    part says on stderr what it computes and when it is done."""
     import json
 
     from bxopt.cli import main
@@ -140,7 +141,10 @@ outputs = ["peak.F_toe"]
 [sensitivity]
 names = ["phase[0].finger.peak", "joints.k[0]", "bird.L[0]"]
 ''')
-    assert main([ "sensitivity", str(f), "--out", str(tmp_path / "o"), "--workers", "1", "--quiet"]) == 0
+    assert main(["sensitivity", str(f), "--out", str(tmp_path / "o"), "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "bxopt: local sensitivities of 6 outputs to 3 design values: IDAS forward sensitivities" in err
+    assert "bxopt: done in " in err
     res = json.loads((tmp_path / "o" / "sensitivity.json").read_text())
     assert res["local"]["method"] == "idas" and res["global"]["n_cases"] == 12
     mu = res["global"]["indices"]["peak.F_toe"]["mu_star"]
