@@ -660,6 +660,8 @@ def sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int | None 
     refuse_spawned_rerun()
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
+    if spec.format == "parquet" and not have_pyarrow():      # before any case runs, not after them all
+        raise InputError("format", "parquet needs pyarrow: pip install 'bxopt[sweep]', or format = \"csv\"")
     out = Path(out)
     cols = columns(spec)
     cs = cases(spec)
@@ -802,6 +804,16 @@ def _finish(out: Path, spec: SweepSpec, cols: list[str], man: dict, counts: dict
     # the wall time is the SweepResult's and the console's, not the file's: results stay deterministic
     man = dict(man, counts=counts, complete=len(body) == man["n_cases"], last_run={"cases": ran})
     (out / MANIFEST).write_text(json.dumps(man, indent=2, default=str))
+
+
+def have_pyarrow() -> bool:
+    """Whether pyarrow can be imported (found, not imported: it takes ~0.1 s)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("pyarrow") is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def write_parquet(csv_path: Path, pq_path: Path) -> Path:

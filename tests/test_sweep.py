@@ -417,3 +417,13 @@ def test_population_bird_gets_its_posture_and_plan_lengths():
     d = case_dict(ex, (0.25,))
     assert d["phase"][0]["initial"]["phi_deg"] == pytest.approx([12.5, 52.5, 52.5, 2.5])
     assert d["joints"]["rest_deg"] == pytest.approx([12.5, 52.5, 52.5, 2.5])
+
+
+def test_parquet_without_pyarrow_is_refused_before_any_case_runs(tmp_path, monkeypatch):
+    import bxopt.sweep as sw
+
+    monkeypatch.setattr(sw, "have_pyarrow", lambda: False)
+    f = _write(tmp_path, _spec_text(n=6, extra="").replace('seed = 5', 'seed = 5\nformat = "parquet"'))
+    with pytest.raises(InputError) as e:
+        sweep(f, tmp_path / "o", workers=1, progress=False)
+    assert e.value.field == "format" and "pyarrow" in str(e.value) and not (tmp_path / "o").exists()
