@@ -227,6 +227,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     r = sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
               force=args.force, progress=not args.quiet)
     counts = ", ".join(f"{v} {k}" for k, v in sorted(r.counts.items()))
+    if r.ran == 0:
+        print(f"nothing to run: all {r.n} cases are in {r.path} (rows: {counts})")
+        return 0
     print(f"{r.ran} of {r.n} cases run in {r.wall_s:.2f} s ({r.cases_per_s:.1f} cases/s); rows: {counts}")
     print(f"wrote {r.path}")
     return 0

@@ -427,3 +427,15 @@ def test_parquet_without_pyarrow_is_refused_before_any_case_runs(tmp_path, monke
     with pytest.raises(InputError) as e:
         sweep(f, tmp_path / "o", workers=1, progress=False)
     assert e.value.field == "format" and "pyarrow" in str(e.value) and not (tmp_path / "o").exists()
+
+
+def test_resuming_a_finished_sweep_says_there_is_nothing_to_run(tmp_path, capsys):
+    from bxopt.cli import main
+
+    f = _write(tmp_path, _spec_text(n=4, extra=""))
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--workers", "1", "--quiet"]) == 0
+    before = (tmp_path / "o" / "rows.csv").read_bytes()
+    capsys.readouterr()
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--workers", "1", "--quiet", "--resume"]) == 0
+    assert "nothing to run: all 4 cases are in" in capsys.readouterr().out
+    assert (tmp_path / "o" / "rows.csv").read_bytes() == before
