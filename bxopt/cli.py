@@ -222,10 +222,13 @@ def cmd_damping(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import sweep
+    from .sweep import interrupted_message, sweep
 
-    r = sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-              force=args.force, progress=not args.quiet)
+    try:
+        r = sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                  force=args.force, progress=not args.quiet)
+    except KeyboardInterrupt:
+        return _err(interrupted_message(args.out), EXIT_INTERRUPTED)
     counts = ", ".join(f"{v} {k}" for k, v in sorted(r.counts.items()))
     if r.ran == 0:
         print(f"nothing to run: all {r.n} cases are in {r.path} (rows: {counts})")

@@ -806,6 +806,18 @@ def _finish(out: Path, spec: SweepSpec, cols: list[str], man: dict, counts: dict
     (out / MANIFEST).write_text(json.dumps(man, indent=2, default=str))
 
 
+def interrupted_message(out: str | Path) -> str:
+    """What an interrupted sweep left in ``out``: its finished rows and how to finish it."""
+    out = Path(out)
+    try:
+        n = max(0, (out / ROWS).read_text().count("\n") - 1)      # whole lines after the header
+        total = json.loads((out / MANIFEST).read_text()).get("n_cases", "?")
+    except (OSError, ValueError):
+        return "interrupted before any case was written"
+    return (f"interrupted: {n} of {total} cases are in {out / ROWS}; run the same command with --resume to "
+            "finish the others")
+
+
 def have_pyarrow() -> bool:
     """Whether pyarrow can be imported (found, not imported: it takes ~0.1 s)."""
     import importlib.util

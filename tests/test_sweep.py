@@ -439,3 +439,28 @@ def test_resuming_a_finished_sweep_says_there_is_nothing_to_run(tmp_path, capsys
     assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--workers", "1", "--quiet", "--resume"]) == 0
     assert "nothing to run: all 4 cases are in" in capsys.readouterr().out
     assert (tmp_path / "o" / "rows.csv").read_bytes() == before
+
+
+def test_ctrl_c_says_how_many_rows_are_kept_and_how_to_finish(tmp_path):
+    """Ctrl-C (SIGINT to the command's process group) mid-sweep: exit 130, one line that
+    counts the rows on disk and names --resume, which then gives the uninterrupted rows."""
+    p = _write(tmp_path, _spec_text(n=400))
+    full = _cli(["sweep", str(p), "--out", str(tmp_path / "full"), "--workers", "2"])
+    assert full.wait(120) == 0, full.stderr.read().decode()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    job = subprocess.Popen([sys.executable, "-m", "bxopt", "sweep", str(p), "--out", str(tmp_path / "part"),
+                            "--workers", "2", "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    rows = tmp_path / "part" / "rows.csv"
+    t0 = time.monotonic()
+    while _rows_in(rows) < 40 and job.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.005)
+    assert job.poll() is None, "the sweep finished before it could be interrupted"
+    os.killpg(job.pid, signal.SIGINT)
+    _, err = job.communicate(timeout=60)
+    kept = _rows_in(rows)
+    assert job.returncode == 130 and 0 < kept < 400
+    assert f"interrupted: {kept} of 400 cases are in {rows}" in err.decode() and "--resume" in err.decode()
+    done = _cli(["sweep", str(p), "--out", str(tmp_path / "part"), "--resume", "--workers", "2"])
+    assert done.wait(120) == 0
+    assert rows.read_bytes() == (tmp_path / "full" / "rows.csv").read_bytes()
