@@ -166,7 +166,7 @@ def test_newtons_minimizations_give_ipopts_postures(size, monkeypatch):
     monkeypatch.setattr(ca.Function, "__call__", lambda f, *a, **k: calls.append(f.name()) or plain(f, *a, **k))
     newton = posture.rest_posture(specs, p, np.asarray(sc.joints.rest), "rigid", "phase[0].initial")
     assert "rest_kkt_c" in calls and "rest_min" not in calls
-    monkeypatch.setattr(posture._Kkt, "minimum", lambda self, x, par, bounded: None)
+    monkeypatch.setattr(posture._Kkt, "minimum", lambda self, x, par, bounded, on_first=False: None)
     ipopt = posture.rest_posture(specs, p, np.asarray(sc.joints.rest), "rigid", "phase[0].initial")
     assert "rest_min" in calls
     assert newton.mode == ipopt.mode == "slide"

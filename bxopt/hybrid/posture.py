@@ -30,7 +30,7 @@ bound, or on it with the bound's multiplier, where the hint of the previous step
 bound is active), accepted only where it is a strict local minimum satisfying the bound
 and the multiplier's sign; IPOPT solves it where Newton fails or is not accepted. Measured on
 the 200 birds of ``studies/bird_population.py``: every one of their 2700 minimizations was
-Newton's, the postures equal IPOPT's to 1.1e-14 rad, in 9 ms a bird instead of 28 (IPOPT's
+Newton's, the postures equal IPOPT's to 1.1e-14 rad, in 7 ms a bird instead of 28.5 (IPOPT's
 fixed cost of ~2 ms a solve, for 4 unknowns, against ~0.3 ms of Newton).
 
 (A Newton continuation in gravity alone from the rest angles meets a fold on the 30 deg
@@ -124,9 +124,9 @@ def _solvers(spec: ModelSpec):
 
 class _Kkt:
     """Newton on the KKT equations of min f(phi) subject to the mode's constraints (free:
-    gap >= 0, slide: C = 0): ``minimum(x, par, bounded)`` -> the strict local minimum Newton
-    reaches from x, or None (it failed, or reached no minimum that satisfies the bound and
-    the multiplier's sign: the caller then asks IPOPT)."""
+    gap >= 0, slide: C = 0): ``minimum(x, par, bounded, on_first)`` -> the strict local
+    minimum Newton reaches from x, or None (it failed, or reached no minimum that satisfies
+    the bound and the multiplier's sign: the caller then asks IPOPT)."""
 
     def __init__(self, phi, par, f, cons, free: bool) -> None:
         n, k = phi.numel(), cons.numel()
@@ -143,14 +143,15 @@ class _Kkt:
                                 ca.Function("kc", [z, par], [ca.vertcat(ca.gradient(L, phi), cons)]), opts)
         self.check = ca.Function("rest_kkt_check", [phi, lam, par], [ca.hessian(L, phi)[0], ca.jacobian(cons, phi),
                                                                      cons])
-        self.hint_on = False            # whether the last minimum lay on the constraints
 
-    def minimum(self, x: np.ndarray, par: np.ndarray, bounded: bool) -> tuple[np.ndarray, float] | None:
-        """(phi, the first constraint's value) of the minimum, or None."""
+    def minimum(self, x: np.ndarray, par: np.ndarray, bounded: bool,
+                on_first: bool = False) -> tuple[np.ndarray, float, bool] | None:
+        """(phi, the first constraint's value, whether it lies on the constraints) of the
+        minimum, or None; ``on_first``: try it on the bound first (the last one lay there)."""
         ways = ["open", "on"] if bounded else ["open"]
         if not self.free:
             ways = ["on"]
-        elif self.hint_on and bounded:
+        elif on_first and bounded:
             ways.reverse()
         for way in ways:
             if way == "open":
@@ -173,8 +174,7 @@ class _Kkt:
                 Z = vt[int(np.sum(sv > 1e-12 * max(float(sv.max()), 1.0))):].T      # the constraints' tangents
                 if Z.size and np.linalg.eigvalsh(Z.T @ H @ Z).min() <= 0:
                     continue
-            self.hint_on = way == "on"
-            return phi, float(c[0])
+            return phi, float(c[0]), way == "on"
         return None
 
 
@@ -216,12 +216,13 @@ def _solve(spec: ModelSpec, p: np.ndarray, guess: np.ndarray, bounded: bool) -> 
         kw = {"lbg": 0.0, "ubg": 0.0}
 
     x0 = np.asarray(guess, dtype=float)
-    kkt.hint_on = False
+    last = {"on": False}                 # where the last minimum lay: the next one is tried there first
 
     def solve(x, rho):
         par = np.concatenate([p, x, [rho]])
-        hit = kkt.minimum(x, par, bounded)
+        hit = kkt.minimum(x, par, bounded, last["on"])
         if hit is not None:
+            last["on"] = hit[2]
             return {"x": hit[0], "g": hit[1]}
         r = nlp(x0=x, p=par, **kw)
         if not nlp.stats()["success"]:
