@@ -350,8 +350,11 @@ def _before_exit() -> None:
     interpreter's exit does not run its full collections over them (measured: 50-60 ms of
     a ``bxopt sweep`` call's exit, ~2 % of a 2000-case call). Reference counting frees
     what it freed before. Not in a caller's process (``main(argv)``, the tests)."""
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):          # a closed pipe (``bxopt ... | head``): nothing to flush to
+            pass
     gc.freeze()
 
 
