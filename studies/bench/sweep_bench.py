@@ -44,6 +44,10 @@ Measured, in one process, interleaved over rounds (medians):
   (``PYTHONPYCACHEPREFIX`` in the run's temporary directory, filled by an untimed call),
   as an installed package has one.
 
+A last row (``--population N``, default 200; 0 leaves it out): a population sweep's
+throughput, ``studies.bird_population``'s birds through the thesis machine, each from its
+resting posture (``bxopt.hybrid.posture``) at the file's tolerance, on one core and the pool.
+
 The targets of issue 14: >= 700 cases/s on 2 cores, Dask within 25 % of the local pool.
 Nothing here asserts a timing; the numbers are what the machine gave (a shared machine
 varies by 30 % and more between runs: run it when it is quiet).
@@ -204,6 +208,23 @@ def run_sweep(spec, out: Path, **kw) -> tuple[float, dict, float]:
     return time.perf_counter() - t0, r.counts, _cpu() - c0
 
 
+def population_row(n: int, workers: int, tmp: Path) -> str:
+    """A population sweep's throughput: ``studies.bird_population``'s birds through the thesis
+    machine, each from its resting posture (the file's tolerance), on the pool and one core."""
+    from studies.bird_population import prepare
+
+    spec = parse_spec(prepare(n))
+    sweep(parse_spec(prepare(4)), tmp / "pop-warm", force=True, progress=False, workers=1)   # posture solvers built
+    rates = {}
+    for label, w in (("one core", 1), (f"{workers} cores", workers)):
+        t, c, _ = run_sweep(spec, tmp / f"pop{w}", workers=w)
+        rates[label] = (n / t, c)
+    return (f"population sweep (studies/bird_population.py: {n} birds from rest, the file's tolerance): "
+            + ", ".join(f"{k} {r:.0f} cases/s ({1e3 / r * (workers if k != 'one core' else 1):.1f} ms a case"
+                        f"{' per core' if k != 'one core' else ''}; {', '.join(f'{v} {s}' for s, v in c.items())})"
+                        for k, (r, c) in rates.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description="sweep throughput of the Table 4-2 cycle")
     ap.add_argument("--n", type=int, default=2000, help="cases per sweep (default 2000)")
@@ -212,6 +233,8 @@ def main() -> None:
     ap.add_argument("--no-dask", action="store_true")
     ap.add_argument("--tol", choices=("bench", "file"), default="bench",
                     help="the benchmark's accuracy pick (default) or the base file's tolerances")
+    ap.add_argument("--population", type=int, default=200,
+                    help="birds of the population sweep's row (default 200; 0: no such row)")
     a = ap.parse_args()
     reltol, origin = bench_reltol() if a.tol == "bench" else (None, "the base file")
     raw = spec_dict(a.n, reltol)
@@ -260,6 +283,7 @@ def main() -> None:
                 counts[key] = c
                 print(f"  round {k + 1}: {key}: {a.n / w:.0f} cases/s", flush=True)
         acc = accuracy(reltol, min(a.n, 200), a.workers, tmp) if reltol is not None else None
+        pop = population_row(a.population, a.workers, tmp) if a.population > 0 else None
     single = statistics.median(res.pop("single_ms"))
     single_cpu = statistics.median(SINGLE_CPU)
     print(f"\nsingle simulate() of the cycle (warm): {single:.2f} ms wall, {single_cpu:.2f} ms CPU  (median of "
@@ -293,6 +317,8 @@ def main() -> None:
           f"kept busy would give {a.workers / u_pool:.0f} cases/s (a shared machine's stolen time is not CPU time)")
     if acc:
         print(acc)
+    if pop:
+        print(pop)
     print(f"load average at the end: {os.getloadavg()[0]:.2f} (the machine is shared: timings vary)")
 
 
