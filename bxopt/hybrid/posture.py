@@ -141,8 +141,10 @@ class _Kkt:
         z = ca.vertcat(phi, lam)
         self.on = ca.rootfinder("rest_kkt_c", "newton",
                                 ca.Function("kc", [z, par], [ca.vertcat(ca.gradient(L, phi), cons)]), opts)
-        self.check = ca.Function("rest_kkt_check", [phi, lam, par], [ca.hessian(L, phi)[0], ca.jacobian(cons, phi),
-                                                                     cons])
+        # one input and one output ([phi; lam; par] -> [vec(H); vec(J); C]): CasADi's conversions
+        # of each numpy argument and result cost more than the evaluation (106 against 45 us)
+        self.check = ca.Function("rest_kkt_check", [ca.vertcat(phi, lam, par)],
+                                 [ca.vertcat(ca.vec(ca.hessian(L, phi)[0]), ca.vec(ca.jacobian(cons, phi)), cons)])
 
     def minimum(self, x: np.ndarray, par: np.ndarray, bounded: bool,
                 on_first: bool = False) -> tuple[np.ndarray, float, bool] | None:
@@ -162,8 +164,10 @@ class _Kkt:
                 phi, lam, ok = z[:self.n], z[self.n:], self.on.stats()["success"]
             if not ok:
                 continue
-            H, J, c = (np.asarray(v) for v in self.check(phi, lam, par))
-            c = c.ravel()
+            n, k = self.n, self.k
+            v = np.asarray(self.check(np.concatenate([phi, lam, par]))).ravel()
+            H = v[:n * n].reshape(n, n, order="F")
+            J, c = v[n * n:n * n + k * n].reshape(k, n, order="F"), v[n * n + k * n:]
             if way == "open":
                 if (bounded and c[0] < 0) or np.linalg.eigvalsh(H).min() <= 0:
                     continue
