@@ -30,7 +30,8 @@ def short_repr(x, n: int = 60) -> str:
 def check_range(name: str, x: float, lo: float | None = None, hi: float | None = None,
                 lo_open: bool = False, hi_open: bool = False) -> float:
     """Return ``float(x)`` or raise InputError naming ``name`` and the allowed range."""
-    x = finite(name, x)
+    if type(x) is not float or x - x != 0.0:        # not a finite float (inf - inf, nan - nan: nan)
+        x = finite(name, x)
     bad = (lo is not None and (x <= lo if lo_open else x < lo)) or (
         hi is not None and (x >= hi if hi_open else x > hi))
     if bad:
@@ -59,6 +60,9 @@ def check_vec(name: str, xs: Sequence[float], n: int, lo: float | None = None,
         raise InputError(name, f"must be a list of {n} numbers, got {short_repr(xs)}")
     if len(xs) != n:
         raise InputError(name, f"must have {n} entries, got {len(xs)}")
+    if all(type(x) is float and x - x == 0.0 and (lo is None or (x > lo if lo_open else x >= lo))
+           and (hi is None or x <= hi) for x in xs):
+        return tuple(xs)                            # finite floats in range: what check_range returns
     return tuple(check_range(f"{name}[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
 
 

@@ -103,3 +103,28 @@ def test_cli_formulation_override(tmp_path, capsys):
     assert main(["simulate", str(F1_TOML), "--out", str(tmp_path), "--formulation", "fast"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "solver.formulation" in err[0]
+
+
+def test_a_vectors_check_is_its_entries_checks():
+    """``check_vec`` (with its fast path for finite floats in range) returns what checking each
+    entry returns, and raises the same one-line error for the first bad entry."""
+    import math
+
+    import numpy as np
+
+    from bxopt.checks import check_range, check_vec
+
+    cases = [([0.1, 0.2], 0.0, None, True), ([0.0, 0.2], 0.0, None, True), ([0.0, 0.2], 0.0, None, False),
+             ([1, 2.5], 0.0, 3.0, False), ([np.float64(0.5), 0.1], 0.0, 1.0, False), ([0.5, 3.5], 0.0, 3.0, False),
+             ([0.5, math.nan], None, None, False), ([math.inf, 0.5], None, None, False), ([True, 0.5], 0.0, 1.0, False),
+             ([-0.0, 1e-300], 0.0, None, False), (["0.5", 0.5], None, None, False)]
+    for xs, lo, hi, lo_open in cases:
+        try:
+            want = tuple(check_range(f"v[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
+        except InputError as e:
+            with pytest.raises(InputError) as got:
+                check_vec("v", xs, len(xs), lo, hi, lo_open=lo_open)
+            assert (got.value.field, got.value.message) == (e.field, e.message), xs
+            continue
+        got = check_vec("v", xs, len(xs), lo, hi, lo_open=lo_open)
+        assert got == want and all(type(a) is type(b) for a, b in zip(got, want)), xs
