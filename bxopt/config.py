@@ -459,9 +459,14 @@ def _check_nesting(d: Any, depth0: int = 0) -> None:
         if depth > MAX_NESTING:
             raise InputError("scenario", f"arrays or tables nested more than {MAX_NESTING} deep")
         if isinstance(v, dict):
-            stack.extend((x, depth + 1) for x in v.values())
-        elif isinstance(v, list):
-            stack.extend((x, depth + 1) for x in v)
+            v = v.values()
+        elif not isinstance(v, list):
+            continue
+        for x in v:                         # containers go on the stack, a value's depth is checked here
+            if isinstance(x, (dict, list)):
+                stack.append((x, depth + 1))
+            elif depth + 1 > MAX_NESTING:
+                raise InputError("scenario", f"arrays or tables nested more than {MAX_NESTING} deep")
 
 
 def read_toml(path: str | Path) -> dict:

@@ -128,3 +128,45 @@ def test_a_vectors_check_is_its_entries_checks():
             continue
         got = check_vec("v", xs, len(xs), lo, hi, lo_open=lo_open)
         assert got == want and all(type(a) is type(b) for a, b in zip(got, want)), xs
+
+
+def _nesting_reference(d, depth0=0):
+    """The nesting check's definition: every value, container or not, at most MAX_NESTING deep."""
+    from bxopt.config import MAX_NESTING
+
+    stack = [(d, depth0)]
+    while stack:
+        v, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise InputError("scenario", "too deep")
+        if isinstance(v, dict):
+            stack.extend((x, depth + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, depth + 1) for x in v)
+
+
+def test_the_nesting_check_refuses_exactly_what_its_definition_refuses():
+    """Values (numbers, empty and full lists and tables) at every depth around the limit, in
+    lists and tables, at start depths 0-2: refused exactly where the definition refuses."""
+    from bxopt import config
+
+    leaves = [1.0, [], {}, [1.0], {"k": 1.0}, "s"]
+    for depth0 in (0, 1, 2):
+        for n in range(config.MAX_NESTING - 3, config.MAX_NESTING + 3):
+            for leaf in leaves:
+                for wrap in (lambda x: [x], lambda x: {"a": x, "b": 2.0}):
+                    v = leaf
+                    for _ in range(n):
+                        v = wrap(v)
+                    try:
+                        _nesting_reference(v, depth0)
+                        want = None
+                    except InputError:
+                        want = "refused"
+                    try:
+                        config._check_nesting(v, depth0)
+                        got = None
+                    except InputError as e:
+                        got = "refused"
+                        assert "nested more than" in str(e) and e.field == "scenario"
+                    assert got == want, (depth0, n, leaf)
