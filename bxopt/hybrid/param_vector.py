@@ -221,29 +221,24 @@ def register(*entries: Entry) -> None:
 
 def declared(spec) -> dict[str, Entry]:
     """name -> its declaration, for every entry a model of ``spec``'s plane can have."""
-    out: dict[str, Entry] = {}
-    for e in PARAMS:
-        if spec.plane in e.planes:
-            for n in e.names(spec):
-                out[n] = e
-    return out
+    return {name: e for name, e, _ in _expanded(spec)}
 
 
-def _layout(spec) -> tuple[str, ...]:
-    """The name of every declared entry of ``spec``'s plane, in PARAMS order (cached per
-    spec and the declaration's length: ``register`` adds entries)."""
-    return _layout_of(spec, len(PARAMS))
+def _expanded(spec) -> tuple[tuple[str, Entry, int], ...]:
+    """(name, declaration, index within its family) of every entry of ``spec``'s plane, in
+    PARAMS order (cached per spec and the declaration's length: ``register`` adds entries)."""
+    return _expanded_of(spec, len(PARAMS))
 
 
 @lru_cache(maxsize=256)
-def _layout_of(spec, _n_declared: int) -> tuple[str, ...]:
-    return tuple(name for e in PARAMS if spec.plane in e.planes for name in e.names(spec))
+def _expanded_of(spec, _n_declared: int) -> tuple[tuple[str, Entry, int], ...]:
+    return tuple((name, e, n) for e in PARAMS if spec.plane in e.planes for n, name in enumerate(e.names(spec)))
 
 
 def param_values(spec, scenario, phase, theta0: float, T: float, t_off: float = 0.0, yaw: float = 0.0,
                  slope: float | None = None, plan: tuple[float, float] | None = None) -> dict[str, float]:
     """The value of every declared entry of ``spec``'s plane (SI) for a phase and its start."""
-    names = _layout(spec)
+    names = tuple(name for name, _, _ in _expanded(spec))
     vals = param_vector(spec, names, scenario, phase, theta0, T, t_off=t_off, yaw=yaw, slope=slope, plan=plan)
     return dict(zip(names, vals.tolist()))
 
@@ -262,7 +257,7 @@ def _packer(spec, names: tuple[str, ...], _n_declared: int) -> Callable:
     """The function (sc, ph, st) -> the tuple of ``names``' values, generated once per spec,
     names and the declaration's length: each entry declared by an expression is inlined
     (its ``n`` the entry's index), any other is called (a sweep case packs ~130 values)."""
-    by_name = {name: (e, n) for e in PARAMS if spec.plane in e.planes for n, name in enumerate(e.names(spec))}
+    by_name = {name: (e, n) for name, e, n in _expanded_of(spec, _n_declared)}
     env: dict = dict(globals())
     items = []
     for k, name in enumerate(names):
