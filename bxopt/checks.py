@@ -32,9 +32,7 @@ def check_range(name: str, x: float, lo: float | None = None, hi: float | None =
     """Return ``float(x)`` or raise InputError naming ``name`` and the allowed range."""
     if type(x) is not float or x - x != 0.0:        # not a finite float (inf - inf, nan - nan: nan)
         x = finite(name, x)
-    bad = (lo is not None and (x <= lo if lo_open else x < lo)) or (
-        hi is not None and (x >= hi if hi_open else x > hi))
-    if bad:
+    if not _inside(x, lo, hi, lo_open, hi_open):
         left = "(" if lo_open else "["
         right = ")" if hi_open else "]"
         lo_s = "-inf" if lo is None else f"{lo:g}"
@@ -43,6 +41,11 @@ def check_range(name: str, x: float, lo: float | None = None, hi: float | None =
         err.bounds = (x, lo, hi, lo_open, hi_open)
         raise err
     return x
+
+
+def _inside(x: float, lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> bool:
+    """Whether the finite x lies in the range (``None``: no bound on that side)."""
+    return (lo is None or (x > lo if lo_open else x >= lo)) and (hi is None or (x < hi if hi_open else x <= hi))
 
 
 def check_int(name: str, x: float, lo: int, hi: int) -> int:
@@ -60,8 +63,7 @@ def check_vec(name: str, xs: Sequence[float], n: int, lo: float | None = None,
         raise InputError(name, f"must be a list of {n} numbers, got {short_repr(xs)}")
     if len(xs) != n:
         raise InputError(name, f"must have {n} entries, got {len(xs)}")
-    if all(type(x) is float and x - x == 0.0 and (lo is None or (x > lo if lo_open else x >= lo))
-           and (hi is None or x <= hi) for x in xs):
+    if all(type(x) is float and x - x == 0.0 and _inside(x, lo, hi, lo_open, False) for x in xs):
         return tuple(xs)                            # finite floats in range: what check_range returns
     return tuple(check_range(f"{name}[{i}]", x, lo, hi, lo_open=lo_open) for i, x in enumerate(xs))
 
