@@ -215,14 +215,14 @@ def population_row(n: int, workers: int, tmp: Path) -> str:
 
     spec = parse_spec(prepare(n))
     sweep(parse_spec(prepare(4)), tmp / "pop-warm", force=True, progress=False, workers=1)   # posture solvers built
-    rates = {}
+    parts = []
     for label, w in (("one core", 1), (f"{workers} cores", workers)):
-        t, c, _ = run_sweep(spec, tmp / f"pop{w}", workers=w)
-        rates[label] = (n / t, c)
+        t, counts, _ = run_sweep(spec, tmp / f"pop{w}", workers=w)
+        rows = ", ".join(f"{v} {k}" for k, v in counts.items())
+        parts.append(f"{label} {n / t:.0f} cases/s ({1e3 * t * w / n:.1f} ms a case{' per core' if w > 1 else ''}; "
+                     f"{rows})")
     return (f"population sweep (studies/bird_population.py: {n} birds from rest, the file's tolerance): "
-            + ", ".join(f"{k} {r:.0f} cases/s ({1e3 / r * (workers if k != 'one core' else 1):.1f} ms a case"
-                        f"{' per core' if k != 'one core' else ''}; {', '.join(f'{v} {s}' for s, v in c.items())})"
-                        for k, (r, c) in rates.items()))
+            + ", ".join(parts))
 
 
 def main() -> None:
