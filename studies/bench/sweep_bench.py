@@ -17,7 +17,8 @@ reltol 1e-8 / abstol 1e-10 (2.1x the right-hand sides). Either way the benchmark
 the chosen tolerance's rows are from the file's on the first cases (peak toe force, its time,
 the touch-down count).
 
-Measured, in one process, interleaved over rounds (medians):
+Measured, in one process, interleaved over rounds (medians, and each row's best round:
+what the code does when the shared host gives it its cores):
 
 * single: one ``simulate`` of the base scenario (warm: engines loaded), ms of wall and of
   this process's CPU;
@@ -262,6 +263,8 @@ def main() -> None:
             run_cli(files[N_SMALL], tmp / "cli-warm", a.workers, env)
         for k in range(a.rounds):
             res["single_ms"].append(single_ms(reltol))
+            print(f"  round {k + 1}: single simulate {res['single_ms'][-1]:.2f} ms wall, {SINGLE_CPU[-1]:.2f} ms CPU "
+                  "(the host's speed in this round)", flush=True)
             order = list(res)[1:] + list(envs)
             order = order[k % len(order):] + order[:k % len(order)]
             for key in order:
@@ -288,8 +291,9 @@ def main() -> None:
     single_cpu = statistics.median(SINGLE_CPU)
     print(f"\nsingle simulate() of the cycle (warm): {single:.2f} ms wall, {single_cpu:.2f} ms CPU  (median of "
           f"{a.rounds} x 200)")
-    print("| where | cases/s (incl. writing rows) | time per case / single simulate | CPU ms per case | rows |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| where | cases/s (incl. writing rows; median of rounds) | best round | time per case / single simulate | "
+          "CPU ms per case | rows |")
+    print("| --- | --- | --- | --- | --- | --- |")
     rate = {}
     for key, ws in res.items():
         w = statistics.median(ws)
@@ -297,15 +301,16 @@ def main() -> None:
         per = 1e3 * w / a.n
         u = statistics.median(cpu[key])
         u_ms = "-" if u != u else f"{1e3 * u / a.n:.3f}"
-        print(f"| {key} | {rate[key]:.0f} | {per / single:.2f} (wall per case {per:.3f} ms) | {u_ms} | "
+        print(f"| {key} | {rate[key]:.0f} | {a.n / min(ws):.0f} | {per / single:.2f} (wall per case {per:.3f} ms) | "
+              f"{u_ms} | "
               f"{', '.join(f'{v} {s}' for s, v in counts[key].items())} |")
     for label, ts in cli.items():
         whole, small = statistics.median(ts[a.n]), statistics.median(ts[N_SMALL])
         print(f"| {label}, {a.workers} cores, start-up and imports included | {a.n / whole:.0f} | "
-              f"{1e3 * whole / a.n / single:.2f} | - | - |")
+              f"{a.n / min(ts[a.n]):.0f} | {1e3 * whole / a.n / single:.2f} | - | - |")
         if whole > small:
             marg = (a.n - N_SMALL) / (whole - small)
-            print(f"| ... after its start-up ({small:.2f} s for {N_SMALL} cases) | {marg:.0f} | "
+            print(f"| ... after its start-up ({small:.2f} s for {N_SMALL} cases) | {marg:.0f} | - | "
                   f"{1e3 / marg / single:.2f} | - | - |")
     pool = rate[f"{a.workers} cores (local pool)"]
     print(f"\nlocal pool / one core: {pool / rate['one core']:.2f}x")
