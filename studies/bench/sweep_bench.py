@@ -39,8 +39,11 @@ what the code does when the shared host gives it its cores):
 * the command line ``bxopt sweep FILE --out DIR`` as a subprocess on all cores (its
   interpreter start-up and imports included), in each round, and with 16 cases: the
   difference of the two calls is its rate after the fixed start-up (interpreter, imports,
-  warm-up, the pool's fork). Where this environment forbids bytecode files
-  (``PYTHONDONTWRITEBYTECODE``, as this machine's sandbox sets; every call then compiles
+  warm-up, the pool's fork). Beside it, the rate the command prints for its sweep (from the
+  pool's start to the last row written: the issue's "through ``bxopt sweep`` including
+  writing the rows", without the interpreter, the imports, the case planning and warm-up).
+  Where this environment forbids bytecode files (``PYTHONDONTWRITEBYTECODE``, as this
+  machine's sandbox sets; every call then compiles
   bxopt's sources again, ~0.2 s), it is timed both as it is and with a bytecode cache
   (``PYTHONPYCACHEPREFIX`` in the run's temporary directory, filled by an untimed call),
   as an installed package has one.
@@ -59,6 +62,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import statistics
 import subprocess
@@ -194,12 +198,24 @@ def cli_envs(tmp: Path) -> dict[str, dict]:
             "command line `bxopt sweep`, with a bytecode cache (as an installed package)": cached}
 
 
+#: The command's own closing line: "N of N cases run in S s (R cases/s); rows: ..."
+_REPORTED = re.compile(r"cases run in [0-9.]+ s \(([0-9.]+) cases/s\)")
+
+
 def run_cli(path: Path, out: Path, workers: int, env: dict) -> float:
-    """Wall s of one ``python -m bxopt sweep`` call (a subprocess)."""
+    """Wall s of one ``python -m bxopt sweep`` call (a subprocess); the rate the command
+    reports for its sweep is appended to ``REPORTED[path]``."""
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(path), "--out", str(out), "--quiet", "--force",
-                    "--workers", str(workers)], check=True, capture_output=True, env=env)
-    return time.perf_counter() - t0
+    r = subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(path), "--out", str(out), "--quiet", "--force",
+                        "--workers", str(workers)], check=True, capture_output=True, env=env, text=True)
+    wall = time.perf_counter() - t0
+    m = _REPORTED.search(r.stdout)
+    REPORTED.setdefault(path, []).append(float(m.group(1)) if m else float("nan"))
+    return wall
+
+
+#: sweep file -> the rates the command reported for its sweep, one per call.
+REPORTED: dict[Path, list[float]] = {}
 
 
 def run_sweep(spec, out: Path, **kw) -> tuple[float, dict, float]:
@@ -258,6 +274,7 @@ def main() -> None:
             files[m] = tmp / f"s{m}.toml"
             files[m].write_text(spec_toml(dict(raw, n=m)))
         cli: dict[str, dict[int, list[float]]] = {label: {a.n: [], N_SMALL: []} for label in envs}
+        reported: dict[str, list[float]] = {label: [] for label in envs}
         run_sweep(spec, tmp / "warm", workers=1)                 # engines built, caches warm
         for env in envs.values():                                # imports warm; the bytecode cache filled
             run_cli(files[N_SMALL], tmp / "cli-warm", a.workers, env)
@@ -271,7 +288,9 @@ def main() -> None:
                 if key in envs:
                     for m in (a.n, N_SMALL):
                         cli[key][m].append(run_cli(files[m], tmp / f"cli{m}", a.workers, envs[key]))
-                    print(f"  round {k + 1}: {key}: {a.n / cli[key][a.n][-1]:.0f} cases/s", flush=True)
+                    reported[key].append(REPORTED[files[a.n]][-1])
+                    print(f"  round {k + 1}: {key}: {a.n / cli[key][a.n][-1]:.0f} cases/s (its sweep, as it reports "
+                          f"it: {reported[key][-1]:.0f})", flush=True)
                     continue
                 if key == "one core":
                     w, c, u = run_sweep(spec, tmp / "one", workers=1)
@@ -308,6 +327,10 @@ def main() -> None:
         whole, small = statistics.median(ts[a.n]), statistics.median(ts[N_SMALL])
         print(f"| {label}, {a.workers} cores, start-up and imports included | {a.n / whole:.0f} | "
               f"{a.n / min(ts[a.n]):.0f} | {1e3 * whole / a.n / single:.2f} | - | - |")
+        rep = reported[label]
+        print(f"| ... its sweep as the command reports it (the pool's start, the cases, the rows written; not the "
+              f"interpreter, imports, case planning and warm-up) | {statistics.median(rep):.0f} | {max(rep):.0f} | "
+              f"{1e3 / statistics.median(rep) / single:.2f} | - | - |")
         if whole > small:
             marg = (a.n - N_SMALL) / (whole - small)
             print(f"| ... after its start-up ({small:.2f} s for {N_SMALL} cases) | {marg:.0f} | - | "
