@@ -43,10 +43,9 @@ what the code does when the shared host gives it its cores):
   pool's start to the last row written: the issue's "through ``bxopt sweep`` including
   writing the rows", without the interpreter, the imports, the case planning and warm-up).
   Where this environment forbids bytecode files (``PYTHONDONTWRITEBYTECODE``, as this
-  machine's sandbox sets; every call then compiles
-  bxopt's sources again, ~0.2 s), it is timed both as it is and with a bytecode cache
-  (``PYTHONPYCACHEPREFIX`` in the run's temporary directory, filled by an untimed call),
-  as an installed package has one.
+  machine's sandbox sets; every call then compiles bxopt's sources again, ~0.2 s), it is
+  timed both as it is and with a bytecode cache (``PYTHONPYCACHEPREFIX`` in the run's
+  temporary directory, filled by an untimed call), as an installed package has one.
 
 A last row (``--population N``, default 200; 0 leaves it out): a population sweep's
 throughput, ``studies.bird_population``'s birds through the thesis machine, each from its
@@ -202,20 +201,15 @@ def cli_envs(tmp: Path) -> dict[str, dict]:
 _REPORTED = re.compile(r"cases run in [0-9.]+ s \(([0-9.]+) cases/s\)")
 
 
-def run_cli(path: Path, out: Path, workers: int, env: dict) -> float:
-    """Wall s of one ``python -m bxopt sweep`` call (a subprocess); the rate the command
-    reports for its sweep is appended to ``REPORTED[path]``."""
+def run_cli(path: Path, out: Path, workers: int, env: dict) -> tuple[float, float]:
+    """(wall s of one ``python -m bxopt sweep`` call (a subprocess), the rate in cases/s
+    that the command reports for its sweep, NaN if it printed none)."""
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "bxopt", "sweep", str(path), "--out", str(out), "--quiet", "--force",
                         "--workers", str(workers)], check=True, capture_output=True, env=env, text=True)
     wall = time.perf_counter() - t0
     m = _REPORTED.search(r.stdout)
-    REPORTED.setdefault(path, []).append(float(m.group(1)) if m else float("nan"))
-    return wall
-
-
-#: sweep file -> the rates the command reported for its sweep, one per call.
-REPORTED: dict[Path, list[float]] = {}
+    return wall, float(m.group(1)) if m else float("nan")
 
 
 def run_sweep(spec, out: Path, **kw) -> tuple[float, dict, float]:
@@ -287,8 +281,10 @@ def main() -> None:
             for key in order:
                 if key in envs:
                     for m in (a.n, N_SMALL):
-                        cli[key][m].append(run_cli(files[m], tmp / f"cli{m}", a.workers, envs[key]))
-                    reported[key].append(REPORTED[files[a.n]][-1])
+                        wall, rep = run_cli(files[m], tmp / f"cli{m}", a.workers, envs[key])
+                        cli[key][m].append(wall)
+                        if m == a.n:
+                            reported[key].append(rep)
                     print(f"  round {k + 1}: {key}: {a.n / cli[key][a.n][-1]:.0f} cases/s (its sweep, as it reports "
                           f"it: {reported[key][-1]:.0f})", flush=True)
                     continue
